@@ -1,0 +1,1 @@
+"""AV Studio server: REST API, viser scenes and the `avstudio` command line."""

@@ -1,0 +1,18 @@
+"""The `avstudio` command: one root that gathers each package's sub-commands."""
+
+import typer
+
+from demos_store.cli import demos_app, faults_app
+from twin.cli import app as twin_app
+
+app = typer.Typer(
+    help="AV Studio: bin-picking twin, demonstrations, training and the operator studio.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(twin_app, name="twin")
+app.add_typer(demos_app, name="demos")
+app.add_typer(faults_app, name="faults")
+
+if __name__ == "__main__":
+    app()
