@@ -1,0 +1,119 @@
+"""A scripted demonstrator that grasps like a careful operator.
+
+It stands in for people in automated experiments and tests, so it behaves like one: it
+looks at the real scene (the true part poses, as an operator in VR sees them), picks a grasp
+whose approach is clear of neighbours and walls, moves over it at a safe height while turning
+the gripper, descends to a pre-grasp pose and approaches along the grasp axis. Human-like
+imperfection comes from a per-episode speed, Gaussian action noise that shrinks near the part,
+and hesitations (short pauses). Its actions are env actions, in the env's action space.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.grasping import CollisionProbe, GraspPlan, candidate_grasps, grasp_frame, plan_grasp
+from twin.rotations import mat_to_rotvec
+
+SAFE_HEIGHT = 0.20  # m above the bin floor for moves across the bin
+_FLIP = np.diag([-1.0, -1.0, 1.0])  # 180° about the gripper's z: the same gripper pose
+
+
+@dataclass(frozen=True)
+class DemonstratorConfig:
+    noise: float = 0.12  # action noise SD (action units) far from the part
+    hesitation: float = 0.04  # probability per step of starting a pause
+    pause_steps: tuple[int, int] = (2, 6)
+    speed: tuple[float, float] = (0.45, 0.85)  # fraction of the env's step limits, per episode
+    approach_speed: float = 0.6  # further slow-down on the final approach
+    tolerance: float = 0.003  # m: waypoint reached
+
+    def __post_init__(self) -> None:
+        if self.noise < 0 or not 0 <= self.hesitation < 1:
+            raise ValueError("demonstrator noise must be >= 0 and hesitation in [0, 1)")
+        if not 0 < self.speed[0] <= self.speed[1] <= 1 or not 0 < self.approach_speed <= 1:
+            raise ValueError("demonstrator speeds must be fractions in (0, 1]")
+
+
+class ScriptedDemonstrator:
+    """Call :meth:`reset` after each ``env.reset``, then :meth:`act` once per step."""
+
+    def __init__(self, env, config: DemonstratorConfig | None = None, seed: int | None = None):
+        self.env = getattr(env, "unwrapped", env)
+        self.config = config or DemonstratorConfig()
+        self.rng = np.random.default_rng(seed)
+        self.probe = CollisionProbe(self.env.scene)
+        self.plan: GraspPlan | None = None
+
+    def reset(self) -> GraspPlan:
+        env, cfg = self.env, self.config
+        self.probe.load(env.fill.qpos)
+        pos, rot = env.target_pose()
+        area = env.scene.specs[env.target].grasp
+        plan = plan_grasp(self.probe, area, pos, rot)
+        if plan is None:  # no clear approach: try the most natural grasp anyway
+            g_pos, g_rot = grasp_frame(area, pos, rot)
+            cands = candidate_grasps(area, g_pos, g_rot) or [(g_pos, g_rot)]
+            plan = GraspPlan(cands[0][0], cands[0][1], 0.0)
+        tcp_pos, tcp_rot = env.tcp_pose()
+        goal_rot = plan.rotation
+        if _angle(tcp_rot, goal_rot @ _FLIP) < _angle(tcp_rot, goal_rot):
+            goal_rot = goal_rot @ _FLIP
+        self.plan = GraspPlan(plan.position, goal_rot, plan.clearance)
+        pre = self.plan.pregrasp
+        high = max(SAFE_HEIGHT, tcp_pos[2], pre[2])
+        self._waypoints = [
+            (np.array([pre[0], pre[1], high]), 1.0),
+            (pre, 1.0),
+            (self.plan.position, cfg.approach_speed),
+        ]
+        self._phase = 0
+        self._speed = self.rng.uniform(*cfg.speed)
+        self._pause = 0
+        return self.plan
+
+    def act(self, observation=None) -> np.ndarray:
+        """The next env action (the observation is not needed: the operator sees the scene)."""
+        env, cfg = self.env, self.config
+        tcp_pos, tcp_rot = env.tcp_pose()
+        target, phase_speed = self._waypoints[self._phase]
+        offset = target - tcp_pos
+        turn = mat_to_rotvec(self.plan.rotation @ tcp_rot.T)
+        if (
+            self._phase < len(self._waypoints) - 1
+            and np.linalg.norm(offset) < cfg.tolerance
+            and np.linalg.norm(turn) < math.radians(3.0)
+        ):
+            self._phase += 1
+            target, phase_speed = self._waypoints[self._phase]
+            offset = target - tcp_pos
+        if self._pause > 0:
+            self._pause -= 1
+            return self._noisy(np.zeros(6), 0.2)
+        if self.rng.random() < cfg.hesitation:
+            self._pause = int(self.rng.integers(cfg.pause_steps[0], cfg.pause_steps[1] + 1))
+        speed = self._speed * phase_speed
+        action = np.concatenate(
+            [
+                _limit(offset, env.config.max_translation * speed) / env.config.max_translation,
+                _limit(turn, env.config.max_rotation * speed) / env.config.max_rotation,
+            ]
+        )
+        closeness = min(1.0, float(np.linalg.norm(offset)) / 0.05)
+        return self._noisy(action, 0.15 + 0.85 * closeness if self._phase < 2 else 0.1)
+
+    def _noisy(self, action: np.ndarray, scale: float) -> np.ndarray:
+        noise = self.rng.normal(0.0, self.config.noise * scale, 6)
+        return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
+
+
+def _limit(vec: np.ndarray, length: float) -> np.ndarray:
+    n = float(np.linalg.norm(vec))
+    return vec * (length / n) if n > length else vec
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(mat_to_rotvec(b @ a.T)))

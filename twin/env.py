@@ -1,0 +1,378 @@
+"""The bin-picking twin as a Gymnasium environment: ``avstudio/BinPicking-v0``."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from twin.env_config import EnvConfig
+from twin.fill import Fill, FillPool, default_cache_dir, settle_fill
+from twin.grasping import GraspTarget, grasp_frame
+from twin.rotations import (
+    quat_axes,
+    quat_mul,
+    quat_to_mat,
+    rot_about,
+    rotvec_quat,
+    small_random_rotation,
+)
+from twin.scene import CATEGORY_NAMES, GRIPPER, PART, Scene
+
+N_NEIGHBOURS = 4
+OBS_SIZE = 32 + 7 * N_NEIGHBOURS
+_ABSENT = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])  # an absent neighbour: 1 m away, size 0
+
+
+class BinPickingEnv(gym.Env):
+    """Move the TCP of an open two-finger gripper into the grasp area of a target part.
+
+    A KLT 4147 bin holds a physics-settled fill of parts (default: 10 shifting rods). One part
+    is the **target**: drawn uniformly, at reset, among the parts that have a collision-free,
+    roughly top-down grasp (checked once per fill). The agent moves the gripper's TCP; parts do
+    not move during an episode (the gripper is kinematic and any contact ends the episode), so
+    a step costs forward kinematics plus gripper-vs-world collision tests.
+
+    ## Action space
+    ``Box(-1, 1, (6,), float32)``, deltas in the bin frame (x along the bin's long side, z up):
+
+    | index | meaning | unit at 1.0 |
+    |---|---|---|
+    | 0-2 | TCP translation dx, dy, dz | ``max_translation`` m (default 0.01); length capped there |
+    | 3-5 | TCP rotation as a rotation vector about the bin axes | ``max_rotation`` rad (0.1) |
+
+    With ``action_mode="single_axis"`` (the paper's mode) only the component of largest
+    magnitude is applied: each step is a single translation or rotation along one axis. The
+    TCP stays inside the bin's inner footprint and below 0.35 m; a rotation that would tilt the
+    approach axis more than 75° from straight down is not applied.
+
+    ## Observation space
+    ``Box(-inf, inf, (60,), float32)``; positions in metres, "bin frame" = origin at the centre
+    of the inner floor, "TCP frame" = the gripper's (x closing, y finger width, z approach):
+
+    | index | meaning | frame |
+    |---|---|---|
+    | 0-2 | TCP position | bin |
+    | 3-5, 6-8 | TCP x axis (closing direction), TCP z axis (approach) | bin |
+    | 9-11 | estimated target position (part origin) | bin |
+    | 12-14, 15-17 | estimated target part x axis, z axis | bin |
+    | 18-20 | vector from TCP to the nearest allowed grasp point (from the estimate) | TCP |
+    | 21-23 | rotation vector towards the nearest allowed grasp orientation (estimate) | TCP |
+    | 24 | distance to the grasp area (norm of 18-20) | m |
+    | 25 | angle to the grasp orientation (norm-like of 21-23) | rad |
+    | 26-30 | TCP clearance to the walls -x, +x, -y, +y and to the floor | m |
+    | 31 | elapsed fraction of the episode, t / max_steps | - |
+    | 32-59 | 4 nearest other parts (nearest to the target first), 7 values each | see below |
+
+    Each neighbour: centre (3, TCP frame), main axis (3, TCP frame, sign chosen so that its bin
+    z component is >= 0), bounding radius (1, m).
+
+    Absent neighbours (fewer parts in the bin) read as 1 m away with radius 0. The estimate is
+    the true pose disturbed once per episode by the camera noise model: Gaussian position noise
+    ``pose_noise_position`` (m per axis) and a rotation about a random axis with a Gaussian
+    angle ``pose_noise_angle`` (rad). Success is judged on the true pose.
+
+    ## Rewards
+    - ``+success_reward`` (1.0) when the TCP is within the target's grasp area (position within
+      the part's ``position_tolerance`` of the allowed segment and orientation within its
+      ``angle_tolerance``) without contact: the episode terminates.
+    - ``-collision_penalty`` (0.5) on any contact of the gripper with the floor, a wall or a
+      part (the target included): the episode terminates.
+    - Optional dense shaping while approaching: ``dense_scale × (phi(s') - phi(s))`` with
+      ``phi = -(distance + angle_weight × angle)`` on the estimated grasp error; switch it at
+      run time with :meth:`set_dense_reward` (the paper turns it off at 2/3 of training).
+
+    ## Episode end
+    Terminated on success or collision; truncated after ``max_steps`` (200) steps. One step is
+    one control period of ``control_dt`` = 0.04 s, so grasp duration = steps × 0.04 s.
+
+    ## Info
+    ``is_success``, ``collision`` (``None``, ``"floor"``, ``"wall"``, ``"part"`` or
+    ``"target"``), ``distance`` and ``angle_error`` (true pose), ``target`` (part slot).
+
+    ## Reset options
+    ``{"snapshot": Snapshot}`` restores a saved scene exactly; ``{"fresh_fill": True}`` settles a
+    new fill instead of drawing from the pool; ``{"fill_index": i}`` picks a pool fill;
+    ``{"target": slot}`` picks the target part.
+
+    ## Version history
+    v0: first version.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+
+    def __init__(self, config: EnvConfig | None = None, **overrides: Any) -> None:
+        self.config = (
+            (config or EnvConfig()).replace(**overrides) if overrides else (config or EnvConfig())
+        )
+        cfg = self.config
+        self.scene = Scene(cfg.scene)
+        cache = cfg.fill_cache_dir if cfg.fill_cache_dir != "default" else default_cache_dir()
+        self.pool = FillPool(self.scene, cfg.pool_size, cfg.pool_seed, cache)
+        self.model = self.scene.model
+        self.data = mujoco.MjData(self.model)
+        self.control_dt = cfg.control_dt
+        self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
+        self.dense_reward = cfg.dense_reward
+        self._radii = np.array([s.bounding_radius for s in self.scene.specs])
+        self._axes = np.array([s.main_axis for s in self.scene.specs])
+        self._hx, self._hy = cfg.scene.carrier.half_inner
+        self._single_axis = cfg.action_mode == "single_axis"
+        self._min_cos_tilt = math.cos(math.radians(75.0))
+        self._obs = np.zeros(OBS_SIZE, dtype=np.float32)
+        self._fill: Fill | None = None
+        self._t = 0
+
+    # -- public helpers --------------------------------------------------------------------
+    def set_dense_reward(self, enabled: bool) -> None:
+        """Switch dense approach shaping on or off (takes effect from the next step)."""
+        self.dense_reward = bool(enabled)
+
+    def replay_state(self) -> np.ndarray:
+        """The per-step state needed to replay an episode: TCP position (3) + quaternion (4)."""
+        return np.array(self._p + self._q)
+
+    @property
+    def target(self) -> int:
+        return self._target
+
+    @property
+    def fill(self) -> Fill:
+        return self._fill
+
+    def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """TCP position and rotation matrix (columns: closing, finger width, approach axes)."""
+        return np.array(self._p), np.array(self._tcp_axes).T
+
+    def target_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """True pose (position, rotation) of the target part."""
+        return self._true_pos.copy(), self._true_rot.copy()
+
+    def snapshot(self):
+        from twin.snapshot import Snapshot
+
+        return Snapshot.from_env(self)
+
+    # -- gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"snapshot", "fresh_fill", "fill_index", "target"}
+        if unknown:
+            raise ValueError(
+                f"unknown reset options {sorted(unknown)}; "
+                "use snapshot, fresh_fill, fill_index or target"
+            )
+        if options.get("snapshot") is not None:
+            options["snapshot"].restore(self)
+            return self._observe(), self._info(None, False)
+        rng = self.np_random
+        if options.get("fresh_fill"):
+            fill = settle_fill(self.scene, int(rng.integers(2**31)))
+        else:
+            index = options.get("fill_index")
+            if index is None:
+                index = int(rng.integers(self.pool.size))
+            fill = self.pool.get(int(index))
+        candidates = np.flatnonzero(fill.graspable)
+        if candidates.size == 0:
+            candidates = np.flatnonzero(fill.in_bin)
+        target = options.get("target")
+        if target is None:
+            target = int(rng.choice(candidates))
+        elif not (isinstance(target, int | np.integer) and fill.in_bin[target]):
+            raise ValueError(
+                f"target {target!r} is not a part slot in the bin "
+                f"(in-bin slots: {np.flatnonzero(fill.in_bin).tolist()})"
+            )
+        est_pos = self.config.pose_noise_position * rng.normal(size=3)
+        est_rot = small_random_rotation(rng, self.config.pose_noise_angle)
+        start = np.array(
+            [rng.uniform(-0.08, 0.08), rng.uniform(-0.06, 0.06), rng.uniform(0.20, 0.25)]
+        )
+        yaw = rng.uniform(-math.pi, math.pi)
+        start_rot = rot_about(np.array([0.0, 0.0, 1.0]), yaw) @ np.diag([1.0, -1.0, -1.0])
+        start_quat = np.empty(4)
+        mujoco.mju_mat2Quat(start_quat, np.ascontiguousarray(start_rot).ravel())
+        self._start_episode(fill, int(target), est_pos, est_rot, start, start_quat, 0)
+        return self._observe(), self._info(None, False)
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (6,):
+            raise ValueError(f"action must have shape (6,), got {a.shape}")
+        ax, ay, az, rx, ry, rz = a.tolist()
+        total = ax + ay + az + rx + ry + rz
+        if total != total or total in (math.inf, -math.inf):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        if self._single_axis:
+            k = int(np.argmax(np.abs(a)))
+            ax, ay, az, rx, ry, rz = [v if i == k else 0.0 for i, v in enumerate(a.tolist())]
+        cfg = self.config
+        mt, mr = cfg.max_translation, cfg.max_rotation
+        dx, dy, dz = _unit_clip(ax) * mt, _unit_clip(ay) * mt, _unit_clip(az) * mt
+        n2 = dx * dx + dy * dy + dz * dz
+        if n2 > mt * mt:
+            scale = mt / math.sqrt(n2)
+            dx, dy, dz = dx * scale, dy * scale, dz * scale
+        p = self._p
+        hx, hy = self._hx, self._hy
+        x, y, z = p[0] + dx, p[1] + dy, p[2] + dz
+        self._p = p = [
+            hx if x > hx else (-hx if x < -hx else x),
+            hy if y > hy else (-hy if y < -hy else y),
+            0.35 if z > 0.35 else (0.0 if z < 0.0 else z),
+        ]
+        if rx or ry or rz:
+            q = quat_mul(
+                rotvec_quat(_unit_clip(rx) * mr, _unit_clip(ry) * mr, _unit_clip(rz) * mr), self._q
+            )
+            axes = quat_axes(q)
+            if -axes[2][2] >= self._min_cos_tilt:
+                self._q, self._tcp_axes = q, axes
+        self._t += 1
+        collision = self._collide()
+        _, ty, tz = self._tcp_axes
+        _, dist, _, angle = self._true_target.error(p, ty, tz)
+        area = self._area
+        success = (
+            collision is None
+            and dist <= area.position_tolerance
+            and (angle <= area.angle_tolerance)
+        )
+        obs = self._observe()
+        reward = 0.0
+        if self.dense_reward:
+            potential = self._potential()
+            reward += cfg.dense_scale * (potential - self._last_potential)
+            self._last_potential = potential
+        if success:
+            reward += cfg.success_reward
+        elif collision is not None:
+            reward -= cfg.collision_penalty
+        terminated = success or collision is not None
+        truncated = not terminated and self._t >= cfg.max_steps
+        info = {
+            "is_success": success,
+            "collision": collision,
+            "distance": dist,
+            "angle_error": angle,
+            "target": self._target,
+        }
+        return obs, reward, terminated, truncated, info
+
+    # -- internals -------------------------------------------------------------------------
+    def _start_episode(self, fill, target, est_pos, est_rot, tcp_pos, tcp_quat, t) -> None:
+        """Set up an episode; also the path a snapshot restores through."""
+        self._fill, self._target, self._t = fill, target, t
+        mujoco.mj_resetData(self.model, self.data)
+        fill.apply(self.scene, self.data)
+        self._est_noise = (np.asarray(est_pos, float), np.asarray(est_rot, float))
+        self._true_pos = fill.qpos[target, :3].copy()
+        self._true_rot = quat_to_mat(fill.qpos[target, 3:])
+        self._est_pos = self._true_pos + self._est_noise[0]
+        self._est_rot = self._est_noise[1] @ self._true_rot
+        self._area = self.scene.specs[target].grasp
+        self._true_g_pos, self._true_g_rot = grasp_frame(self._area, self._true_pos, self._true_rot)
+        self._est_g_pos, self._est_g_rot = grasp_frame(self._area, self._est_pos, self._est_rot)
+        others = np.flatnonzero(fill.in_bin)
+        others = others[others != target]
+        dist = np.linalg.norm(fill.qpos[others, :3] - self._true_pos, axis=1)
+        self._neighbours = others[np.argsort(dist)[:N_NEIGHBOURS]]
+        self._n_pos = fill.qpos[self._neighbours, :3].copy()
+        axes = np.array([quat_to_mat(fill.qpos[i, 3:]) @ self._axes[i] for i in self._neighbours])
+        axes = axes.reshape(-1, 3)
+        axes *= np.where(axes[:, 2:3] < 0, -1.0, 1.0)
+        self._n_axes = axes
+        self._true_target = GraspTarget(self._area, self._true_g_pos, self._true_g_rot)
+        self._est_target = GraspTarget(self._area, self._est_g_pos, self._est_g_rot)
+        self._p = np.asarray(tcp_pos, float).tolist()
+        self._q = np.asarray(tcp_quat, float).tolist()
+        self._tcp_axes = quat_axes(self._q)
+        self._est_block = (
+            np.concatenate([self._est_pos, self._est_rot[:, 0], self._est_rot[:, 2]])
+        ).tolist()
+        obs = self._obs
+        obs[:] = 0.0
+        block = np.tile(_ABSENT, N_NEIGHBOURS).reshape(N_NEIGHBOURS, 7)
+        block[: len(self._neighbours), 6] = self._radii[self._neighbours]
+        obs[32:] = block.ravel()
+        self._n_count = len(self._neighbours)
+        self._n_block = obs[32 : 32 + 7 * self._n_count].reshape(self._n_count, 7)
+        self._last_potential = 0.0
+        self._observe()
+        self._last_potential = self._potential()
+
+    def _collide(self) -> str | None:
+        m, d = self.model, self.data
+        adr = self.scene.gripper_qpos
+        d.qpos[adr : adr + 3] = self._p
+        d.qpos[adr + 3 : adr + 7] = self._q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        if d.ncon == 0:
+            return None
+        contact = d.contact
+        g1, g2 = contact.geom1[0], contact.geom2[0]
+        other = g2 if self.scene.geom_category[g1] == GRIPPER else g1
+        category = int(self.scene.geom_category[other])
+        if category == PART:
+            return "target" if self.scene.geom_part[other] == self._target else "part"
+        return CATEGORY_NAMES[category]
+
+    def _observe(self) -> np.ndarray:
+        obs, p = self._obs, self._p
+        tx, ty, tz = self._tcp_axes
+        e, dist, r, angle = self._est_target.error(p, ty, tz)
+        self._est_err = (dist, angle)
+        hx, hy = self._hx, self._hy
+        obs[:32] = [
+            *p,
+            *tx,
+            *tz,
+            *self._est_block,
+            e[0] * tx[0] + e[1] * tx[1] + e[2] * tx[2],
+            e[0] * ty[0] + e[1] * ty[1] + e[2] * ty[2],
+            e[0] * tz[0] + e[1] * tz[1] + e[2] * tz[2],
+            r[0] * tx[0] + r[1] * tx[1] + r[2] * tx[2],
+            r[0] * ty[0] + r[1] * ty[1] + r[2] * ty[2],
+            r[0] * tz[0] + r[1] * tz[1] + r[2] * tz[2],
+            dist,
+            angle,
+            p[0] + hx,
+            hx - p[0],
+            p[1] + hy,
+            hy - p[1],
+            p[2],
+            self._t / self.config.max_steps,
+        ]
+        if self._n_count:
+            rot = np.array(self._tcp_axes).T
+            block = self._n_block
+            block[:, 0:3] = (self._n_pos - p) @ rot
+            block[:, 3:6] = self._n_axes @ rot
+        return obs.copy()
+
+    def _potential(self) -> float:
+        dist, angle = self._est_err
+        return -(dist + self.config.dense_angle_weight * angle)
+
+    def _info(self, collision, success) -> dict[str, Any]:
+        _, ty, tz = self._tcp_axes
+        _, dist, _, angle = self._true_target.error(self._p, ty, tz)
+        return {
+            "is_success": success,
+            "collision": collision,
+            "distance": dist,
+            "angle_error": angle,
+            "target": self._target,
+        }
+
+
+def _unit_clip(v: float) -> float:
+    return 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)

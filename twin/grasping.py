@@ -1,0 +1,176 @@
+"""Grasp geometry: errors of a TCP pose against a grasp area, and collision-free grasp plans.
+
+Used by the env (success test and observation), by fills (which parts can be grasped at all)
+and by the scripted demonstrator (where to go). Poses are (position (3,), rotation (3, 3)) in
+the bin frame; a grasp frame's columns are its x (closing), y (finger width), z (approach).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from twin.parts import GraspArea
+from twin.rotations import quat_to_mat, rot_about, swing3
+from twin.scene import Scene
+
+DOWN = np.array([0.0, 0.0, -1.0])
+MAX_APPROACH_TILT = math.radians(60.0)  # grasps are approached within this angle of straight down
+PREGRASP_DISTANCE = 0.10  # m back from the grasp along the approach axis
+
+
+def grasp_frame(area: GraspArea, part_pos: np.ndarray, part_rot: np.ndarray):
+    """The grasp frame (position, rotation) in the bin frame for a part at the given pose."""
+    return part_pos + part_rot @ np.asarray(area.center), part_rot @ area.matrix
+
+
+class GraspTarget:
+    """A grasp area placed in the bin frame, with a fast error query for the env's hot path."""
+
+    __slots__ = ("area", "free", "hl", "p", "x", "y", "z")
+
+    def __init__(self, area: GraspArea, g_pos: np.ndarray, g_rot: np.ndarray) -> None:
+        self.area, self.free, self.hl = area, area.free_axis, area.half_length
+        self.p = np.asarray(g_pos, float).tolist()
+        self.x, self.y, self.z = np.asarray(g_rot, float).T.tolist()
+
+    def error(self, tp: list[float], ty: list[float], tz: list[float]):
+        """(vector TCP -> nearest grasp point, its length, rotation vector, angle left).
+
+        ``tp`` is the TCP position, ``ty``/``tz`` its y and z axes, all in the bin frame. With
+        no free axis the rotation vector is the sum of the approach and finger-axis corrections
+        (exact when either is zero, close for small errors).
+        """
+        p, gy = self.p, self.y
+        along = (tp[0] - p[0]) * gy[0] + (tp[1] - p[1]) * gy[1] + (tp[2] - p[2]) * gy[2]
+        hl = self.hl
+        along = hl if along > hl else (-hl if along < -hl else along)
+        e = [
+            p[0] + gy[0] * along - tp[0],
+            p[1] + gy[1] * along - tp[1],
+            p[2] + gy[2] * along - tp[2],
+        ]
+        dist = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+        if self.free == "z":
+            rot, angle = swing3(tz, self.z)
+            return e, dist, rot, angle
+        if ty[0] * gy[0] + ty[1] * gy[1] + ty[2] * gy[2] < 0:
+            gy = [-gy[0], -gy[1], -gy[2]]
+        rot, angle = swing3(ty, gy)
+        if self.free is None:
+            rot_z, angle_z = swing3(tz, self.z)
+            rot = [rot[0] + rot_z[0], rot[1] + rot_z[1], rot[2] + rot_z[2]]
+            angle = max(angle, angle_z)
+        return e, dist, rot, angle
+
+
+def grasp_error(area: GraspArea, g_pos, g_rot, tcp_pos, tcp_rot):
+    """:meth:`GraspTarget.error` for numpy poses; vectors come back as arrays (bin frame)."""
+    cols = np.asarray(tcp_rot, float).T.tolist()
+    e, dist, rot, angle = GraspTarget(area, g_pos, g_rot).error(
+        np.asarray(tcp_pos, float).tolist(), cols[1], cols[2]
+    )
+    return np.array(e), dist, np.array(rot), angle
+
+
+def candidate_grasps(area: GraspArea, g_pos: np.ndarray, g_rot: np.ndarray):
+    """Allowed TCP poses of a grasp area, most natural first (near the middle, near vertical)."""
+    if area.free_axis == "y":
+        # turn about the rod axis so that the approach is as close to straight down as possible
+        b, a = g_rot[:, 0] @ DOWN, g_rot[:, 2] @ DOWN
+        base = rot_about(g_rot[:, 1], math.atan2(b, a)) @ g_rot
+        turns = [(g_rot[:, 1], t) for t in (0.0, 0.26, -0.26, 0.52, -0.52)]
+    elif area.free_axis == "z":
+        base = g_rot
+        turns = [(g_rot[:, 2], k * math.pi / 8) for k in range(8)]
+    else:
+        base, turns = g_rot, [(g_rot[:, 2], 0.0)]
+    slides = [0.0] if area.half_length == 0 else [0.0, 0.5, -0.5, 1.0, -1.0]
+    out = []
+    for axis, turn in turns:
+        rot = rot_about(axis, turn) @ base if turn else base
+        if math.acos(min(1.0, float(rot[:, 2] @ DOWN))) > MAX_APPROACH_TILT:
+            continue
+        for s in slides:
+            out.append((g_pos + rot[:, 1] * (s * area.half_length), rot))
+    return out
+
+
+class CollisionProbe:
+    """Asks "would the gripper at this pose touch anything?" on a private copy of the model.
+
+    ``clearance`` inflates the gripper (MuJoCo geom margin) so that a plan keeps its distance.
+    """
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+        self.model = copy.copy(scene.model)
+        self.data = mujoco.MjData(self.model)
+        self._clearance = -1.0
+
+    def load(self, part_qpos: np.ndarray) -> None:
+        for i, adr in enumerate(self.scene.part_qpos):
+            self.data.qpos[adr : adr + 7] = part_qpos[i]
+
+    def collides(self, pos: np.ndarray, rot: np.ndarray, clearance: float = 0.0) -> bool:
+        if clearance != self._clearance:
+            self.model.geom_margin[self.scene.gripper_geoms] = clearance
+            self._clearance = clearance
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot).ravel())
+        self.scene.place_gripper(self.data, pos, quat)
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_collision(self.model, self.data)
+        return self.data.ncon > 0
+
+    def path_free(self, pos: np.ndarray, rot: np.ndarray, clearance: float) -> bool:
+        """The grasp pose and the straight approach to it from the pre-grasp pose are free."""
+        approach = rot[:, 2]
+        for back in (0.0, 0.01, 0.025, 0.05, 0.075, PREGRASP_DISTANCE):
+            if self.collides(pos - approach * back, rot, clearance):
+                return False
+        return True
+
+
+@dataclass(frozen=True)
+class GraspPlan:
+    """A collision-free grasp pose and the clearance it keeps from neighbours."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+    clearance: float
+
+    @property
+    def pregrasp(self) -> np.ndarray:
+        return self.position - self.rotation[:, 2] * PREGRASP_DISTANCE
+
+
+CLEARANCES = (0.006, 0.003, 0.001)
+
+
+def plan_grasp(
+    probe: CollisionProbe, area: GraspArea, part_pos: np.ndarray, part_rot: np.ndarray
+) -> GraspPlan | None:
+    """The most natural grasp of a part whose approach is free, keeping the most clearance."""
+    g_pos, g_rot = grasp_frame(area, part_pos, part_rot)
+    candidates = candidate_grasps(area, g_pos, g_rot)
+    for clearance in CLEARANCES:
+        for pos, rot in candidates:
+            if probe.path_free(pos, rot, clearance):
+                return GraspPlan(pos, rot, clearance)
+    return None
+
+
+def graspable_parts(scene: Scene, fill) -> np.ndarray:
+    """Which in-bin parts of a fill have a collision-free grasp plan."""
+    probe = CollisionProbe(scene)
+    probe.load(fill.qpos)
+    ok = np.zeros(scene.n_parts, dtype=bool)
+    for i in np.flatnonzero(fill.in_bin):
+        rot = quat_to_mat(fill.qpos[i, 3:])
+        ok[i] = plan_grasp(probe, scene.specs[i].grasp, fill.qpos[i, :3], rot) is not None
+    return ok
