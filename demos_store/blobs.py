@@ -1,0 +1,138 @@
+"""Crash-safe blob files: write to a temp file, fsync, rename, fsync the directory.
+
+A blob file is named ``{id}.{sha16}{suffix}`` so two writers of different content for one id
+never overwrite each other (the database row decides which one is real). Temp files carry the
+writer's pid (``.{id}.{pid}.{rand}.tmp``) so recovery can tell a dead writer's leftovers from a
+live writer's work in progress.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import secrets
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+TMP_SUFFIX = ".tmp"
+
+
+def blob_name(item_id: str, sha256_hex: str, suffix: str) -> str:
+    """Final file name of a blob."""
+    return f"{item_id}.{sha256_hex[:16]}{suffix}"
+
+
+def fsync_dir(directory: Path) -> None:
+    """Make a rename in ``directory`` durable."""
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_atomic(directory: Path, name: str, data: bytes, *, durable: bool = True) -> Path:
+    """Write ``data`` to ``directory/name`` so that the name appears only with all the bytes."""
+    tmp = directory / f".{name}.{os.getpid()}.{secrets.token_hex(4)}{TMP_SUFFIX}"
+    final = directory / name
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    try:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view) :]
+        if durable:
+            os.fsync(fd)
+    except BaseException:
+        os.close(fd)
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    os.close(fd)
+    os.replace(tmp, final)
+    if durable:
+        fsync_dir(directory)
+    return final
+
+
+def read_file(path: Path) -> bytes:
+    """Read a whole blob."""
+    with open(path, "rb") as f:
+        return f.read()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def stale_tmp_files(directory: Path, *, exclusive: bool, max_age_s: float = 3600.0) -> list[Path]:
+    """Temp files no live writer will rename: all of them when we hold the store exclusively."""
+    found = []
+    now = time.time()
+    for path in directory.glob(f".*{TMP_SUFFIX}"):
+        parts = path.name.rsplit(".", 3)
+        pid = int(parts[1]) if len(parts) == 4 and parts[1].isdigit() else -1
+        try:
+            old = now - path.stat().st_mtime > max_age_s
+        except FileNotFoundError:
+            continue
+        if exclusive or pid < 0 or old or not _pid_alive(pid):
+            found.append(path)
+    return found
+
+
+@dataclass
+class RecoveryReport:
+    """What opening the store found and did; empty lists mean a clean store."""
+
+    removed_tmp: list[str] = field(default_factory=list)
+    quarantined: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    corrupt: list[str] = field(default_factory=list)
+    exclusive: bool = False
+
+    @property
+    def clean(self) -> bool:
+        return not (self.removed_tmp or self.quarantined or self.missing or self.corrupt)
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "removed_tmp": self.removed_tmp,
+            "quarantined": self.quarantined,
+            "missing": self.missing,
+            "corrupt": self.corrupt,
+            "exclusive": self.exclusive,
+        }
+
+
+class DirLock:
+    """An flock on ``.lock``: exclusive while recovering alone, shared while the store is open.
+
+    Recovery may quarantine unreferenced blobs only when no other process has the store open,
+    because another writer may have renamed a blob and not yet committed its row.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+
+    def try_exclusive(self) -> bool:
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return False
+        return True
+
+    def shared(self) -> None:
+        fcntl.flock(self._fd, fcntl.LOCK_SH)
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
