@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any, ClassVar
 
@@ -21,10 +22,12 @@ from twin.rotations import (
     rotvec_quat,
     small_random_rotation,
 )
-from twin.scene import CATEGORY_NAMES, GRIPPER, PART, Scene
+from twin.scene import CATEGORY_NAMES, GRIPPER, PART, Scene, SceneConfig, parse_parts
 
 N_NEIGHBOURS = 4
 OBS_SIZE = 32 + 7 * N_NEIGHBOURS
+_CONTACT_RANK = {"target": 0, "part": 1, "wall": 2, "floor": 3}
+OBS_BOUND = 10.0  # every observation element is within ±10 by construction
 _ABSENT = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])  # an absent neighbour: 1 m away, size 0
 
 
@@ -47,11 +50,12 @@ class BinPickingEnv(gym.Env):
 
     With ``action_mode="single_axis"`` (the paper's mode) only the component of largest
     magnitude is applied: each step is a single translation or rotation along one axis. The
-    TCP stays inside the bin's inner footprint and below 0.35 m; a rotation that would tilt the
+    TCP stays inside the bin's inner footprint and between -0.02 m (fingertips in the
+    floor) and 0.35 m; a rotation that would tilt the
     approach axis more than 75° from straight down is not applied.
 
     ## Observation space
-    ``Box(-inf, inf, (60,), float32)``; positions in metres, "bin frame" = origin at the centre
+    ``Box(-10, 10, (60,), float32)``; positions in metres, "bin frame" = origin at the centre
     of the inner floor, "TCP frame" = the gripper's (x closing, y finger width, z approach):
 
     | index | meaning | frame |
@@ -106,9 +110,12 @@ class BinPickingEnv(gym.Env):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
     def __init__(self, config: EnvConfig | None = None, **overrides: Any) -> None:
-        self.config = (
-            (config or EnvConfig()).replace(**overrides) if overrides else (config or EnvConfig())
-        )
+        if "parts" in overrides:  # convenience: parts=... instead of scene=SceneConfig(parts=...)
+            base = overrides.get("scene") or (config.scene if config else SceneConfig())
+            overrides["scene"] = dataclasses.replace(
+                base, parts=parse_parts(overrides.pop("parts"))
+            )
+        self.config = (config or EnvConfig()).replace(**overrides)
         cfg = self.config
         self.scene = Scene(cfg.scene)
         cache = cfg.fill_cache_dir if cfg.fill_cache_dir != "default" else default_cache_dir()
@@ -117,7 +124,7 @@ class BinPickingEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self.control_dt = cfg.control_dt
         self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_SIZE,), np.float32)
         self.dense_reward = cfg.dense_reward
         self._radii = np.array([s.bounding_radius for s in self.scene.specs])
         self._axes = np.array([s.main_axis for s in self.scene.specs])
@@ -153,6 +160,21 @@ class BinPickingEnv(gym.Env):
         """True pose (position, rotation) of the target part."""
         return self._true_pos.copy(), self._true_rot.copy()
 
+    def place_tcp(self, position, rotation) -> np.ndarray:
+        """Put the TCP at a pose directly (scene set-up and tests; not an episode's motion).
+
+        Returns the observation there; the next ``step`` judges contact and success from it.
+        """
+        rot = np.asarray(rotation, dtype=float)
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot).ravel())
+        self._p = np.asarray(position, dtype=float).tolist()
+        self._q = quat.tolist()
+        self._tcp_axes = quat_axes(self._q)
+        obs = self._observe()
+        self._last_potential = self._potential()
+        return obs
+
     def snapshot(self):
         from twin.snapshot import Snapshot
 
@@ -178,6 +200,8 @@ class BinPickingEnv(gym.Env):
             index = options.get("fill_index")
             if index is None:
                 index = int(rng.integers(self.pool.size))
+            elif not (isinstance(index, int | np.integer) and 0 <= index < self.pool.size):
+                raise ValueError(f"fill_index {index!r} is outside the pool of {self.pool.size}")
             fill = self.pool.get(int(index))
         candidates = np.flatnonzero(fill.graspable)
         if candidates.size == 0:
@@ -185,7 +209,11 @@ class BinPickingEnv(gym.Env):
         target = options.get("target")
         if target is None:
             target = int(rng.choice(candidates))
-        elif not (isinstance(target, int | np.integer) and fill.in_bin[target]):
+        elif not (
+            isinstance(target, int | np.integer)
+            and 0 <= target < self.scene.n_parts
+            and fill.in_bin[target]
+        ):
             raise ValueError(
                 f"target {target!r} is not a part slot in the bin "
                 f"(in-bin slots: {np.flatnonzero(fill.in_bin).tolist()})"
@@ -226,7 +254,7 @@ class BinPickingEnv(gym.Env):
         self._p = p = [
             hx if x > hx else (-hx if x < -hx else x),
             hy if y > hy else (-hy if y < -hy else y),
-            0.35 if z > 0.35 else (0.0 if z < 0.0 else z),
+            0.35 if z > 0.35 else (-0.02 if z < -0.02 else z),
         ]
         if rx or ry or rz:
             q = quat_mul(
@@ -317,13 +345,18 @@ class BinPickingEnv(gym.Env):
         mujoco.mj_collision(m, d)
         if d.ncon == 0:
             return None
-        contact = d.contact
-        g1, g2 = contact.geom1[0], contact.geom2[0]
-        other = g2 if self.scene.geom_category[g1] == GRIPPER else g1
-        category = int(self.scene.geom_category[other])
-        if category == PART:
-            return "target" if self.scene.geom_part[other] == self._target else "part"
-        return CATEGORY_NAMES[category]
+        # with several contacts, name the most telling: the target, another part, a wall, the floor
+        contact, cat, gpart = d.contact, self.scene.geom_category, self.scene.geom_part
+        best = None
+        for g1, g2 in zip(contact.geom1[: d.ncon], contact.geom2[: d.ncon], strict=True):
+            other = g2 if cat[g1] == GRIPPER else g1
+            if cat[other] == PART:
+                name = "target" if gpart[other] == self._target else "part"
+            else:
+                name = CATEGORY_NAMES[int(cat[other])]
+            if best is None or _CONTACT_RANK[name] < _CONTACT_RANK[best]:
+                best = name
+        return best
 
     def _observe(self) -> np.ndarray:
         obs, p = self._obs, self._p

@@ -45,6 +45,30 @@ class SceneConfig:
         return f"{names}|{self.carrier}|{self.gripper}|{self.friction}|mujoco{mujoco.__version__}"
 
 
+def parse_parts(parts) -> tuple[str | PartSpec, ...]:
+    """Part slots from a tuple of names/specs, a {name: count} dict or "rod:8,flange_disc:2"."""
+    if isinstance(parts, str):
+        items = {}
+        for chunk in filter(None, (c.strip() for c in parts.split(","))):
+            name, _, count = chunk.partition(":")
+            try:
+                items[name.strip()] = int(count) if count else 1
+            except ValueError:
+                raise ValueError(f"bad part count in {chunk!r}; write name:count") from None
+        parts = items
+    if isinstance(parts, dict):
+        if any(not isinstance(n, int) or n < 0 for n in parts.values()):
+            raise ValueError(f"part counts must be integers >= 0, got {parts}")
+        slots = tuple(name for name, n in parts.items() for _ in range(n))
+    else:
+        slots = tuple(parts)
+    if not slots:
+        raise ValueError("a scene needs at least one part")
+    for slot in slots:
+        resolve_part(slot)  # raises PartError with the list of known parts
+    return slots
+
+
 class Scene:
     """The compiled model plus the indices the env and the fill need."""
 

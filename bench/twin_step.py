@@ -1,0 +1,166 @@
+"""Speed of the bin-picking twin against raw MuJoCo doing the same work, on one core.
+
+    python bench/twin_step.py [--steps N] [--json]
+
+Measures env steps/s (``gymnasium.make`` env, all wrappers) with random actions and with the
+scripted demonstrator's actions, resets/s from a warm fill pool, the cost of settling a fresh
+fill and the amortized reset cost of a training run, and the bare-loop MuJoCo baseline: write
+the gripper pose + ``mj_kinematics`` + ``mj_collision`` on the same model. Ratio = env / raw.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+import twin
+from twin.demonstrator import ScriptedDemonstrator
+from twin.fill import settle_fill
+
+
+def pin_one_core() -> None:
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+
+def raw_mujoco(env, steps: int) -> float:
+    """Steps/s of the bare work an env step needs, in a Python loop on the same model."""
+    scene, m = env.unwrapped.scene, env.unwrapped.model
+    d = mujoco.MjData(m)
+    env.unwrapped.fill.apply(scene, d)
+    adr = scene.gripper_qpos
+    rng = np.random.default_rng(0)
+    poses = np.column_stack(
+        [
+            rng.uniform(-0.1, 0.1, (steps, 2)),
+            rng.uniform(0.05, 0.25, steps),
+            np.tile([0.0, 1.0, 0.0, 0.0], (steps, 1)),
+        ]
+    )
+    t0 = time.perf_counter()
+    for pose in poses:
+        d.qpos[adr : adr + 7] = pose
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        _ = d.ncon
+    return steps / (time.perf_counter() - t0)
+
+
+def env_random(env, steps: int) -> tuple[float, float, int]:
+    """(steps/s counting only step calls, steps/s including the resets that occurred, resets)."""
+    actions = np.random.default_rng(1).uniform(-1, 1, (steps, 6)).astype(np.float32)
+    env.reset(seed=0)
+    step_time = reset_time = 0.0
+    resets = 0
+    for a in actions:
+        t0 = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(a)
+        t1 = time.perf_counter()
+        step_time += t1 - t0
+        if terminated or truncated:
+            env.reset()
+            reset_time += time.perf_counter() - t1
+            resets += 1
+    return steps / step_time, steps / (step_time + reset_time), resets
+
+
+def env_demonstrator(env, steps: int) -> tuple[float, float, float]:
+    """(env steps/s of step calls only, whole loop steps/s, demonstrator success rate)."""
+    demo = ScriptedDemonstrator(env, seed=0)
+    env.reset(seed=100)
+    demo.reset()
+    step_time, n, episodes, successes = 0.0, 0, 0, 0
+    t_loop = time.perf_counter()
+    seed = 100
+    while n < steps:
+        a = demo.act()
+        t0 = time.perf_counter()
+        _, _, terminated, truncated, info = env.step(a)
+        step_time += time.perf_counter() - t0
+        n += 1
+        if terminated or truncated:
+            episodes += 1
+            successes += bool(info["is_success"])
+            seed += 1
+            env.reset(seed=seed)
+            demo.reset()
+    loop = time.perf_counter() - t_loop
+    return n / step_time, n / loop, successes / max(episodes, 1)
+
+
+def resets(env, count: int) -> float:
+    t0 = time.perf_counter()
+    for i in range(count):
+        env.reset(seed=10_000 + i)
+    return (time.perf_counter() - t0) / count
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=100_000)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    pin_one_core()
+    env = gym.make(twin.ENV_ID, fill_cache_dir=None, pool_size=64)
+    base = env.unwrapped
+    t0 = time.perf_counter()
+    for i in range(base.pool.size):  # warm the pool: every later reset draws from memory
+        base.pool.get(i)
+    pool_time = time.perf_counter() - t0
+    fresh = [settle_fill(base.scene, 50_000 + i) for i in range(5)]
+    t0 = time.perf_counter()
+    for i in range(10):
+        settle_fill(base.scene, 60_000 + i)
+    fill_ms = (time.perf_counter() - t0) / 10 * 1000
+    env.reset(seed=0)
+    raw = raw_mujoco(env, args.steps)
+    rand_step, rand_loop, rand_resets = env_random(env, args.steps)
+    demo_step, demo_loop, demo_success = env_demonstrator(env, args.steps // 2)
+    reset_ms = resets(env, 2000) * 1000
+    training_resets = 30_000  # about 1e6 steps of ~33-step episodes
+    amortized_ms = (pool_time * 1000 + training_resets * reset_ms) / training_resets
+    result = {
+        "machine": platform.processor() or platform.machine(),
+        "mujoco": mujoco.__version__,
+        "raw_mujoco_steps_per_s": raw,
+        "env_steps_per_s_random": rand_step,
+        "env_steps_per_s_random_with_resets": rand_loop,
+        "env_steps_per_s_demonstrator": demo_step,
+        "demonstrator_loop_steps_per_s": demo_loop,
+        "demonstrator_success_in_bench": demo_success,
+        "ratio_env_to_raw_random": rand_step / raw,
+        "ratio_env_to_raw_demonstrator": demo_step / raw,
+        "reset_ms_warm_pool": reset_ms,
+        "fill_settle_ms": fill_ms,
+        "fill_in_bin_mean": float(np.mean([f.in_bin.sum() for f in fresh])),
+        "pool_64_build_s": pool_time,
+        "reset_ms_amortized_30k_resets": amortized_ms,
+        "random_episodes": rand_resets,
+    }
+    if args.json:
+        print(json.dumps(result))
+        return
+    print(f"twin step benchmark (one core, MuJoCo {mujoco.__version__})")
+    print(f"  raw MuJoCo (pose + kinematics + collision): {raw:>10,.0f} steps/s")
+    print(
+        f"  env, random actions:                        {rand_step:>10,.0f} steps/s "
+        f"({rand_step / raw:.2f} x raw); with resets {rand_loop:,.0f}/s"
+    )
+    print(
+        f"  env, demonstrator actions:                  {demo_step:>10,.0f} steps/s "
+        f"({demo_step / raw:.2f} x raw); demonstrator loop {demo_loop:,.0f}/s"
+    )
+    print(f"  reset from warm pool:                       {reset_ms:>10.3f} ms")
+    print(f"  settle a fresh fill:                        {fill_ms:>10.1f} ms")
+    print(f"  reset amortized over 30k resets (64 fills): {amortized_ms:>10.3f} ms")
+
+
+if __name__ == "__main__":
+    main()
