@@ -21,13 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from demos_store import blobs, faults, recovery, scenes
-from demos_store.episode import (
-    STATUSES,
-    Episode,
-    blob_digest,
-    decode,
-    encode,
-)
+from demos_store.episode import STATUSES, Episode, blob_digest, check_envelope, decode, encode
 from demos_store.errors import BlobError, ConflictError, InvalidTransitionError, NotFoundError
 from demos_store.records import EPISODE_COLUMNS, EpisodeFilter, EpisodeRecord
 from demos_store.schema import migrate
@@ -241,8 +235,7 @@ class DemoStore:
         row = self._conn().execute("SELECT 1 FROM episodes WHERE id = ?", (episode_id,))
         return row.fetchone() is not None
 
-    def get_bytes(self, episode_id: str) -> bytes:
-        """The stored blob, checked against the checksum recorded at commit."""
+    def _read_blob(self, episode_id: str) -> tuple[bytes, EpisodeRecord]:
         record = self.info(episode_id)
         row = self._conn().execute("SELECT blob FROM episodes WHERE id = ?", (episode_id,))
         path = self.episodes_dir / row.fetchone()[0]
@@ -252,16 +245,25 @@ class DemoStore:
             raise BlobError(f"episode {episode_id}: blob file {path} is missing") from exc
         if len(blob) != record.size or blob_digest(blob) != record.sha256:
             raise BlobError(f"episode {episode_id}: blob file {path} does not match its row")
+        return blob, record
+
+    def get_bytes(self, episode_id: str) -> bytes:
+        """The stored blob, its content checked against the checksum recorded at commit."""
+        blob, _ = self._read_blob(episode_id)
+        try:
+            check_envelope(blob)
+        except ValueError as exc:
+            raise BlobError(f"episode {episode_id}: stored blob is corrupt: {exc}") from exc
         return blob
 
     def get(self, episode_id: str) -> Episode:
-        """Decode a stored episode; its status and review come from the store row."""
-        blob = self.get_bytes(episode_id)
+        """Decode a stored episode; its status comes from the store row (reviews come later)."""
+        blob, record = self._read_blob(episode_id)
         try:
             episode = decode(blob)
         except ValueError as exc:
             raise BlobError(f"episode {episode_id}: stored blob is corrupt: {exc}") from exc
-        episode.status = self.info(episode_id).status
+        episode.status = record.status
         return episode
 
     def list(
