@@ -106,6 +106,15 @@ def workers() -> Iterator[Callable[..., Worker]]:
         worker.stop()
 
 
+def wait_routed(session, key: str, timeout: float = 10.0) -> bool:
+    """Wait until a subscriber for ``key`` is known to ``session`` (puts will not be dropped)."""
+    probe = session.declare_publisher(key)
+    try:
+        return wait_for(lambda: bool(getattr(probe.matching_status, "matching", False)), timeout)
+    finally:
+        probe.undeclare()
+
+
 def wait_for(predicate: Callable[[], bool], timeout: float = 20.0, period: float = 0.05) -> bool:
     """Poll until ``predicate()`` holds; False on timeout (assert on it)."""
     deadline = time.monotonic() + timeout

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 
 from demos_store import ClaimError, DemoStore, InvalidTransitionError
 from demos_store.synthetic import synthetic_episode
@@ -48,7 +49,9 @@ def claimer(data: str, operator: str) -> None:
     say(ready=True)
     for message in commands():
         won, lost = [], []
-        for fault_id in message["faults"]:
+        starts = message.get("at") or [0.0] * len(message["faults"])
+        for fault_id, start in zip(message["faults"], starts, strict=True):
+            time.sleep(max(0.0, start - time.time()))  # every racer goes at the same instant
             try:
                 store.faults.claim(fault_id, operator, lease_s=float(message.get("lease", 60)))
                 won.append(fault_id)

@@ -1,0 +1,127 @@
+"""Episodes over real Zenoh sessions on loopback (in one process; see test_stream_processes)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from demos_store import DemoStore
+from demos_store.bus import BusConfig, check_prefix, episode_key
+from demos_store.stream import EpisodePublisher, EpisodeSubscriber
+from demos_store.synthetic import synthetic_episode
+
+from .conftest import wait_for, wait_routed
+
+
+@pytest.fixture
+def stores(tmp_path: Path):
+    with DemoStore(tmp_path / "server") as a, DemoStore(tmp_path / "trainer") as b:
+        yield a, b
+
+
+def test_live_round_trip_is_exact_and_idempotent(session_pair, stores) -> None:
+    (sa, sb), (a, b) = session_pair, stores
+    pub = EpisodePublisher(sa, a)
+    sub = EpisodeSubscriber(sb, b, resync_s=None)
+    assert wait_routed(sa, "avstudio/demos/av/x") and wait_routed(sa, "avstudio/demos/vr/x")
+    eps = [synthetic_episode(30, seed=i, mode=("vr", "av")[i % 2]) for i in range(6)]
+    for ep in eps:
+        pub.publish(ep)
+    assert wait_for(lambda: b.count() == 6)
+    for ep in eps:
+        assert b.get(ep.id) == ep
+        assert b.get_bytes(ep.id) == a.get_bytes(ep.id)
+        assert b.info(ep.id).source == a.uid
+    pub.publish_stored(eps[0].id)  # the same episode again
+    sub.drain()
+    assert wait_for(lambda: sub.stats.duplicates >= 1)
+    assert b.count() == 6 and sub.stats.ingested == 6
+    sub.close()
+    pub.close()
+
+
+def test_catch_up_on_start_and_reviews(session_pair, stores) -> None:
+    (sa, sb), (a, b) = session_pair, stores
+    pub = EpisodePublisher(sa, a)
+    early = [synthetic_episode(10, seed=i) for i in range(25)]
+    for ep in early:
+        pub.publish(ep)  # nobody listens yet: these puts are lost on the wire
+    a.accept(early[0].id, reviewer="ann")
+    sub = EpisodeSubscriber(sb, b, resync_s=None, page=10, batch=4)
+    assert wait_for(lambda: b.count() == 25)  # caught up through the paged index
+    sub.drain()
+    assert b.info(early[0].id).status == "accepted"
+    assert b.get_cursor(a.uid) == max(c["seq"] for c in a.changes_after(0))
+    a.reject(early[1].id, reviewer="bob")
+    pub.publish_review(early[1].id)  # live review
+    assert wait_for(lambda: b.info(early[1].id).status == "rejected")
+    a.accept(early[2].id, reviewer="cat")  # review nobody announced: found by the next sync
+    assert sub.sync() == 0
+    assert b.info(early[2].id).status == "accepted" and b.info(early[2].id).reviewer == "cat"
+    assert sub.stats.ingested == 25 and sub.stats.errors == 0
+    sub.close()
+    pub.close()
+
+
+def test_stale_review_does_not_override_a_newer_one(session_pair, stores) -> None:
+    (sa, sb), (a, b) = session_pair, stores
+    pub = EpisodePublisher(sa, a)
+    sub = EpisodeSubscriber(sb, b, resync_s=0.2)
+    ep = synthetic_episode(5)
+    pub.publish(ep)
+    assert wait_for(lambda: b.has(ep.id))
+    old_seq = a.info(ep.id).seq
+    a.accept(ep.id, reviewer="ann")
+    sub.sync()
+    assert not b.apply_remote_status(
+        ep.id, status="rejected", reviewer="x", source=a.uid, source_seq=old_seq
+    )
+    assert b.info(ep.id).status == "accepted"
+    sub.close()
+    pub.close()
+
+
+def test_storeless_publisher_and_bad_payloads(session_pair, stores) -> None:
+    (sa, sb), (_, b) = session_pair, stores
+    sub = EpisodeSubscriber(sb, b, resync_s=None)
+    pub = EpisodePublisher(sa)  # live only, nothing to catch up from
+    assert wait_routed(sa, "avstudio/demos/av/x")
+    ep = synthetic_episode(5, mode="av")
+    pub.publish(ep)
+    assert wait_for(lambda: b.has(ep.id))
+    sa.put(episode_key("avstudio", "av", "junk"), b"not an episode")
+    pub.publish(synthetic_episode(5, seed=9, id=ep.id))  # same id, other content
+    assert wait_for(lambda: sub.stats.conflicts == 1)
+    assert sub.stats.invalid == 1 and b.get(ep.id) == ep
+    sub.close()
+
+
+def test_prefixes_isolate_studios(session_pair, stores) -> None:
+    (sa, sb), (a, b) = session_pair, stores
+    pub = EpisodePublisher(sa, a, prefix="lab1")
+    sub = EpisodeSubscriber(sb, b, prefix="lab2", resync_s=None)
+    pub.publish(synthetic_episode(5))
+    sub.drain()
+    assert sub.sync() == 0 and b.count() == 0
+    sub.close()
+    pub.close()
+
+
+def test_bus_config(monkeypatch: pytest.MonkeyPatch) -> None:
+    config = BusConfig(listen=["tcp/127.0.0.1:7447"]).to_json()
+    assert config["scouting"] == {"multicast": {"enabled": False}}
+    assert BusConfig().to_json()["listen"] == {"endpoints": ["tcp/127.0.0.1:0"]}
+    monkeypatch.setenv("AVSTUDIO_ZENOH_CONNECT", "tcp/127.0.0.1:1,tcp/127.0.0.1:2")
+    monkeypatch.setenv("AVSTUDIO_ZENOH_PREFIX", "site/a")
+    monkeypatch.setenv("AVSTUDIO_ZENOH_MULTICAST", "1")
+    env = BusConfig.from_env()
+    assert env.connect == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"] and env.prefix == "site/a"
+    assert env.multicast is True
+    assert isinstance(env.to_zenoh(), zenoh.Config)
+    for bad in ("", "a/*", "a//b", "@x", "a/$b"):
+        with pytest.raises(ValueError):
+            check_prefix(bad)
+    with pytest.raises(ValueError, match="mode"):
+        BusConfig(mode="broker")
