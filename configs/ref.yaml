@@ -1,0 +1,58 @@
+# REF: weighted RL-IL refined with fault-clearance demonstrations (Blank et al., FAIM 2022).
+# Paper schedule as fractions of the run, so `avstudio train --steps N` scales it: BC strength 0.2
+# annealed to 0 over the first third, GAIL strength 0.1 throughout, dense shaping for the first
+# two thirds (paper: 1e7 / 3e7 and 2e7 / 3e7). Hyperparameters are identical in rl.yaml,
+# rl_il.yaml and ref.yaml; only the IL terms and the demo selection differ.
+method: ref
+description: PPO + BC + GAIL on 100 accepted VR demos and 250 accepted AV fault-clearance demos
+trainer_type: ppo
+max_steps: 1000000
+seed: 0
+env:
+  id: avstudio/BinPicking-v0
+  n_envs: 8
+hyperparameters:
+  learning_rate: 3.0e-4
+  learning_rate_schedule: linear
+  n_steps: 512            # per env: a rollout is n_steps × n_envs = 4096 steps
+  batch_size: 512
+  n_epochs: 3             # ML-Agents num_epoch default
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.005
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+network_settings:
+  hidden_units: 128
+  num_layers: 2
+  activation: tanh
+reward_signals:
+  extrinsic:
+    strength: 1.0
+    gamma: 0.99
+  gail:
+    strength: 0.1
+    gamma: 0.99
+    use_actions: false    # ML-Agents default: discriminate observations only
+    use_vail: false
+    learning_rate: 3.0e-4
+    hidden_units: 128
+    num_layers: 2
+    gradient_penalty: 10.0
+behavioral_cloning:
+  strength: 0.2
+  steps_fraction: 0.3333333
+  loss: mse
+  num_epoch: 3
+  batch_size: 512
+  samples_per_update: 4096  # one rollout's worth of demo steps per epoch
+dense_reward:
+  enabled: true
+  until_fraction: 0.6666667
+sample_weights:
+  enabled: false
+demos:
+  - {mode: vr, status: accepted, fault: false, limit: 100}
+  - {mode: av, status: accepted, fault: true, limit: 250}
+checkpoint_interval: 100000
+keep_checkpoints: 5

@@ -1,0 +1,138 @@
+"""`train()` and `avstudio train` end to end on the reach env: outputs, schedule, resume, CLI."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch as th
+import yaml
+from conftest import CONFIGS, DenseLog, small_config
+from reach_env import ENV_ID
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from typer.testing import CliRunner
+
+from trainer.cli import app
+from trainer.config import load_config
+from trainer.demos import save_npz
+from trainer.train import load_model, train
+
+
+@pytest.mark.parametrize("method", ["rl", "rl_il", "ref"])
+def test_each_method_trains_end_to_end(method, demos, tmp_path):
+    config = small_config(method, steps=2048)
+    dense = DenseLog()
+    result = train(
+        config, env=ENV_ID, out_dir=tmp_path, demos=demos, progress_bar=False, callbacks=[dense]
+    )
+
+    assert result.model.num_timesteps == 2048
+    assert (tmp_path / "policy.zip").is_file()
+    saved = load_config(tmp_path / "config.yaml")
+    assert saved.max_steps == 2048 and saved.env.id == ENV_ID and saved.method == method
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["method"] == method and metrics["num_timesteps"] == 2048
+    assert [p["timesteps"] for p in metrics["curve"]] == list(range(512, 2049, 512))
+    assert all(0 <= p["success_rate"] <= 1 and p["episodes"] > 0 for p in metrics["curve"])
+
+    switch = round(2 * 2048 / 3)  # dense shaping for the first two thirds
+    assert all(all(flags) for steps, flags in dense.log if steps < switch)
+    assert all(not any(flags) for steps, flags in dense.log if steps >= switch)
+
+    policy = load_model(tmp_path / "policy.zip")
+    assert policy.predict(demos.obs[:3], deterministic=True)[0].shape == (3, 3)
+
+    tags = set()
+    for events in (tmp_path / "tb").rglob("events.out.tfevents.*"):
+        tags |= set(EventAccumulator(str(events)).Reload().Tags()["scalars"])
+    assert {"rollout/ep_rew_mean", "train/dense_reward"} <= tags
+    if method != "rl":
+        assert {
+            "bc/loss",
+            "bc/lr",
+            "gail/loss",
+            "gail/expert_acc",
+            "gail/policy_acc",
+            "gail/reward",
+        } <= tags
+
+
+def test_same_seed_same_training(demos, tmp_path):
+    config = small_config("ref", steps=1024)
+    a = train(config, env=ENV_ID, out_dir=tmp_path / "a", demos=demos, seed=4, progress_bar=False)
+    b = train(config, env=ENV_ID, out_dir=tmp_path / "b", demos=demos, seed=4, progress_bar=False)
+    strip = [{k: v for k, v in p.items() if k != "wall_time_s"} for p in a.metrics["curve"]]
+    assert strip == [{k: v for k, v in p.items() if k != "wall_time_s"} for p in b.metrics["curve"]]
+    for x, y in zip(a.model.policy.parameters(), b.model.policy.parameters(), strict=True):
+        assert th.equal(x, y)
+
+
+def test_resume_continues_from_the_newest_checkpoint(demos, tmp_path):
+    config = small_config("ref", steps=3072, checkpoint_interval=1024)
+    config = config.with_overrides(**{"behavioral_cloning.steps_fraction": 0.0})  # BC throughout
+    first = train(
+        config.with_overrides(max_steps=2048),
+        env=ENV_ID,
+        out_dir=tmp_path,
+        demos=demos,
+        progress_bar=False,
+    )
+    bc_updates = first.model.bc.n_updates
+    assert (tmp_path / "checkpoints" / "step_0000002048.zip").is_file()
+
+    resumed = train(
+        config, env=ENV_ID, out_dir=tmp_path, demos=demos, resume=True, progress_bar=False
+    )
+    assert resumed.model.num_timesteps == 3072
+    assert resumed.model.bc.n_updates == bc_updates + 2  # two more rollouts after step 2048
+    assert [p["timesteps"] for p in resumed.metrics["curve"]] == list(range(512, 3073, 512))
+
+
+def test_training_with_il_but_no_demos_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="pass demos"):
+        train(small_config("rl_il"), env=ENV_ID, out_dir=tmp_path, progress_bar=False)
+
+
+def test_cli_trains_and_reports(demos, tmp_path):
+    config_path = tmp_path / "rl_il.yaml"
+    data = yaml.safe_load((CONFIGS / "rl_il.yaml").read_text())
+    data["hyperparameters"] |= {"n_steps": 256, "batch_size": 128}
+    data["behavioral_cloning"] |= {"batch_size": 128, "samples_per_update": 256}
+    config_path.write_text(yaml.safe_dump(data))
+    save_npz(tmp_path / "demos.npz", demos)
+    args = [
+        "train",
+        "--config",
+        str(config_path),
+        "--steps",
+        "1024",
+        "--seed",
+        "1",
+        "--env",
+        ENV_ID,
+    ]
+    args += [
+        "--n-envs",
+        "2",
+        "--out",
+        str(tmp_path / "run"),
+        "--demos",
+        str(tmp_path / "demos.npz"),
+        "--json",
+    ]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output.strip().splitlines()[-1])
+    assert summary["method"] == "rl_il" and summary["num_timesteps"] == 1024
+    assert (tmp_path / "run" / "policy.zip").is_file()
+
+
+def test_cli_reports_config_errors_and_missing_demos(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("method: x\nhyperparameters: {n_stepz: 3}\n")
+    result = CliRunner().invoke(app, ["train", "--config", str(bad)])
+    assert result.exit_code == 2 and "hyperparameters.n_stepz: unknown key" in result.output
+    result = CliRunner().invoke(
+        app, ["train", "--config", str(CONFIGS / "ref.yaml"), "--steps", "1024"]
+    )
+    assert result.exit_code == 2 and "pass --demos" in result.output

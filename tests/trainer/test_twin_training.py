@@ -1,0 +1,62 @@
+"""Short training runs of the three methods on the real twin, `avstudio/BinPicking-v0`."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import DenseLog, small_config
+
+from trainer.train import train
+
+twin = pytest.importorskip("twin")
+from twin.demonstrator import ScriptedDemonstrator  # noqa: E402
+
+ENV_KWARGS = {"pool_size": 4}  # a few settled fills: seconds, not minutes, on a fresh machine
+
+
+@pytest.fixture(scope="module")
+def twin_demos() -> SimpleNamespace:
+    """Scripted-demonstrator episodes; row i is the action the demonstrator took in obs[i]."""
+    env = gym.make(twin.ENV_ID, **ENV_KWARGS)
+    demonstrator = ScriptedDemonstrator(env, seed=0)
+    rows: dict[str, list] = {k: [] for k in ("obs", "actions", "next_obs", "dones")}
+    for episode in range(6):
+        obs, _ = env.reset(seed=episode)
+        demonstrator.reset()
+        done = False
+        while not done:
+            action = demonstrator.act(obs)
+            next_obs, _, terminated, truncated, _ = env.step(action)
+            done = terminated or truncated
+            for key, value in zip(rows, (obs, action, next_obs, terminated), strict=True):
+                rows[key].append(value)
+            obs = next_obs
+    env.close()
+    n = len(rows["obs"])
+    return SimpleNamespace(
+        **{k: np.asarray(v, np.float32 if k != "dones" else bool) for k, v in rows.items()},
+        labels=np.full(n, -1, np.int8),
+        weights=np.ones(n, np.float32),
+    )
+
+
+@pytest.mark.parametrize("method", ["rl", "rl_il", "ref"])
+def test_each_method_trains_on_the_twin(method, twin_demos, tmp_path):
+    config = small_config(method, steps=1536, **{"env.kwargs": ENV_KWARGS})
+    assert config.env.id == twin.ENV_ID
+    dense = DenseLog()
+    demos = twin_demos if config.uses_demos else None
+    result = train(config, out_dir=tmp_path, demos=demos, progress_bar=False, callbacks=[dense])
+
+    assert result.model.num_timesteps == 1536
+    assert (tmp_path / "policy.zip").is_file()
+    assert len(result.metrics["curve"]) >= 2
+    # the twin's own flag, reached through the VecEnv and its wrappers
+    assert all(all(flags) for steps, flags in dense.log if steps < 1024)
+    assert all(not any(flags) for steps, flags in dense.log if steps >= 1024)
+    assert result.model.get_env().get_attr("dense_reward") == [False, False]
+    if method != "rl":
+        assert result.model.bc is not None and result.model.gail is not None

@@ -1,0 +1,157 @@
+"""Behavioral cloning as ML-Agents runs it: its own optimizer step on the actor, after RL's.
+
+The BC term is not added to the RL loss. It is a separate Adam over the actor's parameters whose
+learning rate is `strength × base_lr`, decaying linearly to 0 at `steps` env steps (`steps=0`
+keeps it constant). Each `update` runs `num_epoch` passes over up to `samples_per_update`
+shuffled demo steps in minibatches of `batch_size`.
+
+Action spaces. Demo actions come in the env's action space. The loss compares them with policy
+actions *in the space the policy's distribution lives in* (`policy_space_actions`):
+
+- PPO (unsquashed Gaussian): SB3 only clips the sample to the Box before `env.step`, so inside
+  the Box the Gaussian's space *is* the env space and demo actions are used as they are. The MSE
+  is taken on the raw (unclipped) sample, which pulls samples outside the Box back in, where they
+  agree with what the env executes.
+- SAC (tanh-squashed): the policy acts in [-1, 1] and SB3 rescales to the Box, so demo actions
+  are mapped with `policy.scale_action`. The MSE compares the squashed sample.
+
+`loss="mse"` is ML-Agents' loss: mean squared error between a reparameterized sample and the
+demo action (it also shrinks the policy's std). `loss="nll"` is −log π(a_demo | s); for squashed
+policies demo actions are pulled in to ±(1 − 1e-3) so atanh stays finite.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.policies import BasePolicy
+
+SampleFn = Callable[[th.Tensor], th.Tensor]
+LogProbFn = Callable[[th.Tensor, th.Tensor], th.Tensor]
+
+NLL_SQUASH_LIMIT = 1.0 - 1e-3
+
+
+@dataclass(frozen=True)
+class BCSettings:
+    """Behavioral-cloning hyperparameters, all in absolute env steps.
+
+    :param strength: multiplier of the base learning rate (ML-Agents `strength`)
+    :param steps: env step at which the BC learning rate reaches 0; 0 keeps it constant
+    :param loss: "mse" on a reparameterized policy sample, or "nll" of the demo action
+    :param num_epoch: passes over the demo sample per update
+    :param batch_size: demo steps per minibatch
+    :param samples_per_update: demo steps drawn per epoch; 0 = every demo step
+    """
+
+    strength: float = 1.0
+    steps: int = 0
+    loss: Literal["mse", "nll"] = "mse"
+    num_epoch: int = 3
+    batch_size: int = 512
+    samples_per_update: int = 0
+
+
+def policy_space_actions(policy: BasePolicy, env_actions: np.ndarray, loss: str) -> np.ndarray:
+    """Map env-space demo actions into the space the policy's distribution samples in."""
+    actions = np.asarray(env_actions, dtype=np.float32)
+    if not policy.squash_output:
+        return actions  # unsquashed Gaussian: env space (SB3 clips to the Box)
+    scaled = policy.scale_action(actions).astype(np.float32)
+    limit = NLL_SQUASH_LIMIT if loss == "nll" else 1.0
+    return np.clip(scaled, -limit, limit)
+
+
+class BehavioralCloning:
+    """A separate Adam that pulls the actor towards demo actions, with a decaying rate.
+
+    :param parameters: the actor's parameters (never the critic's)
+    :param sample_fn: obs → reparameterized action sample in policy space (for "mse")
+    :param log_prob_fn: (obs, actions) → log π(actions | obs) per sample (for "nll")
+    :param obs: demo observations (N, ...) on the policy's device
+    :param actions: demo actions in policy space (see `policy_space_actions`)
+    :param weights: per-sample weights (N,), mean 1
+    :param base_lr: the RL algorithm's initial learning rate
+    :param seed: seeds the demo shuffling, independent of the global RNG
+    """
+
+    def __init__(
+        self,
+        parameters: Iterable[th.nn.Parameter],
+        sample_fn: SampleFn,
+        log_prob_fn: LogProbFn,
+        obs: th.Tensor,
+        actions: th.Tensor,
+        weights: th.Tensor,
+        settings: BCSettings,
+        base_lr: float,
+        seed: int,
+    ) -> None:
+        if settings.batch_size < 1 or settings.num_epoch < 1 or settings.samples_per_update < 0:
+            raise ValueError(f"invalid BC settings: {settings}")
+        self.settings = settings
+        self.base_lr = float(base_lr)
+        self.sample_fn = sample_fn
+        self.log_prob_fn = log_prob_fn
+        self.obs, self.actions, self.weights = obs, actions, weights
+        self.parameters = list(parameters)
+        self.optimizer = th.optim.Adam(self.parameters, lr=self.learning_rate(0))
+        self.generator = th.Generator().manual_seed(int(seed))
+        self.n_updates = 0
+
+    def learning_rate(self, num_timesteps: int) -> float:
+        """strength × base_lr, linearly down to exactly 0 at `steps` (constant if steps == 0)."""
+        lr = self.settings.strength * self.base_lr
+        if self.settings.steps > 0:
+            lr *= max(0.0, 1.0 - num_timesteps / self.settings.steps)
+        return lr
+
+    def loss(self, obs: th.Tensor, actions: th.Tensor, weights: th.Tensor) -> th.Tensor:
+        """Weighted mean BC loss of one minibatch."""
+        if self.settings.loss == "mse":
+            per_sample = ((self.sample_fn(obs) - actions) ** 2).mean(dim=1)
+        else:
+            per_sample = -self.log_prob_fn(obs, actions)
+        return (per_sample * weights).mean()
+
+    def update(self, num_timesteps: int) -> dict[str, float]:
+        """Run the BC epochs for this RL update; nothing to do once the rate is 0."""
+        lr = self.learning_rate(num_timesteps)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        if lr <= 0.0:
+            return {"bc/lr": 0.0}
+        n = len(self.obs)
+        per_epoch = min(n, self.settings.samples_per_update or n)
+        batch = min(self.settings.batch_size, per_epoch)
+        n_batches = per_epoch // batch
+        losses = []
+        for _ in range(self.settings.num_epoch):
+            order = th.randperm(n, generator=self.generator).to(self.obs.device)
+            for i in range(n_batches):
+                idx = order[i * batch : (i + 1) * batch]
+                loss = self.loss(self.obs[idx], self.actions[idx], self.weights[idx])
+                self.optimizer.zero_grad()
+                loss.backward()
+                self.optimizer.step()
+                losses.append(loss.item())
+        self.n_updates += 1
+        return {"bc/loss": float(np.mean(losses)), "bc/lr": lr, "bc/n_updates": self.n_updates}
+
+    def state_dict(self) -> dict[str, Any]:
+        """What a checkpoint needs to resume BC exactly (optimizer moments, shuffling RNG)."""
+        return {
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "n_updates": self.n_updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> None:
+        """Restore `state_dict()` output (SB3's `set_parameters` calls this)."""
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        self.n_updates = int(state["n_updates"])

@@ -1,0 +1,392 @@
+"""Method configs: one YAML file per method, in the spirit of ML-Agents trainer configs.
+
+Schedules are given as fractions of the run (`steps_fraction`, `until_fraction`) so that
+`--steps N` scales them, or as absolute env steps (`steps`, `until_step`). `load_config`
+validates everything and raises one exception type, `ConfigError`, whose message names each bad
+key ("behavioral_cloning.steps: ..."). See docs/trainer.md for every key.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from trainer.bc import BCSettings
+from trainer.demos import SIRIUS_LABEL_WEIGHTS
+from trainer.gail import GAILSettings
+
+Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
+PositiveInt = Annotated[int, Field(ge=1)]
+
+
+class ConfigError(ValueError):
+    """A config that cannot run; `errors` lists (key, message) pairs."""
+
+    def __init__(self, source: str, errors: list[tuple[str, str]]) -> None:
+        self.source = source
+        self.errors = errors
+        lines = [f"{key}: {msg}" if key else msg for key, msg in errors]
+        super().__init__(
+            f"{source}: "
+            + ("\n  ".join(["invalid config:", *lines]) if len(lines) > 1 else lines[0])
+        )
+
+
+class _CrossKeyError(ValueError):
+    """Problems that involve several keys, raised from the top-level validator."""
+
+    def __init__(self, problems: list[tuple[str, str]]) -> None:
+        super().__init__("; ".join(f"{key}: {msg}" for key, msg in problems))
+        self.problems = problems
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class EnvConfig(_Model):
+    """Which env to train in and how many copies step in parallel."""
+
+    id: str = "avstudio/BinPicking-v0"
+    n_envs: PositiveInt = 8
+    vec_env: Literal["dummy", "subproc"] = "dummy"
+    kwargs: dict[str, Any] = Field(default_factory=dict)
+
+
+class PPOHyperparameters(_Model):
+    """SB3 PPO arguments (the discount lives in `reward_signals.extrinsic.gamma`)."""
+
+    trainer_type: Literal["ppo"] = Field("ppo", exclude=True)
+    learning_rate: Annotated[float, Field(gt=0)] = 3e-4
+    learning_rate_schedule: Literal["constant", "linear"] = "linear"
+    n_steps: PositiveInt = 1024
+    batch_size: PositiveInt = 512
+    n_epochs: PositiveInt = 3
+    gae_lambda: Fraction = 0.95
+    clip_range: Annotated[float, Field(gt=0)] = 0.2
+    ent_coef: Annotated[float, Field(ge=0)] = 0.005
+    vf_coef: Annotated[float, Field(ge=0)] = 0.5
+    max_grad_norm: Annotated[float, Field(gt=0)] = 0.5
+    normalize_advantage: bool = True
+
+
+class SACHyperparameters(_Model):
+    """SB3 SAC arguments (the discount lives in `reward_signals.extrinsic.gamma`)."""
+
+    trainer_type: Literal["sac"] = Field("sac", exclude=True)
+    learning_rate: Annotated[float, Field(gt=0)] = 3e-4
+    learning_rate_schedule: Literal["constant", "linear"] = "constant"
+    buffer_size: PositiveInt = 1_000_000
+    learning_starts: Annotated[int, Field(ge=0)] = 1000
+    batch_size: PositiveInt = 256
+    tau: Annotated[float, Field(gt=0, le=1)] = 0.005
+    train_freq: PositiveInt = 1
+    gradient_steps: PositiveInt = 1
+    ent_coef: float | Literal["auto"] = "auto"
+
+
+Hyperparameters = Annotated[
+    Annotated[PPOHyperparameters, Tag("ppo")] | Annotated[SACHyperparameters, Tag("sac")],
+    Discriminator(lambda v: v.get("trainer_type") if isinstance(v, dict) else v.trainer_type),
+]
+
+
+class NetworkSettings(_Model):
+    """Actor and critic MLPs (ML-Agents `network_settings`)."""
+
+    hidden_units: PositiveInt = 128
+    num_layers: PositiveInt = 2
+    activation: Literal["tanh", "relu", "swish"] = "tanh"
+    log_std_init: float = 0.0
+
+
+class ExtrinsicSignal(_Model):
+    """The env's own reward, at the env's scale (weigh the IL terms instead)."""
+
+    strength: float = 1.0
+    gamma: Annotated[float, Field(gt=0, le=1)] = 0.99
+
+    @field_validator("strength")
+    @classmethod
+    def _unit_strength(cls, value: float) -> float:
+        if value != 1.0:
+            raise ValueError(
+                "only 1.0 is supported: keep the env's reward scale, weigh the IL terms"
+            )
+        return value
+
+
+class GAILSignal(_Model):
+    """GAIL reward signal; see `trainer.gail.GAILSettings` for each field."""
+
+    strength: Annotated[float, Field(ge=0)] = 0.1
+    gamma: Annotated[float, Field(gt=0, le=1)] = 0.99
+    use_actions: bool = False
+    use_vail: bool = False
+    learning_rate: Annotated[float, Field(gt=0)] = 3e-4
+    hidden_units: PositiveInt = 128
+    num_layers: PositiveInt = 2
+    gradient_penalty: Annotated[float, Field(ge=0)] = 10.0
+    batch_size: PositiveInt | None = None  # None: the RL minibatch (ML-Agents)
+
+    def settings(self) -> GAILSettings:
+        return GAILSettings(**self.model_dump(exclude={"gamma"}))
+
+
+class RewardSignals(_Model):
+    extrinsic: ExtrinsicSignal = Field(default_factory=ExtrinsicSignal)
+    gail: GAILSignal | None = None
+
+
+class BehavioralCloningConfig(_Model):
+    """BC term; the rate decays to 0 at `steps` (absolute) or `steps_fraction` of the run."""
+
+    strength: Annotated[float, Field(ge=0)] = 1.0
+    steps: Annotated[int, Field(ge=0)] | None = None
+    steps_fraction: Fraction | None = None
+    loss: Literal["mse", "nll"] = "mse"
+    num_epoch: PositiveInt = 3
+    batch_size: PositiveInt = 512
+    samples_per_update: Annotated[int, Field(ge=0)] = 0
+
+    @model_validator(mode="after")
+    def _one_schedule(self) -> BehavioralCloningConfig:
+        if self.steps is not None and self.steps_fraction is not None:
+            raise ValueError("give either steps or steps_fraction, not both")
+        return self
+
+    def resolved_steps(self, max_steps: int) -> int:
+        if self.steps_fraction is not None:
+            return round(self.steps_fraction * max_steps)
+        return self.steps or 0
+
+    def settings(self, max_steps: int) -> BCSettings:
+        fields = self.model_dump(exclude={"steps", "steps_fraction"})
+        return BCSettings(steps=self.resolved_steps(max_steps), **fields)
+
+
+class DenseRewardSchedule(_Model):
+    """Dense shaping from step 0 until `until_step` / `until_fraction` (default: the whole run)."""
+
+    enabled: bool = True
+    until_step: Annotated[int, Field(ge=0)] | None = None
+    until_fraction: Fraction | None = None
+
+    @model_validator(mode="after")
+    def _one_switch(self) -> DenseRewardSchedule:
+        if self.until_step is not None and self.until_fraction is not None:
+            raise ValueError("give either until_step or until_fraction, not both")
+        return self
+
+    def switch_step(self, max_steps: int) -> int:
+        """Env step at which dense shaping goes off (0 if disabled)."""
+        if not self.enabled:
+            return 0
+        if self.until_fraction is not None:
+            return round(self.until_fraction * max_steps)
+        return self.until_step if self.until_step is not None else max_steps
+
+
+class SampleWeights(_Model):
+    """Provenance-label IL weights (Sirius-style); off by default = uniform."""
+
+    enabled: bool = False
+    by_label: dict[int, Annotated[float, Field(ge=0)]] = Field(
+        default_factory=lambda: dict(SIRIUS_LABEL_WEIGHTS)
+    )
+
+    def mapping(self) -> dict[int, float] | None:
+        return dict(self.by_label) if self.enabled else None
+
+
+class DemoSelection(_Model):
+    """Which stored episodes to train on: filters plus the number of episodes to take."""
+
+    mode: Literal["vr", "av", "rollout"]
+    status: Literal["pending", "accepted", "rejected"] = "accepted"
+    fault: bool | None = None  # True: fault-clearance demos only; False: random scenes only
+    limit: PositiveInt | None = None
+
+
+class TrainerConfig(_Model):
+    """One method: algorithm, hyperparameters, reward signals, BC, schedules and demos."""
+
+    method: str
+    description: str = ""
+    trainer_type: Literal["ppo", "sac"] = "ppo"
+    max_steps: PositiveInt = 1_000_000
+    seed: int = 0
+    env: EnvConfig = Field(default_factory=EnvConfig)
+    hyperparameters: Hyperparameters = Field(default_factory=PPOHyperparameters)
+    network_settings: NetworkSettings = Field(default_factory=NetworkSettings)
+    reward_signals: RewardSignals = Field(default_factory=RewardSignals)
+    behavioral_cloning: BehavioralCloningConfig | None = None
+    dense_reward: DenseRewardSchedule = Field(default_factory=DenseRewardSchedule)
+    sample_weights: SampleWeights = Field(default_factory=SampleWeights)
+    demos: list[DemoSelection] = Field(default_factory=list)
+    checkpoint_interval: PositiveInt = 100_000
+    keep_checkpoints: PositiveInt = 5
+
+    @model_validator(mode="before")
+    @classmethod
+    def _tag_hyperparameters(cls, data: Any) -> Any:
+        if isinstance(data, dict) and isinstance(data.get("hyperparameters", {}), dict):
+            tag = data.get("trainer_type", "ppo")
+            data = {
+                **data,
+                "hyperparameters": {**data.get("hyperparameters", {}), "trainer_type": tag},
+            }
+        return data
+
+    @model_validator(mode="after")
+    def _schedules_fit_the_run(self) -> TrainerConfig:
+        problems = schedule_problems(self)
+        if problems:
+            raise _CrossKeyError(problems)
+        return self
+
+    @property
+    def uses_demos(self) -> bool:
+        bc = self.behavioral_cloning is not None and self.behavioral_cloning.strength > 0
+        gail = self.reward_signals.gail is not None and self.reward_signals.gail.strength > 0
+        return bc or gail
+
+    def bc_settings(self) -> BCSettings | None:
+        return self.behavioral_cloning.settings(self.max_steps) if self.behavioral_cloning else None
+
+    def gail_settings(self) -> GAILSettings | None:
+        return self.reward_signals.gail.settings() if self.reward_signals.gail else None
+
+    def with_overrides(self, **overrides: Any) -> TrainerConfig:
+        """A re-validated copy, e.g. `with_overrides(max_steps=N, seed=S)`; dotted keys nest."""
+        data = self.model_dump(mode="python")
+        data["hyperparameters"] = self.hyperparameters.model_dump()
+        for key, value in overrides.items():
+            if value is None:
+                continue
+            *parents, leaf = key.split(".")
+            node = data
+            for part in parents:
+                node = node.setdefault(part, {})
+            node[leaf] = value
+        return validate_config(data, source=f"{self.method} (overridden)")
+
+
+def schedule_problems(config: TrainerConfig) -> list[tuple[str, str]]:
+    """Schedules that cannot happen within `max_steps`, and other cross-key contradictions."""
+    problems: list[tuple[str, str]] = []
+    total = config.max_steps
+    bc = config.behavioral_cloning
+    if bc is not None and bc.steps is not None and bc.steps > total:
+        problems.append(
+            ("behavioral_cloning.steps", f"{bc.steps} is beyond the run (max_steps {total})")
+        )
+    dense = config.dense_reward
+    if dense.until_step is not None and dense.until_step > total:
+        problems.append(
+            ("dense_reward.until_step", f"{dense.until_step} is beyond the run (max_steps {total})")
+        )
+    gail = config.reward_signals.gail
+    if gail is not None and gail.gamma != config.reward_signals.extrinsic.gamma:
+        problems.append(
+            (
+                "reward_signals.gail.gamma",
+                "must equal reward_signals.extrinsic.gamma (one value head)",
+            )
+        )
+    hp = config.hyperparameters
+    if isinstance(hp, PPOHyperparameters) and hp.batch_size > hp.n_steps * config.env.n_envs:
+        problems.append(
+            (
+                "hyperparameters.batch_size",
+                f"{hp.batch_size} exceeds a rollout "
+                f"(n_steps × n_envs = {hp.n_steps * config.env.n_envs})",
+            )
+        )
+    if config.uses_demos and not config.demos:
+        problems.append(("demos", "behavioral_cloning / reward_signals.gail need a demo selection"))
+    if config.demos and not config.uses_demos:
+        problems.append(
+            (
+                "demos",
+                "demos are selected but neither behavioral_cloning nor reward_signals.gail is on",
+            )
+        )
+    return problems
+
+
+def _key(loc: tuple[Any, ...]) -> str:
+    parts = [
+        str(p)
+        for i, p in enumerate(loc)
+        if not (i > 0 and loc[i - 1] == "hyperparameters" and p in ("ppo", "sac"))
+    ]
+    return ".".join(parts)
+
+
+_MESSAGES = {"extra_forbidden": "unknown key", "missing": "required key is missing"}
+
+
+def validate_config(data: Any, source: str = "config") -> TrainerConfig:
+    """Validate a parsed mapping; every problem becomes one line of a `ConfigError`."""
+    if not isinstance(data, dict):
+        raise ConfigError(source, [("", f"expected a mapping of keys, got {type(data).__name__}")])
+    try:
+        return TrainerConfig.model_validate(data)
+    except ValidationError as exc:
+        errors = []
+        for err in exc.errors():
+            msg = _MESSAGES.get(err["type"], err["msg"])
+            cause = err.get("ctx", {}).get("error")
+            if isinstance(cause, _CrossKeyError):
+                errors.extend(cause.problems)
+                continue
+            msg = msg.removeprefix("Value error, ")
+            if (
+                err["type"] not in _MESSAGES
+                and "input" in err
+                and not isinstance(err["input"], dict)
+            ):
+                msg = f"{msg} (got {err['input']!r})"
+            errors.append((_key(err["loc"]), msg))
+        raise ConfigError(source, errors) from None
+
+
+def load_config(
+    path: str | Path, steps: int | None = None, seed: int | None = None
+) -> TrainerConfig:
+    """Read and validate a method YAML; `steps` replaces `max_steps` before checking schedules."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(str(path), [("", f"cannot read: {exc.strerror}")]) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(path), [("", f"not valid YAML: {exc}")]) from None
+    if isinstance(data, dict):
+        if steps is not None:
+            data["max_steps"] = steps
+        if seed is not None:
+            data["seed"] = seed
+    return validate_config(data, source=str(path))
+
+
+def dump_config(config: TrainerConfig, path: str | Path) -> None:
+    """Write a config as YAML that `load_config` reads back to an equal config."""
+    data = config.model_dump(mode="json")
+    data["hyperparameters"] = config.hyperparameters.model_dump(mode="json")
+    Path(path).write_text(yaml.safe_dump(data, sort_keys=False))

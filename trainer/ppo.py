@@ -1,0 +1,129 @@
+"""HybridPPO: stable-baselines3's PPO plus a GAIL reward and a behavioral-cloning step."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import PPO
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.policies import ActorCriticPolicy
+
+from trainer.bc import BCSettings
+from trainer.gail import GAILSettings
+from trainer.hybrid import HybridMixin, count_minibatches
+
+
+class HybridRolloutBuffer(RolloutBuffer):
+    """A RolloutBuffer that lets its algorithm add reward terms before returns are computed."""
+
+    reward_hook: Callable[[RolloutBuffer], None] | None = None
+
+    def compute_returns_and_advantage(self, last_values: th.Tensor, dones: np.ndarray) -> None:
+        if self.reward_hook is not None:
+            self.reward_hook(self)
+        super().compute_returns_and_advantage(last_values, dones)
+
+
+def actor_parameters(policy: ActorCriticPolicy) -> list[th.nn.Parameter]:
+    """Every policy parameter that is not the value function's (what BC may move)."""
+    value_modules = [policy.value_net, policy.mlp_extractor.value_net]
+    if not policy.share_features_extractor:
+        value_modules.append(policy.vf_features_extractor)
+    value_ids = {id(p) for m in value_modules for p in m.parameters()}
+    return [p for p in policy.parameters() if id(p) not in value_ids]
+
+
+class HybridPPO(HybridMixin, PPO):
+    """PPO plus two imitation terms on demonstrations, each switchable and weighted.
+
+    - **GAIL** (`gail`): after each rollout, `strength × −log(1 − D(s, a))` is added to the
+      buffer's rewards *before* returns and advantages are computed (a single value head on the
+      summed reward, equivalent to ML-Agents' one head per signal when the discounts are equal).
+      After PPO's epochs the discriminator takes one step per PPO minibatch
+      (`n_epochs × ceil(n_steps × n_envs / batch_size)` steps) on the rollout just used.
+    - **Behavioral cloning** (`behavioral_cloning`): after PPO's epochs, a separate Adam on the
+      actor runs `num_epoch` passes over the demos with learning rate `strength × lr` annealed
+      to 0 at `steps` (see `trainer.bc`). The Gaussian's raw sample is compared with the demo
+      action: SB3 only clips that sample to the Box, so both live in the env's action space.
+
+    Every other argument is PPO's. Without `behavioral_cloning` and `gail` this is exactly PPO
+    (same updates, same random stream).
+
+    :param demos: demonstration arrays (fields of `demos_store.dataset.TrainingArrays`); required
+        when an IL term is on, except when loading for inference
+    :param behavioral_cloning: BC settings (absolute env steps), None or strength 0 = off
+    :param gail: GAIL settings, None or strength 0 = off
+    :param label_weights: IL weight per provenance label (e.g. `demos.SIRIUS_LABEL_WEIGHTS`);
+        None (default) weighs every demo step equally
+    """
+
+    def __init__(
+        self,
+        policy: str | type[ActorCriticPolicy],
+        env: Any,
+        *,
+        demos: Any = None,
+        behavioral_cloning: BCSettings | None = None,
+        gail: GAILSettings | None = None,
+        label_weights: Mapping[int, float] | None = None,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        self._init_imitation(demos, behavioral_cloning, gail, label_weights)
+        kwargs.setdefault("rollout_buffer_class", HybridRolloutBuffer)
+        super().__init__(policy, env, _init_setup_model=False, **kwargs)
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._gail_batch: tuple[th.Tensor, th.Tensor] | None = None
+        self._setup_imitation(actor_parameters(self.policy), self._bc_sample, self._bc_log_prob)
+        if self.gail_settings is not None and not isinstance(
+            self.rollout_buffer, HybridRolloutBuffer
+        ):
+            raise ValueError(
+                "GAIL needs a HybridRolloutBuffer (rollout_buffer_class) to add its reward"
+            )
+        if isinstance(self.rollout_buffer, HybridRolloutBuffer):
+            self.rollout_buffer.reward_hook = (
+                self._add_gail_reward if self.gail is not None else None
+            )
+
+    def _bc_sample(self, obs: th.Tensor) -> th.Tensor:
+        return self.policy.get_distribution(obs).get_actions(deterministic=False)
+
+    def _bc_log_prob(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        return self.policy.get_distribution(obs).log_prob(actions)
+
+    def _add_gail_reward(self, buffer: RolloutBuffer) -> None:
+        """Add the GAIL reward to a full rollout; keep its (obs, action) pairs for the update."""
+        assert self.gail is not None
+        obs = th.as_tensor(buffer.observations, device=self.device)
+        obs = obs.reshape(-1, *self.observation_space.shape)
+        actions = th.as_tensor(buffer.actions, device=self.device).reshape(
+            -1, self.action_space.shape[0]
+        )
+        actions = self._env_actions(actions, squashed=self.policy.squash_output)
+        gail_reward = self.gail.reward(obs, actions).cpu().numpy().reshape(buffer.rewards.shape)
+        self.logger.record("reward/extrinsic", float(buffer.rewards.mean()))
+        self.logger.record("gail/reward", float(gail_reward.mean()))
+        buffer.rewards += gail_reward.astype(buffer.rewards.dtype)
+        self._gail_batch = (obs, actions)
+
+    def train(self) -> None:
+        """PPO's update, then the discriminator steps, then the BC epochs."""
+        self._check_imitation_attached()
+        super().train()
+        if self.gail is not None and self._gail_batch is not None:
+            n_samples = self.n_steps * self.n_envs
+            n_steps = self.n_epochs * count_minibatches(n_samples, self.batch_size)
+            self._record(
+                self.gail.update(*self._gail_batch, n_steps=n_steps, batch_size=self.batch_size)
+            )
+            self._gail_batch = None
+        if self.bc is not None:
+            self._record(self.bc.update(self.num_timesteps))
