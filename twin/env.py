@@ -35,10 +35,13 @@ class BinPickingEnv(gym.Env):
     """Move the TCP of an open two-finger gripper into the grasp area of a target part.
 
     A KLT 4147 bin holds a physics-settled fill of parts (default: 10 shifting rods). One part
-    is the **target**: drawn uniformly, at reset, among the parts that have a collision-free,
-    roughly top-down grasp (checked once per fill). The agent moves the gripper's TCP; parts do
-    not move during an episode (the gripper is kinematic and any contact ends the episode), so
-    a step costs forward kinematics plus gripper-vs-world collision tests.
+    is the **target**, drawn at reset the way a bin-picking cell ranks its candidates: among the
+    most accessible parts, those whose best collision-free, roughly top-down grasp keeps the
+    largest clearance from neighbours and walls (checked once per fill;
+    ``target_selection="any"`` draws among all parts with any collision-free grasp). The agent
+    moves the gripper's TCP; parts do not move during an episode (the gripper is kinematic and
+    any contact ends the episode), so a step costs forward kinematics plus gripper-vs-world
+    collision tests.
 
     ## Action space
     ``Box(-1, 1, (6,), float32)``, deltas in the bin frame (x along the bin's long side, z up):
@@ -109,7 +112,12 @@ class BinPickingEnv(gym.Env):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
-    def __init__(self, config: EnvConfig | None = None, **overrides: Any) -> None:
+    def __init__(
+        self, config: EnvConfig | None = None, render_mode: str | None = None, **overrides: Any
+    ) -> None:
+        # Vector-env helpers (SB3's make_vec_env) pass a render_mode; the twin draws nothing
+        # itself (the studio shows it in viser), so the value is kept and render() says so.
+        self.render_mode = render_mode
         if "parts" in overrides:  # convenience: parts=... instead of scene=SceneConfig(parts=...)
             base = overrides.get("scene") or (config.scene if config else SceneConfig())
             overrides["scene"] = dataclasses.replace(
@@ -203,8 +211,11 @@ class BinPickingEnv(gym.Env):
             elif not (isinstance(index, int | np.integer) and 0 <= index < self.pool.size):
                 raise ValueError(f"fill_index {index!r} is outside the pool of {self.pool.size}")
             fill = self.pool.get(int(index))
-        candidates = np.flatnonzero(fill.graspable)
-        if candidates.size == 0:
+        if self.config.target_selection == "accessible" and fill.graspable.any():
+            candidates = np.flatnonzero(fill.clearance == fill.clearance.max())
+        elif fill.graspable.any():
+            candidates = np.flatnonzero(fill.graspable)
+        else:
             candidates = np.flatnonzero(fill.in_bin)
         target = options.get("target")
         if target is None:
@@ -293,6 +304,13 @@ class BinPickingEnv(gym.Env):
             "target": self._target,
         }
         return obs, reward, terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is not None:
+            raise RuntimeError(
+                "BinPickingEnv has no offscreen renderer; watch episodes in the "
+                "studio's viser scene"
+            )
 
     # -- internals -------------------------------------------------------------------------
     def _start_episode(self, fill, target, est_pos, est_rot, tcp_pos, tcp_quat, t) -> None:

@@ -24,6 +24,7 @@ class EnvConfig:
     max_translation: float = 0.01  # m per step at action 1.0
     max_rotation: float = 0.1  # rad per step at action 1.0
     action_mode: str = "full"  # "full" or "single_axis"
+    target_selection: str = "accessible"  # "accessible" or "any" graspable part
     success_reward: float = 1.0
     collision_penalty: float = 0.5
     dense_reward: bool = True
@@ -44,6 +45,10 @@ class EnvConfig:
             (
                 self.action_mode in ("full", "single_axis"),
                 "action_mode must be 'full' or 'single_axis'",
+            ),
+            (
+                self.target_selection in ("accessible", "any"),
+                "target_selection must be 'accessible' or 'any'",
             ),
             (self.collision_penalty >= 0, "collision_penalty must be >= 0 (it is subtracted)"),
             (self.dense_scale >= 0 and self.dense_angle_weight >= 0, "dense weights must be >= 0"),

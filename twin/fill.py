@@ -21,7 +21,7 @@ import numpy as np
 from twin.rotations import mat_to_quat, random_rotation
 from twin.scene import Scene
 
-FILL_FORMAT = 1
+FILL_FORMAT = 2
 
 
 @dataclass(frozen=True)
@@ -30,9 +30,14 @@ class Fill:
 
     qpos: np.ndarray  # (n_parts, 7)
     in_bin: np.ndarray  # (n_parts,) bool
-    graspable: np.ndarray  # (n_parts,) bool: a collision-free grasp exists (see twin.grasping)
+    clearance: np.ndarray  # (n_parts,) m kept by the part's best collision-free grasp, 0: none
     seed: int
     settle_time: float  # simulated seconds until rest
+
+    @property
+    def graspable(self) -> np.ndarray:
+        """Parts with a collision-free grasp (see :mod:`twin.grasping`)."""
+        return self.clearance > 0
 
     def apply(self, scene: Scene, data: mujoco.MjData) -> None:
         """Write the part poses into ``data`` (velocities zeroed)."""
@@ -52,7 +57,7 @@ def settle_fill(
     data: mujoco.MjData | None = None,
 ) -> Fill:
     """Drop all parts from random poses and simulate until they rest (or ``max_time``)."""
-    from twin.grasping import graspable_parts
+    from twin.grasping import grasp_clearances
 
     rng = np.random.default_rng(seed)
     m = scene.model
@@ -101,9 +106,8 @@ def settle_fill(
         qpos[:, 3:] /= np.linalg.norm(qpos[:, 3:], axis=1, keepdims=True)
     finally:
         scene.set_mode("episode")
-    fill = Fill(qpos, in_bin, np.zeros(scene.n_parts, bool), int(seed), float(settled_at))
-    grasp_ok = graspable_parts(scene, fill)
-    return Fill(qpos, in_bin, grasp_ok, int(seed), float(settled_at))
+    clearance = grasp_clearances(scene, qpos, in_bin)
+    return Fill(qpos, in_bin, clearance, int(seed), float(settled_at))
 
 
 class FillPool:
@@ -145,7 +149,7 @@ class FillPool:
             return None
         try:
             with np.load(path) as z:
-                fill = Fill(z["qpos"], z["in_bin"], z["graspable"], int(z["seed"]), float(z["t"]))
+                fill = Fill(z["qpos"], z["in_bin"], z["clearance"], int(z["seed"]), float(z["t"]))
         except Exception:  # a torn or foreign cache file is simply remade
             return None
         if fill.qpos.shape != (self.scene.n_parts, 7) or fill.seed != self.fill_seed(index):

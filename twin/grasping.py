@@ -165,12 +165,12 @@ def plan_grasp(
     return None
 
 
-def graspable_parts(scene: Scene, fill) -> np.ndarray:
-    """Which in-bin parts of a fill have a collision-free grasp plan."""
+def grasp_clearances(scene: Scene, qpos: np.ndarray, in_bin: np.ndarray) -> np.ndarray:
+    """Per part slot, the clearance (m) its best collision-free grasp keeps; 0 if it has none."""
     probe = CollisionProbe(scene)
-    probe.load(fill.qpos)
-    ok = np.zeros(scene.n_parts, dtype=bool)
-    for i in np.flatnonzero(fill.in_bin):
-        rot = quat_to_mat(fill.qpos[i, 3:])
-        ok[i] = plan_grasp(probe, scene.specs[i].grasp, fill.qpos[i, :3], rot) is not None
-    return ok
+    probe.load(qpos)
+    out = np.zeros(scene.n_parts)
+    for i in np.flatnonzero(in_bin):
+        plan = plan_grasp(probe, scene.specs[i].grasp, qpos[i, :3], quat_to_mat(qpos[i, 3:]))
+        out[i] = plan.clearance if plan is not None else 0.0
+    return out
