@@ -1,7 +1,8 @@
 """Crash-safe blob files: write to a temp file, fsync, rename, fsync the directory.
 
-A blob file is named ``{id}.{sha16}{suffix}`` so two writers of different content for one id
-never overwrite each other (the database row decides which one is real). Temp files carry the
+A blob file is named ``{id}.{tag}{suffix}`` with a tag unique to the write (a random token
+for episodes, the content hash for scenes), so two writers of one id never overwrite each
+other's file: the database row decides which file is real. Temp files carry the
 writer's pid (``.{id}.{pid}.{rand}.tmp``) so recovery can tell a dead writer's leftovers from a
 live writer's work in progress.
 """
@@ -19,9 +20,9 @@ from pathlib import Path
 TMP_SUFFIX = ".tmp"
 
 
-def blob_name(item_id: str, sha256_hex: str, suffix: str) -> str:
+def blob_name(item_id: str, tag: str, suffix: str) -> str:
     """Final file name of a blob."""
-    return f"{item_id}.{sha256_hex[:16]}{suffix}"
+    return f"{item_id}.{tag}{suffix}"
 
 
 def fsync_dir(directory: Path) -> None:

@@ -10,22 +10,28 @@ Layout (all integers little-endian)::
     16      8     payload length P (u64)
     24      H     UTF-8 JSON header, space padded: {"meta": {...}, "arrays": {name: spec}}
     24+H    P     raw array bytes, C order, each array 8-byte aligned, zero padded
-    24+H+P  32    SHA-256 of every byte before it
+    24+H+P  4     CRC-32 (zlib/IEEE) of every byte before it, u32
 
 An array spec is ``{"dtype": "<f4", "shape": [...], "offset": n}`` with ``offset`` relative to
 the payload start. ``decode`` checks the envelope, the checksum, then every field; anything
 wrong raises :class:`EpisodeFormatError` and nothing else.
+
+Why CRC-32 and not a cryptographic hash: the trailer guards against accidental damage (a torn
+file, a truncated transfer, a flipped bit), which CRC-32 catches at 5 GB/s where SHA-256 runs
+at 1.7 GB/s and would be the biggest cost of streaming an episode. Identity is the episode id;
+the store compares content byte for byte when an id arrives twice. Authenticity on the network
+is the transport's job (Zenoh TLS and access control), not the file format's.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import re
 import struct
 import time
 import uuid
+import zlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -45,7 +51,10 @@ MAX_HEADER = 1 << 20
 MAX_TEXT = 256
 
 _PREFIX = struct.Struct("<8sHHIQ")
-_DIGEST = 32
+_TRAILER = struct.Struct("<I")
+_ZEROS = bytes(8)
+_LABEL_OK = np.zeros(256, dtype=bool)
+_LABEL_OK[np.array([-1, 0, 1, -10], dtype=np.int8).view(np.uint8)] = True
 # name -> (dtype, ndim); the shape rules live in Episode.validate.
 ARRAYS: dict[str, tuple[str, int]] = {
     "observations": ("<f4", 2),
@@ -58,6 +67,7 @@ ARRAYS: dict[str, tuple[str, int]] = {
     "input_latency": ("<f4", 1),
     "mj_state": ("<f8", 2),
 }
+_DTYPES = {name: np.dtype(dtype) for name, (dtype, _) in ARRAYS.items()}
 META_KEYS = (
     "id",
     "mode",
@@ -108,15 +118,24 @@ class Episode:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name, (dtype, _) in ARRAYS.items():
-            value = getattr(self, name)
-            try:
-                setattr(self, name, np.ascontiguousarray(value, dtype=np.dtype(dtype)))
-            except (TypeError, ValueError) as exc:
-                raise EpisodeFormatError(f"{name}: cannot be read as {dtype}: {exc}") from exc
         if self.return_ is None:
+            self._coerce()
             self.return_ = float(np.sum(self.rewards, dtype=np.float64))
         self.validate()
+
+    def _coerce(self) -> None:
+        for name, (dtype, _) in ARRAYS.items():
+            value = getattr(self, name)
+            if (
+                type(value) is np.ndarray
+                and value.dtype == _DTYPES[name]
+                and value.flags.c_contiguous
+            ):
+                continue
+            try:
+                setattr(self, name, np.ascontiguousarray(value, dtype=_DTYPES[name]))
+            except (TypeError, ValueError) as exc:
+                raise EpisodeFormatError(f"{name}: cannot be read as {dtype}: {exc}") from exc
 
     @property
     def n_steps(self) -> int:
@@ -166,7 +185,8 @@ class Episode:
         )
 
     def validate(self) -> None:
-        """Raise EpisodeFormatError unless every field meets the contract."""
+        """Coerce arrays to the contract dtypes; raise EpisodeFormatError on any violation."""
+        self._coerce()
         _validate_meta(self.meta())
         _validate_arrays(self)
 
@@ -226,6 +246,8 @@ def _validate_meta(meta: Any) -> None:
             _fail(f"metadata '{key}' must be a finite number, got {value!r}")
     if not isinstance(meta["extra"], dict):
         _fail("metadata 'extra' must be a JSON object")
+    if not meta["extra"]:
+        return
     try:
         json.dumps(meta["extra"], allow_nan=False)
     except (TypeError, ValueError) as exc:
@@ -233,12 +255,14 @@ def _validate_meta(meta: Any) -> None:
 
 
 def _validate_arrays(ep: Episode) -> None:
+    with np.errstate(over="ignore", invalid="ignore"):
+        _check_arrays(ep)
+
+
+def _check_arrays(ep: Episode) -> None:
     for name, (_, ndim) in ARRAYS.items():
-        arr = getattr(ep, name)
-        if arr.ndim != ndim:
-            _fail(f"{name} must have {ndim} dimensions, has shape {arr.shape}")
-        if arr.dtype.kind == "f" and not np.isfinite(arr).all():
-            _fail(f"{name} contains NaN or infinity")
+        if getattr(ep, name).ndim != ndim:
+            _fail(f"{name} must have {ndim} dimensions, has shape {getattr(ep, name).shape}")
     steps = ep.actions.shape[0]
     if steps < 1:
         _fail("an episode needs at least one step (actions has 0 rows)")
@@ -247,64 +271,74 @@ def _validate_arrays(ep: Episode) -> None:
             f"observations has {ep.observations.shape[0]} rows, expected T+1 = {steps + 1} "
             "(include the observation after the last step)"
         )
-    for name in ("rewards", "terminations", "truncations", "labels", "wall_time"):
+    for name in ("rewards", "terminations", "truncations", "labels", "wall_time", "input_latency"):
         if getattr(ep, name).shape[0] != steps:
             _fail(f"{name} has {getattr(ep, name).shape[0]} rows, expected T = {steps}")
-    for name in ("input_latency", "mj_state"):
-        if getattr(ep, name).shape[0] != steps:
-            _fail(f"{name} has {getattr(ep, name).shape[0]} rows, expected T = {steps}")
+    if ep.mj_state.shape[0] != steps:
+        _fail(f"mj_state has {ep.mj_state.shape[0]} rows, expected T = {steps}")
     if ep.observations.shape[1] < 1 or ep.actions.shape[1] < 1:
         _fail("observations and actions need at least one column")
-    if np.abs(ep.actions).max() > 1.0:
+    # A finite sum proves every element finite (NaN/inf propagate); only an overflowing sum
+    # needs the element-wise check. One reduction per array keeps validation cheap.
+    for name in ("observations", "wall_time", "mj_state"):
+        arr = getattr(ep, name)
+        if not np.isfinite(arr.sum()) and not np.isfinite(arr).all():
+            _fail(f"{name} contains NaN or infinity")
+    if not np.abs(ep.actions).max() <= 1.0:  # also false for NaN
+        if not np.isfinite(ep.actions).all():
+            _fail("actions contains NaN or infinity")
         _fail("actions outside [-1, 1]: record actions in the env action space (clip first)")
+    latency = ep.input_latency
+    if not np.isfinite(latency.sum()):
+        _fail("input_latency contains NaN or infinity")
+    if latency.min() < 0:
+        _fail("input_latency has negative values")
     for name in ("terminations", "truncations"):
         raw = getattr(ep, name).view(np.uint8)
-        if raw.max() > 1:
-            _fail(f"{name} holds bytes other than 0/1")
-        if raw[:-1].any():
+        if raw[:-1].any():  # earlier bytes must all be 0, so only the last needs the 0/1 test
             _fail(f"{name} is set before the last step: an episode ends at its first done")
-    bad = ~np.isin(ep.labels, list(LABELS.values()))
-    if bad.any():
-        _fail(f"labels contain {sorted(set(ep.labels[bad].tolist()))}; allowed {LABELS}")
-    if (ep.input_latency < 0).any():
-        _fail("input_latency has negative values")
+        if raw[-1] > 1:
+            _fail(f"{name} holds bytes other than 0/1")
+    ok = _LABEL_OK[ep.labels.view(np.uint8)]
+    if not ok.all():
+        _fail(f"labels contain {sorted(set(ep.labels[~ok].tolist()))}; allowed {LABELS}")
     total = float(np.sum(ep.rewards, dtype=np.float64))
-    tolerance = 1e-4 * max(1.0, float(np.sum(np.abs(ep.rewards), dtype=np.float64)))
-    if abs(float(ep.return_) - total) > tolerance:
+    if not math.isfinite(total):
+        _fail("rewards contains NaN or infinity")
+    error = abs(float(ep.return_) - total)
+    if error > 1e-4 and error > 1e-4 * float(np.sum(np.abs(ep.rewards), dtype=np.float64)):
         _fail(f"metadata 'return'={ep.return_} does not match the sum of rewards {total}")
-
-
-def _align(n: int) -> int:
-    return (n + 7) & ~7
 
 
 def encode(episode: Episode) -> bytes:
     """Serialize a validated episode to its blob (same bytes for the file and the wire)."""
     episode.validate()
     specs: dict[str, dict[str, Any]] = {}
-    chunks: list[bytes] = []
+    chunks: list[Any] = [b"", b""]  # prefix and header, filled in below
     offset = 0
     for name, (dtype, _) in ARRAYS.items():
-        data = np.ascontiguousarray(getattr(episode, name), dtype=np.dtype(dtype)).tobytes()
-        specs[name] = {
-            "dtype": dtype,
-            "shape": list(getattr(episode, name).shape),
-            "offset": offset,
-        }
-        pad = _align(len(data)) - len(data)
-        chunks.append(data + b"\0" * pad)
-        offset += len(data) + pad
+        arr = getattr(episode, name)  # validate() made it contiguous with the contract dtype
+        specs[name] = {"dtype": dtype, "shape": list(arr.shape), "offset": offset}
+        chunks.append(arr.reshape(-1).view(np.uint8))
+        pad = -arr.nbytes % 8
+        if pad:
+            chunks.append(_ZEROS[:pad])
+        offset += arr.nbytes + pad
     header = json.dumps(
         {"meta": episode.meta(), "arrays": specs}, allow_nan=False, separators=(",", ":")
     ).encode()
-    header += b" " * (_align(len(header)) - len(header))
-    body = b"".join([_PREFIX.pack(MAGIC, FORMAT_VERSION, 0, len(header), offset), header, *chunks])
-    return body + hashlib.sha256(body).digest()
+    chunks[1] = header + b" " * (-len(header) % 8)
+    chunks[0] = _PREFIX.pack(MAGIC, FORMAT_VERSION, 0, len(chunks[1]), offset)
+    crc = 0
+    for chunk in chunks:  # checksum the pieces, then copy them once
+        crc = zlib.crc32(chunk, crc)
+    chunks.append(_TRAILER.pack(crc))
+    return b"".join(chunks)
 
 
-def blob_digest(blob: bytes) -> str:
-    """Hex SHA-256 recorded by the store: the blob's own trailer, so no second hash pass."""
-    return blob[-_DIGEST:].hex()
+def blob_checksum(blob: bytes) -> str:
+    """The blob's own CRC-32 trailer as 8 hex digits (recorded by the store per episode)."""
+    return f"{_TRAILER.unpack_from(blob, len(blob) - _TRAILER.size)[0]:08x}"
 
 
 def check_envelope(blob: bytes) -> tuple[int, int]:
@@ -312,7 +346,7 @@ def check_envelope(blob: bytes) -> tuple[int, int]:
     if not isinstance(blob, bytes | bytearray | memoryview):
         _fail(f"an episode blob must be bytes, got {type(blob).__name__}")
     blob = bytes(blob)
-    minimum = _PREFIX.size + _DIGEST
+    minimum = _PREFIX.size + _TRAILER.size
     if len(blob) < minimum:
         _fail(f"truncated episode: {len(blob)} bytes, the smallest valid blob has {minimum}")
     magic, version, flags, header_len, payload_len = _PREFIX.unpack_from(blob)
@@ -324,12 +358,13 @@ def check_envelope(blob: bytes) -> tuple[int, int]:
         _fail(f"episode flags {flags:#x} are unknown to this build")
     if header_len > MAX_HEADER or header_len % 8:
         _fail(f"episode header length {header_len} is invalid")
-    expected = _PREFIX.size + header_len + payload_len + _DIGEST
+    expected = _PREFIX.size + header_len + payload_len + _TRAILER.size
     if len(blob) < expected:
         _fail(f"truncated episode: {len(blob)} of {expected} bytes (interrupted transfer?)")
     if len(blob) > expected:
         _fail(f"episode has {len(blob) - expected} trailing bytes after the checksum")
-    if hashlib.sha256(memoryview(blob)[:-_DIGEST]).digest() != blob[-_DIGEST:]:
+    (stored,) = _TRAILER.unpack_from(blob, expected - _TRAILER.size)
+    if zlib.crc32(memoryview(blob)[: -_TRAILER.size]) != stored:
         _fail("episode checksum mismatch: the blob is corrupted")
     return header_len, payload_len
 
@@ -357,13 +392,20 @@ def _decode(blob: bytes) -> Episode:
     _validate_meta(meta)
     if not isinstance(specs, dict) or set(specs) != set(ARRAYS):
         _fail(f"episode arrays must be exactly {sorted(ARRAYS)}")
-    payload = memoryview(blob)[start + header_len : start + header_len + payload_len]
-    arrays = {name: _read_array(name, specs[name], payload) for name in ARRAYS}
-    kwargs = {k: meta[k] for k in META_KEYS if k != "return"}
-    return Episode(**arrays, **kwargs, return_=float(meta["return"]))
+    # One copy into a writable buffer; the arrays are views into it (the caller may modify them).
+    payload = bytearray(memoryview(blob)[start + header_len : start + header_len + payload_len])
+    episode = object.__new__(Episode)  # fields are checked here, not re-coerced in __init__
+    for name in ARRAYS:
+        setattr(episode, name, _read_array(name, specs[name], payload))
+    for key in META_KEYS:
+        setattr(episode, "return_" if key == "return" else key, meta[key])
+    episode.return_ = float(meta["return"])
+    episode.created_at = float(meta["created_at"])
+    _validate_arrays(episode)
+    return episode
 
 
-def _read_array(name: str, spec: Any, payload: memoryview) -> np.ndarray:
+def _read_array(name: str, spec: Any, payload: bytearray) -> np.ndarray:
     dtype, ndim = ARRAYS[name]
     if not isinstance(spec, dict) or set(spec) != {"dtype", "shape", "offset"}:
         _fail(f"array spec of {name} must have exactly dtype, shape, offset")
@@ -378,8 +420,8 @@ def _read_array(name: str, spec: Any, payload: memoryview) -> np.ndarray:
         _fail(f"{name} has an invalid shape {shape!r} (expected {ndim} non-negative ints)")
     if isinstance(offset, bool) or not isinstance(offset, int) or offset < 0 or offset % 8:
         _fail(f"{name} has an invalid offset {offset!r}")
-    nbytes = math.prod(shape) * np.dtype(dtype).itemsize
+    count = math.prod(shape)
+    nbytes = count * _DTYPES[name].itemsize
     if offset + nbytes > len(payload):
         _fail(f"{name} ({nbytes} bytes at {offset}) runs past the payload ({len(payload)} bytes)")
-    flat = np.frombuffer(payload, dtype=np.dtype(dtype), count=math.prod(shape), offset=offset)
-    return flat.reshape(shape).copy()
+    return np.frombuffer(payload, dtype=_DTYPES[name], count=count, offset=offset).reshape(shape)

@@ -27,7 +27,7 @@ EPISODE_COLUMNS = (
     "created_at",
     "stored_at",
     "size",
-    "sha256",
+    "checksum",
     "reviewer",
     "reviewed_at",
     "review_note",
@@ -59,7 +59,7 @@ class EpisodeRecord:
     created_at: float
     stored_at: float
     size: int
-    sha256: str
+    checksum: str
     reviewer: str | None
     reviewed_at: float | None
     review_note: str | None

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from demos_store import blobs
-from demos_store.episode import blob_digest, check_envelope
+from demos_store.episode import blob_checksum, check_envelope
 
 if TYPE_CHECKING:
     from demos_store.store import DemoStore
@@ -32,7 +32,8 @@ def recover(store: DemoStore, *, exclusive: bool, verify: str) -> blobs.Recovery
                 report.removed_tmp.append(tmp.name)
     conn = store._conn()
     for table, directory in (("episodes", store.episodes_dir), ("scenes", store.scenes_dir)):
-        rows = conn.execute(f"SELECT id, blob, size, sha256, health FROM {table}").fetchall()
+        digest = "checksum" if table == "episodes" else "sha256"
+        rows = conn.execute(f"SELECT id, blob, size, {digest}, health FROM {table}").fetchall()
         if exclusive:
             known = {r[1] for r in rows}
             for path in directory.iterdir():
@@ -41,8 +42,8 @@ def recover(store: DemoStore, *, exclusive: bool, verify: str) -> blobs.Recovery
                     report.quarantined.append(path.name)
         if verify == "none":
             continue
-        for item_id, name, size, sha, health in rows:
-            state = blob_health(directory / name, size, sha, table, full=verify == "full")
+        for item_id, name, size, expected, health in rows:
+            state = blob_health(directory / name, size, expected, table, full=verify == "full")
             if state == "missing":
                 report.missing.append(item_id)
             elif state == "corrupt":
@@ -53,7 +54,7 @@ def recover(store: DemoStore, *, exclusive: bool, verify: str) -> blobs.Recovery
     return report
 
 
-def blob_health(path: Path, size: int, sha: str, table: str, *, full: bool) -> str:
+def blob_health(path: Path, size: int, digest: str, table: str, *, full: bool) -> str:
     """'ok', 'missing' or 'corrupt'; quick mode compares sizes, full mode re-hashes."""
     try:
         actual = path.stat().st_size
@@ -65,9 +66,9 @@ def blob_health(path: Path, size: int, sha: str, table: str, *, full: bool) -> s
         return "ok"
     data = blobs.read_file(path)
     if table == "scenes":
-        return "ok" if hashlib.sha256(data).hexdigest() == sha else "corrupt"
+        return "ok" if hashlib.sha256(data).hexdigest() == digest else "corrupt"
     try:
         check_envelope(data)
     except ValueError:
         return "corrupt"
-    return "ok" if blob_digest(data) == sha else "corrupt"
+    return "ok" if blob_checksum(data) == digest else "corrupt"

@@ -32,7 +32,7 @@ def put_scene(store: DemoStore, blob: bytes, meta: dict[str, Any], scene_id: str
     except (TypeError, ValueError) as exc:
         raise ValueError(f"scene metadata is not plain JSON: {exc}") from exc
     sha = hashlib.sha256(blob).hexdigest()
-    name = blobs.blob_name(scene_id, sha, SCENE_SUFFIX)
+    name = blobs.blob_name(scene_id, sha[:16], SCENE_SUFFIX)
     row = store._conn().execute("SELECT sha256 FROM scenes WHERE id = ?", (scene_id,)).fetchone()
     if row is not None and row[0] == sha:
         return scene_id

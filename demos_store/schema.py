@@ -33,7 +33,7 @@ _V1 = [
         stored_at REAL NOT NULL,
         blob TEXT NOT NULL,
         size INTEGER NOT NULL,
-        sha256 TEXT NOT NULL,
+        checksum TEXT NOT NULL,
         reviewer TEXT,
         reviewed_at REAL,
         review_note TEXT,
@@ -43,7 +43,6 @@ _V1 = [
     )""",
     "CREATE INDEX episodes_status_mode ON episodes (status, mode, created_at)",
     "CREATE INDEX episodes_fault ON episodes (fault_id)",
-    "CREATE INDEX episodes_operator ON episodes (operator)",
     "CREATE INDEX episodes_created ON episodes (created_at)",
     """CREATE TABLE scenes (
         id TEXT PRIMARY KEY,

@@ -12,6 +12,7 @@ so Zenoh callback threads and several processes can share one directory.
 from __future__ import annotations
 
 import contextlib
+import secrets
 import sqlite3
 import threading
 import time
@@ -21,13 +22,15 @@ from pathlib import Path
 from typing import Any
 
 from demos_store import blobs, faults, recovery, scenes
-from demos_store.episode import STATUSES, Episode, blob_digest, check_envelope, decode, encode
+from demos_store.episode import STATUSES, Episode, blob_checksum, check_envelope, decode, encode
 from demos_store.errors import BlobError, ConflictError, InvalidTransitionError, NotFoundError
 from demos_store.records import EPISODE_COLUMNS, EpisodeFilter, EpisodeRecord
 from demos_store.schema import migrate
 
 EPISODE_SUFFIX = ".ep"
-_SELECT = "SELECT " + ", ".join(f"e.{c}" for c in EPISODE_COLUMNS) + " FROM episodes e"
+_COLUMNS = ", ".join(f"e.{c}" for c in EPISODE_COLUMNS)
+_SELECT = f"SELECT {_COLUMNS} FROM episodes e"
+_SELECT_BLOB = f"SELECT {_COLUMNS}, e.blob FROM episodes e"
 
 
 class DemoStore:
@@ -162,14 +165,13 @@ class DemoStore:
     ) -> bool:
         if status not in STATUSES:
             raise InvalidTransitionError(f"unknown status {status!r}")
-        sha = blob_digest(blob)
-        if self._existing_sha(ep, sha):
+        if self._already_stored(ep, blob):
             return False
-        name = blobs.blob_name(ep.id, sha, EPISODE_SUFFIX)
+        name = blobs.blob_name(ep.id, secrets.token_hex(8), EPISODE_SUFFIX)
         blobs.write_atomic(self.episodes_dir, name, blob, durable=self.durable)
         now = self.clock()
         with self._tx() as conn:
-            if self._existing_sha(ep, sha, conn=conn, cleanup=name):
+            if self._already_stored(ep, blob, conn=conn, ours=name):
                 return False
             seq = self._next_seq(conn)
             reviewed_at = now if status != "pending" else None
@@ -180,49 +182,49 @@ class DemoStore:
                     ep.id, seq, ep.mode, status, ep.scene_id, ep.fault_id, ep.operator,
                     ep.input_device, ep.policy_version, int(ep.success), float(ep.return_),
                     ep.n_steps, ep.observations.shape[1], ep.actions.shape[1], ep.duration,
-                    float(ep.created_at), now, name, len(blob), sha, reviewer, reviewed_at,
-                    None, source, source_seq,
+                    float(ep.created_at), now, name, len(blob), blob_checksum(blob), reviewer,
+                    reviewed_at, None, source, source_seq,
                 ),
             )  # fmt: skip
             faults.link_episode(conn, ep.id, ep.fault_id, ep.mode, now)
         return True
 
-    def _existing_sha(
-        self, ep: Episode, sha: str, *, conn: sqlite3.Connection | None = None, cleanup: str = ""
+    def _already_stored(
+        self, ep: Episode, blob: bytes, *, conn: sqlite3.Connection | None = None, ours: str = ""
     ) -> bool:
-        """True if the id holds this episode (the status may differ: the row owns it).
+        """True if the id holds this episode (its status may differ: the row owns the status).
 
-        Raises ConflictError if the id holds other content.
+        Raises ConflictError if the id holds other content. ``ours`` is a blob file this call
+        wrote and must remove if another writer's row won.
         """
-        episode_id = ep.id
         row = (
             (conn or self._conn())
-            .execute("SELECT sha256, blob FROM episodes WHERE id = ?", (episode_id,))
+            .execute("SELECT blob FROM episodes WHERE id = ?", (ep.id,))
             .fetchone()
         )
         if row is None:
             return False
-        if row[0] == sha or self._same_except_status(self.episodes_dir / row[1], ep):
-            if cleanup and cleanup != row[1]:
-                with contextlib.suppress(OSError):
-                    (self.episodes_dir / cleanup).unlink()
-            return True
-        if cleanup and cleanup != row[1]:
+        same = self._same_content(self.episodes_dir / row[0], blob, ep)
+        if ours and ours != row[0]:
             with contextlib.suppress(OSError):
-                (self.episodes_dir / cleanup).unlink()
+                (self.episodes_dir / ours).unlink()
+        if same:
+            return True
         raise ConflictError(
-            f"episode {episode_id} exists with different content (sha256 {row[0][:16]}...): "
-            "give the new episode a new id"
+            f"episode {ep.id} exists with different content: give the new episode a new id"
         )
 
     @staticmethod
-    def _same_except_status(path: Path, ep: Episode) -> bool:
+    def _same_content(path: Path, blob: bytes, ep: Episode) -> bool:
         try:
-            stored = decode(blobs.read_file(path))
+            stored = blobs.read_file(path)
+            if stored == blob:
+                return True
+            episode = decode(stored)
         except (OSError, ValueError):
             return False
-        stored.status = ep.status
-        return stored == ep
+        episode.status = ep.status
+        return episode == ep
 
     def info(self, episode_id: str) -> EpisodeRecord:
         """The metadata row of one episode."""
@@ -236,14 +238,15 @@ class DemoStore:
         return row.fetchone() is not None
 
     def _read_blob(self, episode_id: str) -> tuple[bytes, EpisodeRecord]:
-        record = self.info(episode_id)
-        row = self._conn().execute("SELECT blob FROM episodes WHERE id = ?", (episode_id,))
-        path = self.episodes_dir / row.fetchone()[0]
+        row = self._conn().execute(f"{_SELECT_BLOB} WHERE e.id = ?", (episode_id,)).fetchone()
+        if row is None:
+            raise NotFoundError(f"no episode {episode_id!r} in {self.path}")
+        record, path = EpisodeRecord.from_row(row[:-1]), self.episodes_dir / row[-1]
         try:
             blob = blobs.read_file(path)
         except FileNotFoundError as exc:
             raise BlobError(f"episode {episode_id}: blob file {path} is missing") from exc
-        if len(blob) != record.size or blob_digest(blob) != record.sha256:
+        if len(blob) != record.size or blob_checksum(blob) != record.checksum:
             raise BlobError(f"episode {episode_id}: blob file {path} does not match its row")
         return blob, record
 
@@ -357,11 +360,11 @@ class DemoStore:
     def changes_after(self, seq: int, limit: int = 500) -> list[dict[str, Any]]:
         """Episodes put or reviewed after ``seq``, oldest change first: the catch-up index."""
         rows = self._conn().execute(
-            "SELECT seq, id, mode, status, reviewer, sha256, size FROM episodes "
+            "SELECT seq, id, mode, status, reviewer, checksum, size FROM episodes "
             "WHERE seq > ? ORDER BY seq LIMIT ?",
             (int(seq), int(limit)),
         )
-        keys = ("seq", "id", "mode", "status", "reviewer", "sha256", "size")
+        keys = ("seq", "id", "mode", "status", "reviewer", "checksum", "size")
         return [dict(zip(keys, r, strict=True)) for r in rows]
 
     def get_cursor(self, source: str) -> int:

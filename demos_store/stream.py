@@ -68,11 +68,12 @@ class EpisodePublisher:
 
     def publish(self, episode: Episode) -> str:
         """Store (if we have a store) and put one episode; returns its key."""
+        blob = encode(episode)  # once: the same bytes go to disk and on the wire
         if self.store is None:
-            self._put(episode.mode, episode.id, encode(episode), {"status": episode.status})
+            self._put(episode.mode, episode.id, blob, {"status": episode.status})
         else:
-            self.store.put(episode)
-            self.publish_stored(episode.id)
+            self.store._store(episode, blob, status=episode.status)
+            self._put(episode.mode, episode.id, blob, self._attachment(self.store.info(episode.id)))
         return episode_key(self.prefix, episode.mode, episode.id)
 
     def publish_stored(self, episode_id: str) -> None:

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import struct
+import zlib
 
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -17,7 +17,7 @@ from demos_store.synthetic import synthetic_episode
 BLOB = encode(synthetic_episode(12, obs_dim=5, act_dim=3, seed=7))
 HEADER_LEN = struct.unpack_from("<I", BLOB, 12)[0]
 HEADER = json.loads(BLOB[24 : 24 + HEADER_LEN])
-PAYLOAD = BLOB[24 + HEADER_LEN : -32]
+PAYLOAD = BLOB[24 + HEADER_LEN : -4]
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -35,7 +35,7 @@ def seal(header: object, payload: bytes = PAYLOAD, version: int = 1) -> bytes:
     text = json.dumps(header).encode()
     text += b" " * (-len(text) % 8)
     body = struct.pack("<8sHHIQ", MAGIC, version, 0, len(text), len(payload)) + text + payload
-    return body + hashlib.sha256(body).digest()
+    return body + struct.pack("<I", zlib.crc32(body))
 
 
 def outcome(blob: bytes) -> None:

@@ -27,7 +27,7 @@ def test_blob_is_self_describing_little_endian(episode: Episode) -> None:
     assert blob[:8] == MAGIC
     version, flags, header_len, payload_len = struct.unpack_from("<HHIQ", blob, 8)
     assert (version, flags) == (1, 0)
-    assert len(blob) == 24 + header_len + payload_len + 32
+    assert len(blob) == 24 + header_len + payload_len + 4
     assert b'"observations":{"dtype":"<f4","shape":[41,24]' in blob[24 : 24 + header_len]
 
 

@@ -43,7 +43,7 @@ def test_blob_renamed_but_never_committed_is_quarantined(tmp_path: Path) -> None
     ep = synthetic_episode(10)
     blob = encode(ep)
     DemoStore(tmp_path).close()
-    name = blob_name(ep.id, blob[-32:].hex(), ".ep")
+    name = blob_name(ep.id, "0123456789abcdef", ".ep")
     write_atomic(tmp_path / "episodes", name, blob)  # the crash came before the row commit
     with DemoStore(tmp_path) as store:
         assert store.recovery.quarantined == [name]

@@ -27,9 +27,9 @@ def test_put_get_round_trip_and_layout(store: DemoStore, episode) -> None:
     assert store.get_bytes(episode.id) == encode(episode)
     record = store.info(episode.id)
     assert (record.mode, record.status, record.n_steps, record.obs_dim) == ("vr", "pending", 40, 24)
-    assert record.sha256 == encode(episode)[-32:].hex()
+    assert record.checksum == encode(episode)[-4:][::-1].hex()  # the blob's CRC-32 trailer
     files = [p.name for p in store.episodes_dir.iterdir()]
-    assert files == [f"{episode.id}.{record.sha256[:16]}.ep"]
+    assert len(files) == 1 and files[0].startswith(f"{episode.id}.") and files[0].endswith(".ep")
     journal = sqlite3.connect(store.path / "store.sqlite").execute("PRAGMA journal_mode")
     assert journal.fetchone()[0] == "wal"
 
