@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 
@@ -47,9 +47,14 @@ def train_command(
     demos: Annotated[
         Path | None,
         typer.Option(
-            help="Demonstrations as .npz (obs, actions, next_obs, dones, labels, weights)."
+            help="Demonstrations as .npz (obs, actions, next_obs, dones, labels, weights) "
+            "instead of the config's selection from the store."
         ),
     ] = None,
+    data: Annotated[
+        Path,
+        typer.Option(envvar="AVSTUDIO_DATA", help="Demo store directory the selection reads."),
+    ] = Path("data"),
     resume: Annotated[
         bool, typer.Option(help="Continue from the newest checkpoint in OUT.")
     ] = False,
@@ -57,8 +62,13 @@ def train_command(
     threads: Annotated[int | None, typer.Option(help="Torch CPU threads.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
-    """Train one method (rl, rl_il, ref, ...): writes OUT/policy.zip, config.yaml, metrics.json."""
+    """Train one method (rl, rl_il, ref, ...): writes OUT/policy.zip, config.yaml, metrics.json.
+
+    Methods with BC / GAIL read their demonstrations from the store in --data by the config's
+    `demos` selection (e.g. 100 accepted VR + 250 accepted AV fault demos), or from --demos.
+    """
     from trainer.config import ConfigError, load_config
+    from trainer.demos import from_store, load_npz
     from trainer.train import train
 
     try:
@@ -68,21 +78,30 @@ def train_command(
     except ConfigError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
-    if cfg.uses_demos and demos is None:
-        typer.echo(
-            f"error: {config} trains with demonstrations (selection: "
-            f"{[d.model_dump(exclude_none=True) for d in cfg.demos]}); pass --demos FILE.npz",
-            err=True,
-        )
-        raise typer.Exit(2)
-    if demos is not None and not demos.is_file():
-        typer.echo(f"error: --demos {demos}: no such file", err=True)
-        raise typer.Exit(2)
+    arrays = None
+    if demos is not None:
+        if not demos.is_file():
+            _fail(f"--demos {demos}: no such file")
+        try:
+            arrays = load_npz(demos)
+        except (OSError, ValueError) as exc:
+            _fail(f"--demos {demos}: {exc}")
+    elif cfg.uses_demos:
+        selection = [d.model_dump(exclude_none=True) for d in cfg.demos]
+        if not data.is_dir():
+            _fail(
+                f"{config} selects demos {selection} but the store {data} does not exist: "
+                "pass --data DIR (or AVSTUDIO_DATA), or --demos FILE.npz"
+            )
+        try:
+            arrays = from_store(data, cfg.demos)
+        except Exception as exc:  # SelectionError, StoreError: the store's own messages
+            _fail(f"{config}: demos {selection} from {data}: {exc}")
     result = train(
         cfg,
         env=env,
         out_dir=out,
-        demos=demos,
+        demos=arrays,
         resume=resume,
         progress_bar=progress and not as_json,
         torch_threads=threads,
@@ -107,6 +126,11 @@ def train_command(
         f"{final.get('reward_mean', float('nan')):.3f}, "
         f"success {final.get('success_rate', float('nan')):.1%}; policy {summary['policy']}"
     )
+
+
+def _fail(message: str) -> NoReturn:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(2)
 
 
 if __name__ == "__main__":

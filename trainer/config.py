@@ -315,6 +315,18 @@ def schedule_problems(config: TrainerConfig) -> list[tuple[str, str]]:
                 f"(n_steps × n_envs = {hp.n_steps * config.env.n_envs})",
             )
         )
+    if (
+        isinstance(hp, SACHyperparameters)
+        and bc is not None
+        and 0 < bc.resolved_steps(total) <= hp.learning_starts
+    ):
+        problems.append(
+            (
+                "behavioral_cloning.steps",
+                f"BC ends at step {bc.resolved_steps(total)}, before SAC's "
+                f"learning_starts {hp.learning_starts}",
+            )
+        )
     if config.uses_demos and not config.demos:
         problems.append(("demos", "behavioral_cloning / reward_signals.gail need a demo selection"))
     if config.demos and not config.uses_demos:

@@ -8,7 +8,7 @@ a fault of the ML-Agents recorder), and actions are in the env's action space.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any, Protocol
@@ -98,6 +98,28 @@ def sample_weights(demos: Any, by_label: Mapping[int, float] | None) -> np.ndarr
     if w.sum() <= 0:
         raise ValueError(f"every demo step has weight 0 under label weights {dict(by_label)}")
     return (w * (n / w.sum())).astype(np.float32)
+
+
+def from_store(data_dir: str | Path, selection: Iterable[Any], strict: bool = True) -> Any:
+    """The `demos_store` dataset a config's demo selection names (`{mode, status, fault, limit}`).
+
+    Parts are taken in order, oldest episodes first, without repeats (see
+    `demos_store.datasets`); with `strict`, a part the store cannot fill is an error.
+    Imported lazily: the algorithms never need `demos_store`.
+    """
+    from demos_store import DemoStore, EpisodeFilter, Part, build_dataset
+
+    parts = [
+        Part(EpisodeFilter(mode=s.mode, status=s.status, has_fault=s.fault), s.limit)
+        for s in selection
+    ]
+    if not parts:
+        raise ValueError("empty demo selection")
+    store = DemoStore(data_dir)
+    try:
+        return build_dataset(store, parts, strict=strict)
+    finally:
+        store.close()
 
 
 def load_npz(path: str | Path) -> SimpleNamespace:

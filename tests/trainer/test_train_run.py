@@ -57,6 +57,18 @@ def test_each_method_trains_end_to_end(method, demos, tmp_path):
         } <= tags
 
 
+def test_sac_variant_trains_end_to_end(demos, tmp_path):
+    sac = {"learning_starts": 256, "batch_size": 64, "buffer_size": 10_000}
+    bc = {"strength": 0.2, "samples_per_update": 64, "num_epoch": 1, "batch_size": 64, "steps": 0}
+    config = small_config(
+        "ref", steps=512, trainer_type="sac", hyperparameters=sac, behavioral_cloning=bc
+    )
+    result = train(config, env=ENV_ID, out_dir=tmp_path, demos=demos, progress_bar=False)
+    assert type(result.model).__name__ == "HybridSAC" and result.model.num_timesteps == 512
+    assert result.model.bc.n_updates > 0 and result.metrics["curve"]
+    assert type(load_model(tmp_path / "policy.zip")).__name__ == "HybridSAC"
+
+
 def test_same_seed_same_training(demos, tmp_path):
     config = small_config("ref", steps=1024)
     a = train(config, env=ENV_ID, out_dir=tmp_path / "a", demos=demos, seed=4, progress_bar=False)
@@ -93,46 +105,88 @@ def test_training_with_il_but_no_demos_is_refused(tmp_path):
         train(small_config("rl_il"), env=ENV_ID, out_dir=tmp_path, progress_bar=False)
 
 
-def test_cli_trains_and_reports(demos, tmp_path):
-    config_path = tmp_path / "rl_il.yaml"
+def _small_rl_il_yaml(tmp_path, demos_selection=None):
     data = yaml.safe_load((CONFIGS / "rl_il.yaml").read_text())
     data["hyperparameters"] |= {"n_steps": 256, "batch_size": 128}
     data["behavioral_cloning"] |= {"batch_size": 128, "samples_per_update": 256}
-    config_path.write_text(yaml.safe_dump(data))
+    if demos_selection is not None:
+        data["demos"] = demos_selection
+    path = tmp_path / "rl_il.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _cli(*args: str):
+    return CliRunner().invoke(app, ["train", *args])
+
+
+def test_cli_trains_on_demos_from_a_file(demos, tmp_path):
     save_npz(tmp_path / "demos.npz", demos)
-    args = [
-        "train",
+    config = str(_small_rl_il_yaml(tmp_path))
+    out = tmp_path / "run"
+    result = _cli(
         "--config",
-        str(config_path),
+        config,
         "--steps",
         "1024",
         "--seed",
         "1",
         "--env",
         ENV_ID,
-    ]
-    args += [
         "--n-envs",
         "2",
         "--out",
-        str(tmp_path / "run"),
+        str(out),
         "--demos",
         str(tmp_path / "demos.npz"),
         "--json",
-    ]
-    result = CliRunner().invoke(app, args)
+    )
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output.strip().splitlines()[-1])
     assert summary["method"] == "rl_il" and summary["num_timesteps"] == 1024
-    assert (tmp_path / "run" / "policy.zip").is_file()
+    assert (out / "policy.zip").is_file()
+
+
+def test_cli_reads_the_configs_demo_selection_from_the_store(tmp_path):
+    from demos_store import DemoStore
+    from demos_store.synthetic import synthetic_episode
+
+    store = DemoStore(tmp_path / "data")
+    for i in range(4):  # reach-env shaped episodes; two accepted VR, one pending, one AV
+        mode, status = [
+            ("vr", "accepted"),
+            ("vr", "accepted"),
+            ("vr", "pending"),
+            ("av", "accepted"),
+        ][i]
+        store.put(synthetic_episode(20, obs_dim=9, act_dim=3, seed=i, mode=mode, status=status))
+    store.close()
+    config = str(_small_rl_il_yaml(tmp_path, [{"mode": "vr", "status": "accepted", "limit": 2}]))
+    common = (
+        "--steps",
+        "512",
+        "--env",
+        ENV_ID,
+        "--n-envs",
+        "2",
+        "--data",
+        str(tmp_path / "data"),
+        "--json",
+    )
+    result = _cli("--config", config, "--out", str(tmp_path / "run"), *common)
+    assert result.exit_code == 0, result.output
+
+    too_many = str(_small_rl_il_yaml(tmp_path, [{"mode": "vr", "status": "accepted", "limit": 3}]))
+    result = _cli("--config", too_many, "--out", str(tmp_path / "run2"), *common)
+    assert result.exit_code == 2 and "asks for 3 episodes, the store has 2" in result.output
 
 
 def test_cli_reports_config_errors_and_missing_demos(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("method: x\nhyperparameters: {n_stepz: 3}\n")
-    result = CliRunner().invoke(app, ["train", "--config", str(bad)])
+    result = _cli("--config", str(bad))
     assert result.exit_code == 2 and "hyperparameters.n_stepz: unknown key" in result.output
-    result = CliRunner().invoke(
-        app, ["train", "--config", str(CONFIGS / "ref.yaml"), "--steps", "1024"]
-    )
-    assert result.exit_code == 2 and "pass --demos" in result.output
+    result = _cli("--config", str(CONFIGS / "ref.yaml"), "--data", str(tmp_path / "none"))
+    assert result.exit_code == 2 and "does not exist: pass --data DIR" in result.output
+    result = _cli("--config", str(CONFIGS / "ref.yaml"), "--demos", str(tmp_path / "none.npz"))
+    assert result.exit_code == 2 and "no such file" in result.output

@@ -109,6 +109,11 @@ def test_bad_keys_and_types_name_the_key(tmp_path, data, key, message):
         ),
         ({"behavioral_cloning.steps": 10}, "behavioral_cloning", "either steps or steps_fraction"),
         ({"reward_signals.gail.gamma": 0.9}, "reward_signals.gail.gamma", "one value head"),
+        (
+            {"trainer_type": "sac", "hyperparameters": {"learning_starts": 500_000}},
+            "behavioral_cloning.steps",
+            "before SAC's learning_starts",
+        ),
         ({"demos": []}, "demos", "need a demo selection"),
         (
             {"hyperparameters.batch_size": 100_000},
