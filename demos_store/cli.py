@@ -43,9 +43,9 @@ _console = Console()
 def _open(data: Path, as_json: bool) -> Iterator[DemoStore]:
     """Open the store; turn every store error into one actionable line and exit 1."""
     try:
-        store = DemoStore(data)
+        store = DemoStore(data, create=False)
     except (StoreError, OSError) as exc:
-        _fail(f"cannot open store {data}: {exc}", as_json)
+        _fail(f"cannot open the store: {exc}", as_json)
     try:
         yield store
     except (StoreError, ValueError) as exc:
@@ -196,7 +196,7 @@ def demos_export(
 
 @demos_app.command("check")
 def demos_check(data: DataDir = Path("data"), as_json: AsJson = False) -> None:
-    """Re-hash every blob against the database; exit 1 if anything is missing or corrupt."""
+    """Re-check every blob's checksum; exit 1 if anything is missing or corrupt."""
     with _open(data, as_json) as store:
         report = store.verify()
         value = {"recovery_on_open": store.recovery.as_dict(), "verify": report.as_dict()}

@@ -55,7 +55,7 @@ def recover(store: DemoStore, *, exclusive: bool, verify: str) -> blobs.Recovery
 
 
 def blob_health(path: Path, size: int, digest: str, table: str, *, full: bool) -> str:
-    """'ok', 'missing' or 'corrupt'; quick mode compares sizes, full mode re-hashes."""
+    """'ok', 'missing' or 'corrupt'; quick mode compares sizes, full mode re-checks checksums."""
     try:
         actual = path.stat().st_size
     except FileNotFoundError:

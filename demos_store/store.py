@@ -34,7 +34,11 @@ _SELECT_BLOB = f"SELECT {_COLUMNS}, e.blob FROM episodes e"
 
 
 class DemoStore:
-    """The data directory. ``verify='full'`` re-hashes every blob on open (slow, thorough)."""
+    """The data directory, created unless ``create=False``.
+
+    ``verify``: on open, 'quick' checks every blob's size, 'full' also its checksum, 'none'
+    skips the check. ``durable=False`` drops the fsyncs (tests, scratch stores only).
+    """
 
     def __init__(
         self,
@@ -42,11 +46,14 @@ class DemoStore:
         *,
         verify: str = "quick",
         durable: bool = True,
+        create: bool = True,
         clock: Callable[[], float] = time.time,
     ) -> None:
         if verify not in ("none", "quick", "full"):
             raise ValueError("verify must be 'none', 'quick' or 'full'")
         self.path = Path(path)
+        if not create and not (self.path / "store.sqlite").exists():
+            raise NotFoundError(f"no store at {self.path} (wrong --data / AVSTUDIO_DATA?)")
         self.durable = durable
         self.clock = clock
         self.episodes_dir = self.path / "episodes"
@@ -399,5 +406,5 @@ class DemoStore:
 
     # -- recovery ---------------------------------------------------------------------------
     def verify(self) -> blobs.RecoveryReport:
-        """Re-hash every blob against its row (``avstudio demos check``)."""
+        """Re-read every blob and check it against its row (``avstudio demos check``)."""
         return recovery.recover(self, exclusive=False, verify="full")

@@ -92,6 +92,10 @@ def test_cli_errors_are_one_clear_line(data: Path) -> None:
     assert result.exit_code == 1 and "resolved" in result.output
     result = runner.invoke(demos_app, ["list", "--mode", "sim", "--data", str(data)])
     assert result.exit_code == 1 and "mode" in result.output
+    missing = data.parent / "nowhere"
+    result = runner.invoke(faults_app, ["list", "--data", str(missing), "--json"])
+    assert result.exit_code == 1 and "no store at" in json.loads(result.output)["error"]
+    assert not missing.exists()  # reading never creates a store
 
 
 def test_cli_discard(tmp_path: Path) -> None:
