@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import struct
 import time
 import uuid
@@ -37,52 +36,42 @@ from typing import Any
 
 import numpy as np
 
+from demos_store.contract import (
+    ARRAYS,
+    DTYPES,
+    ID_RE,
+    LABELS,
+    META_KEYS,
+    MODES,
+    SCHEMA_VERSION,
+    STATUSES,
+    fail,
+    validate_arrays,
+    validate_meta,
+)
 from demos_store.errors import EpisodeFormatError
+
+__all__ = [
+    "ARRAYS",
+    "ID_RE",
+    "LABELS",
+    "META_KEYS",
+    "MODES",
+    "SCHEMA_VERSION",
+    "STATUSES",
+    "Episode",
+    "blob_checksum",
+    "check_envelope",
+    "decode",
+    "encode",
+]
 
 MAGIC = b"\x89AVEP\r\n\n"
 FORMAT_VERSION = 1
-SCHEMA_VERSION = 1
-SUPPORTED_SCHEMA_VERSIONS = frozenset({1})
-MODES = ("vr", "av", "rollout")
-STATUSES = ("pending", "accepted", "rejected")
-LABELS = {"demo": -1, "robot": 0, "intervention": 1, "pre_intervention": -10}
-ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,128}$")
 MAX_HEADER = 1 << 20
-MAX_TEXT = 256
-
 _PREFIX = struct.Struct("<8sHHIQ")
 _TRAILER = struct.Struct("<I")
 _ZEROS = bytes(8)
-_LABEL_OK = np.zeros(256, dtype=bool)
-_LABEL_OK[np.array([-1, 0, 1, -10], dtype=np.int8).view(np.uint8)] = True
-# name -> (dtype, ndim); the shape rules live in Episode.validate.
-ARRAYS: dict[str, tuple[str, int]] = {
-    "observations": ("<f4", 2),
-    "actions": ("<f4", 2),
-    "rewards": ("<f4", 1),
-    "terminations": ("|b1", 1),
-    "truncations": ("|b1", 1),
-    "labels": ("|i1", 1),
-    "wall_time": ("<f8", 1),
-    "input_latency": ("<f4", 1),
-    "mj_state": ("<f8", 2),
-}
-_DTYPES = {name: np.dtype(dtype) for name, (dtype, _) in ARRAYS.items()}
-META_KEYS = (
-    "id",
-    "mode",
-    "scene_id",
-    "fault_id",
-    "operator",
-    "input_device",
-    "policy_version",
-    "success",
-    "return",
-    "status",
-    "schema_version",
-    "created_at",
-    "extra",
-)
 
 
 @dataclass(eq=False)
@@ -128,12 +117,12 @@ class Episode:
             value = getattr(self, name)
             if (
                 type(value) is np.ndarray
-                and value.dtype == _DTYPES[name]
+                and value.dtype == DTYPES[name]
                 and value.flags.c_contiguous
             ):
                 continue
             try:
-                setattr(self, name, np.ascontiguousarray(value, dtype=_DTYPES[name]))
+                setattr(self, name, np.ascontiguousarray(value, dtype=DTYPES[name]))
             except (TypeError, ValueError) as exc:
                 raise EpisodeFormatError(f"{name}: cannot be read as {dtype}: {exc}") from exc
 
@@ -187,127 +176,8 @@ class Episode:
     def validate(self) -> None:
         """Coerce arrays to the contract dtypes; raise EpisodeFormatError on any violation."""
         self._coerce()
-        _validate_meta(self.meta())
-        _validate_arrays(self)
-
-
-def _fail(msg: str) -> None:
-    raise EpisodeFormatError(msg)
-
-
-def _check_text(meta: dict[str, Any], key: str, *, optional: bool, is_id: bool) -> None:
-    value = meta[key]
-    if value is None and optional:
-        return
-    if not isinstance(value, str):
-        _fail(f"metadata '{key}' must be a string{' or null' if optional else ''}, got {value!r}")
-    if is_id and not ID_RE.match(value):
-        _fail(f"metadata '{key}'={value!r} is not a valid id (1-128 of A-Z a-z 0-9 _ -)")
-    if len(value) > MAX_TEXT:
-        _fail(f"metadata '{key}' is longer than {MAX_TEXT} characters")
-
-
-def _validate_meta(meta: Any) -> None:
-    if not isinstance(meta, dict):
-        _fail("header 'meta' must be a JSON object")
-    missing = [k for k in META_KEYS if k not in meta]
-    unknown = sorted(set(meta) - set(META_KEYS))
-    if missing:
-        _fail(f"metadata is missing {missing}")
-    if unknown:
-        _fail(f"unknown metadata fields {unknown}: put custom data under 'extra'")
-    _check_text(meta, "id", optional=False, is_id=True)
-    for key in ("scene_id", "fault_id"):
-        _check_text(meta, key, optional=True, is_id=True)
-    for key in ("operator", "input_device"):
-        _check_text(meta, key, optional=False, is_id=False)
-    _check_text(meta, "policy_version", optional=True, is_id=False)
-    if meta["mode"] not in MODES:
-        _fail(f"metadata 'mode'={meta['mode']!r}: must be one of {list(MODES)}")
-    if meta["status"] not in STATUSES:
-        _fail(f"metadata 'status'={meta['status']!r}: must be one of {list(STATUSES)}")
-    if not isinstance(meta["success"], bool):
-        _fail(f"metadata 'success' must be true or false, got {meta['success']!r}")
-    version = meta["schema_version"]
-    if isinstance(version, bool) or not isinstance(version, int):
-        _fail(f"metadata 'schema_version' must be an integer, got {version!r}")
-    if version not in SUPPORTED_SCHEMA_VERSIONS:
-        _fail(
-            f"episode schema version {version} is not supported by this build "
-            f"(supports {sorted(SUPPORTED_SCHEMA_VERSIONS)}): upgrade avstudio"
-        )
-    for key in ("return", "created_at"):
-        value = meta[key]
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not math.isfinite(value)
-        ):
-            _fail(f"metadata '{key}' must be a finite number, got {value!r}")
-    if not isinstance(meta["extra"], dict):
-        _fail("metadata 'extra' must be a JSON object")
-    if not meta["extra"]:
-        return
-    try:
-        json.dumps(meta["extra"], allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        _fail(f"metadata 'extra' is not plain JSON: {exc}")
-
-
-def _validate_arrays(ep: Episode) -> None:
-    with np.errstate(over="ignore", invalid="ignore"):
-        _check_arrays(ep)
-
-
-def _check_arrays(ep: Episode) -> None:
-    for name, (_, ndim) in ARRAYS.items():
-        if getattr(ep, name).ndim != ndim:
-            _fail(f"{name} must have {ndim} dimensions, has shape {getattr(ep, name).shape}")
-    steps = ep.actions.shape[0]
-    if steps < 1:
-        _fail("an episode needs at least one step (actions has 0 rows)")
-    if ep.observations.shape[0] != steps + 1:
-        _fail(
-            f"observations has {ep.observations.shape[0]} rows, expected T+1 = {steps + 1} "
-            "(include the observation after the last step)"
-        )
-    for name in ("rewards", "terminations", "truncations", "labels", "wall_time", "input_latency"):
-        if getattr(ep, name).shape[0] != steps:
-            _fail(f"{name} has {getattr(ep, name).shape[0]} rows, expected T = {steps}")
-    if ep.mj_state.shape[0] != steps:
-        _fail(f"mj_state has {ep.mj_state.shape[0]} rows, expected T = {steps}")
-    if ep.observations.shape[1] < 1 or ep.actions.shape[1] < 1:
-        _fail("observations and actions need at least one column")
-    # A finite sum proves every element finite (NaN/inf propagate); only an overflowing sum
-    # needs the element-wise check. One reduction per array keeps validation cheap.
-    for name in ("observations", "wall_time", "mj_state"):
-        arr = getattr(ep, name)
-        if not np.isfinite(arr.sum()) and not np.isfinite(arr).all():
-            _fail(f"{name} contains NaN or infinity")
-    if not np.abs(ep.actions).max() <= 1.0:  # also false for NaN
-        if not np.isfinite(ep.actions).all():
-            _fail("actions contains NaN or infinity")
-        _fail("actions outside [-1, 1]: record actions in the env action space (clip first)")
-    latency = ep.input_latency
-    if not np.isfinite(latency.sum()):
-        _fail("input_latency contains NaN or infinity")
-    if latency.min() < 0:
-        _fail("input_latency has negative values")
-    for name in ("terminations", "truncations"):
-        raw = getattr(ep, name).view(np.uint8)
-        if raw[:-1].any():  # earlier bytes must all be 0, so only the last needs the 0/1 test
-            _fail(f"{name} is set before the last step: an episode ends at its first done")
-        if raw[-1] > 1:
-            _fail(f"{name} holds bytes other than 0/1")
-    ok = _LABEL_OK[ep.labels.view(np.uint8)]
-    if not ok.all():
-        _fail(f"labels contain {sorted(set(ep.labels[~ok].tolist()))}; allowed {LABELS}")
-    total = float(np.sum(ep.rewards, dtype=np.float64))
-    if not math.isfinite(total):
-        _fail("rewards contains NaN or infinity")
-    error = abs(float(ep.return_) - total)
-    if error > 1e-4 and error > 1e-4 * float(np.sum(np.abs(ep.rewards), dtype=np.float64)):
-        _fail(f"metadata 'return'={ep.return_} does not match the sum of rewards {total}")
+        validate_meta(self.meta())
+        validate_arrays(self)
 
 
 def encode(episode: Episode) -> bytes:
@@ -344,28 +214,28 @@ def blob_checksum(blob: bytes) -> str:
 def check_envelope(blob: bytes) -> tuple[int, int]:
     """Check magic, lengths and checksum; return (header_len, payload_len)."""
     if not isinstance(blob, bytes | bytearray | memoryview):
-        _fail(f"an episode blob must be bytes, got {type(blob).__name__}")
+        fail(f"an episode blob must be bytes, got {type(blob).__name__}")
     blob = bytes(blob)
     minimum = _PREFIX.size + _TRAILER.size
     if len(blob) < minimum:
-        _fail(f"truncated episode: {len(blob)} bytes, the smallest valid blob has {minimum}")
+        fail(f"truncated episode: {len(blob)} bytes, the smallest valid blob has {minimum}")
     magic, version, flags, header_len, payload_len = _PREFIX.unpack_from(blob)
     if magic != MAGIC:
-        _fail("not an AV Studio episode (bad magic bytes)")
+        fail("not an AV Studio episode (bad magic bytes)")
     if version != FORMAT_VERSION:
-        _fail(f"episode format version {version} is unknown (supported: {FORMAT_VERSION})")
+        fail(f"episode format version {version} is unknown (supported: {FORMAT_VERSION})")
     if flags != 0:
-        _fail(f"episode flags {flags:#x} are unknown to this build")
+        fail(f"episode flags {flags:#x} are unknown to this build")
     if header_len > MAX_HEADER or header_len % 8:
-        _fail(f"episode header length {header_len} is invalid")
+        fail(f"episode header length {header_len} is invalid")
     expected = _PREFIX.size + header_len + payload_len + _TRAILER.size
     if len(blob) < expected:
-        _fail(f"truncated episode: {len(blob)} of {expected} bytes (interrupted transfer?)")
+        fail(f"truncated episode: {len(blob)} of {expected} bytes (interrupted transfer?)")
     if len(blob) > expected:
-        _fail(f"episode has {len(blob) - expected} trailing bytes after the checksum")
+        fail(f"episode has {len(blob) - expected} trailing bytes after the checksum")
     (stored,) = _TRAILER.unpack_from(blob, expected - _TRAILER.size)
     if zlib.crc32(memoryview(blob)[: -_TRAILER.size]) != stored:
-        _fail("episode checksum mismatch: the blob is corrupted")
+        fail("episode checksum mismatch: the blob is corrupted")
     return header_len, payload_len
 
 
@@ -387,11 +257,11 @@ def _decode(blob: bytes) -> Episode:
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise EpisodeFormatError(f"episode header is not valid JSON: {exc}") from exc
     if not isinstance(header, dict) or set(header) != {"meta", "arrays"}:
-        _fail("episode header must be an object with exactly 'meta' and 'arrays'")
+        fail("episode header must be an object with exactly 'meta' and 'arrays'")
     meta, specs = header["meta"], header["arrays"]
-    _validate_meta(meta)
+    validate_meta(meta)
     if not isinstance(specs, dict) or set(specs) != set(ARRAYS):
-        _fail(f"episode arrays must be exactly {sorted(ARRAYS)}")
+        fail(f"episode arrays must be exactly {sorted(ARRAYS)}")
     # One copy into a writable buffer; the arrays are views into it (the caller may modify them).
     payload = bytearray(memoryview(blob)[start + header_len : start + header_len + payload_len])
     episode = object.__new__(Episode)  # fields are checked here, not re-coerced in __init__
@@ -401,27 +271,27 @@ def _decode(blob: bytes) -> Episode:
         setattr(episode, "return_" if key == "return" else key, meta[key])
     episode.return_ = float(meta["return"])
     episode.created_at = float(meta["created_at"])
-    _validate_arrays(episode)
+    validate_arrays(episode)
     return episode
 
 
 def _read_array(name: str, spec: Any, payload: bytearray) -> np.ndarray:
     dtype, ndim = ARRAYS[name]
     if not isinstance(spec, dict) or set(spec) != {"dtype", "shape", "offset"}:
-        _fail(f"array spec of {name} must have exactly dtype, shape, offset")
+        fail(f"array spec of {name} must have exactly dtype, shape, offset")
     if spec["dtype"] != dtype:
-        _fail(f"{name} has dtype {spec['dtype']!r}, the contract says {dtype!r}")
+        fail(f"{name} has dtype {spec['dtype']!r}, the contract says {dtype!r}")
     shape, offset = spec["shape"], spec["offset"]
     if (
         not isinstance(shape, list)
         or len(shape) != ndim
         or not all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape)
     ):
-        _fail(f"{name} has an invalid shape {shape!r} (expected {ndim} non-negative ints)")
+        fail(f"{name} has an invalid shape {shape!r} (expected {ndim} non-negative ints)")
     if isinstance(offset, bool) or not isinstance(offset, int) or offset < 0 or offset % 8:
-        _fail(f"{name} has an invalid offset {offset!r}")
+        fail(f"{name} has an invalid offset {offset!r}")
     count = math.prod(shape)
-    nbytes = count * _DTYPES[name].itemsize
+    nbytes = count * DTYPES[name].itemsize
     if offset + nbytes > len(payload):
-        _fail(f"{name} ({nbytes} bytes at {offset}) runs past the payload ({len(payload)} bytes)")
-    return np.frombuffer(payload, dtype=_DTYPES[name], count=count, offset=offset).reshape(shape)
+        fail(f"{name} ({nbytes} bytes at {offset}) runs past the payload ({len(payload)} bytes)")
+    return np.frombuffer(payload, dtype=DTYPES[name], count=count, offset=offset).reshape(shape)

@@ -14,14 +14,14 @@ from __future__ import annotations
 import contextlib
 import secrets
 import sqlite3
-import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from demos_store import blobs, faults, recovery, scenes
+from demos_store.db import Database
 from demos_store.episode import STATUSES, Episode, blob_checksum, check_envelope, decode, encode
 from demos_store.errors import BlobError, ConflictError, InvalidTransitionError, NotFoundError
 from demos_store.records import EPISODE_COLUMNS, EpisodeFilter, EpisodeRecord
@@ -33,7 +33,7 @@ _SELECT = f"SELECT {_COLUMNS} FROM episodes e"
 _SELECT_BLOB = f"SELECT {_COLUMNS}, e.blob FROM episodes e"
 
 
-class DemoStore:
+class DemoStore(Database):
     """The data directory, created unless ``create=False``.
 
     ``verify``: on open, 'quick' checks every blob's size, 'full' also its checksum, 'none'
@@ -61,9 +61,7 @@ class DemoStore:
         self.orphans_dir = self.path / "orphans"
         for d in (self.path, self.episodes_dir, self.scenes_dir, self.orphans_dir):
             d.mkdir(parents=True, exist_ok=True)
-        self._local = threading.local()
-        self._conns: list[sqlite3.Connection] = []
-        self._conns_lock = threading.Lock()
+        Database.__init__(self, self.path / "store.sqlite", durable=durable)
         self._dir_lock = blobs.DirLock(self.path / ".lock")
         exclusive = self._dir_lock.try_exclusive()
         if not exclusive:
@@ -80,34 +78,8 @@ class DemoStore:
             self._dir_lock.shared()
         self.faults = faults.FaultQueue(self)
 
-    # -- plumbing ---------------------------------------------------------------------------
-    def _conn(self) -> sqlite3.Connection:
-        conn = getattr(self._local, "conn", None)
-        if conn is None:
-            conn = sqlite3.connect(
-                self.path / "store.sqlite", timeout=30.0, isolation_level=None,
-                check_same_thread=False,
-            )  # fmt: skip
-            conn.execute(f"PRAGMA synchronous={'FULL' if self.durable else 'NORMAL'}")
-            conn.execute("PRAGMA foreign_keys=ON")
-            self._local.conn = conn
-            with self._conns_lock:
-                self._conns.append(conn)
-        return conn
-
-    @contextlib.contextmanager
-    def _tx(self) -> Iterator[sqlite3.Connection]:
-        """A write transaction; IMMEDIATE takes the write lock up front (no upgrade deadlock)."""
-        conn = self._conn()
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            yield conn
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
-        conn.execute("COMMIT")
-
     def _next_seq(self, conn: sqlite3.Connection) -> int:
+        """The store's change counter: every put and review takes the next value (sync)."""
         row = conn.execute(
             "UPDATE store_info SET value = CAST(value AS INTEGER) + 1 WHERE key = 'seq' "
             "RETURNING CAST(value AS INTEGER)"
@@ -116,12 +88,7 @@ class DemoStore:
 
     def close(self) -> None:
         """Close every connection this store opened and drop the directory lock."""
-        with self._conns_lock:
-            for conn in self._conns:
-                with contextlib.suppress(sqlite3.Error):
-                    conn.close()
-            self._conns.clear()
-        self._local = threading.local()
+        Database.close(self)
         self._dir_lock.close()
 
     def __enter__(self) -> DemoStore:
