@@ -53,7 +53,7 @@ class ScriptedDemonstrator:
         self.probe.load(env.fill.qpos)
         pos, rot = env.target_pose()
         area = env.scene.specs[env.target].grasp
-        plan = plan_grasp(self.probe, area, pos, rot)
+        plan = plan_grasp(self.probe, area, pos, rot, part=env.target)
         if plan is None:  # no clear approach: try the most natural grasp anyway
             g_pos, g_rot = grasp_frame(area, pos, rot)
             cands = candidate_grasps(area, g_pos, g_rot) or [(g_pos, g_rot)]

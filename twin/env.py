@@ -68,7 +68,7 @@ class BinPickingEnv(gym.Env):
     | 9-11 | estimated target position (part origin) | bin |
     | 12-14, 15-17 | estimated target part x axis, z axis | bin |
     | 18-20 | vector from TCP to the nearest allowed grasp point (from the estimate) | TCP |
-    | 21-23 | rotation vector towards the nearest allowed grasp orientation (estimate) | TCP |
+    | 21-23 | rotation vector towards the preferred grasp orientation (estimate; see below) | TCP |
     | 24 | distance to the grasp area (norm of 18-20) | m |
     | 25 | angle to the grasp orientation (norm-like of 21-23) | rad |
     | 26-30 | TCP clearance to the walls -x, +x, -y, +y and to the floor | m |
@@ -77,6 +77,10 @@ class BinPickingEnv(gym.Env):
 
     Each neighbour: centre (3, TCP frame), main axis (3, TCP frame, sign chosen so that its bin
     z component is >= 0), bounding radius (1, m).
+
+    The preferred grasp orientation is the most top-down one the grasp area allows (or its 180°
+    twin about the approach axis, whichever is nearer): a rod may be gripped from any side about
+    its axis, which gives no single direction to steer towards. Success accepts all of them.
 
     Absent neighbours (fewer parts in the bin) read as 1 m away with radius 0. The estimate is
     the true pose disturbed once per episode by the camera noise model: Gaussian position noise
@@ -379,7 +383,7 @@ class BinPickingEnv(gym.Env):
     def _observe(self) -> np.ndarray:
         obs, p = self._obs, self._p
         tx, ty, tz = self._tcp_axes
-        e, dist, r, angle = self._est_target.error(p, ty, tz)
+        e, dist, r, angle = self._est_target.guidance(p, self._q, ty, tz)
         self._est_err = (dist, angle)
         hx, hy = self._hx, self._hy
         obs[:32] = [

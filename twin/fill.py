@@ -21,7 +21,7 @@ import numpy as np
 from twin.rotations import mat_to_quat, random_rotation
 from twin.scene import Scene
 
-FILL_FORMAT = 2
+FILL_FORMAT = 4
 
 
 @dataclass(frozen=True)

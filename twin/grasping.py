@@ -15,7 +15,15 @@ import mujoco
 import numpy as np
 
 from twin.parts import GraspArea
-from twin.rotations import quat_to_mat, rot_about, swing3
+from twin.rotations import (
+    mat_to_quat,
+    quat_conj,
+    quat_mul,
+    quat_to_mat,
+    quat_to_rotvec3,
+    rot_about,
+    swing3,
+)
 from twin.scene import Scene
 
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -31,12 +39,17 @@ def grasp_frame(area: GraspArea, part_pos: np.ndarray, part_rot: np.ndarray):
 class GraspTarget:
     """A grasp area placed in the bin frame, with a fast error query for the env's hot path."""
 
-    __slots__ = ("area", "free", "hl", "p", "x", "y", "z")
+    __slots__ = ("area", "free", "hl", "p", "preferred", "x", "y", "z")
 
     def __init__(self, area: GraspArea, g_pos: np.ndarray, g_rot: np.ndarray) -> None:
         self.area, self.free, self.hl = area, area.free_axis, area.half_length
         self.p = np.asarray(g_pos, float).tolist()
         self.x, self.y, self.z = np.asarray(g_rot, float).T.tolist()
+        # The orientation to steer towards: the most top-down allowed grasp and its 180° twin.
+        cands = candidate_grasps(area, np.asarray(g_pos, float), np.asarray(g_rot, float))
+        rot = cands[0][1] if cands else np.asarray(g_rot, float)
+        q = mat_to_quat(rot).tolist()
+        self.preferred = (q, quat_mul(q, [0.0, 0.0, 0.0, 1.0]))  # second: turned 180° about z
 
     def error(self, tp: list[float], ty: list[float], tz: list[float]):
         """(vector TCP -> nearest grasp point, its length, rotation vector, angle left).
@@ -65,6 +78,23 @@ class GraspTarget:
             rot_z, angle_z = swing3(tz, self.z)
             rot = [rot[0] + rot_z[0], rot[1] + rot_z[1], rot[2] + rot_z[2]]
             angle = max(angle, angle_z)
+        return e, dist, rot, angle
+
+    def guidance(self, tp: list[float], tq: list[float], ty: list[float], tz: list[float]):
+        """Like :meth:`error`, but the rotation points to one definite grasp orientation.
+
+        A rod may be gripped from any side about its axis; steering towards "any" gives a
+        learner no single direction, so the rotation here leads to the most top-down allowed
+        grasp (or its 180° twin, whichever is nearer). Yaw stays free for round hubs.
+        """
+        e, dist, rot, angle = self.error(tp, ty, tz)
+        if self.free == "z":
+            return e, dist, rot, angle
+        inv = quat_conj(tq)
+        rot, angle = quat_to_rotvec3(quat_mul(self.preferred[0], inv))
+        rot2, angle2 = quat_to_rotvec3(quat_mul(self.preferred[1], inv))
+        if angle2 < angle:
+            rot, angle = rot2, angle2
         return e, dist, rot, angle
 
 
@@ -116,7 +146,12 @@ class CollisionProbe:
         for i, adr in enumerate(self.scene.part_qpos):
             self.data.qpos[adr : adr + 7] = part_qpos[i]
 
-    def collides(self, pos: np.ndarray, rot: np.ndarray, clearance: float = 0.0) -> bool:
+    def collides(
+        self, pos: np.ndarray, rot: np.ndarray, clearance: float = 0.0, spare: int | None = None
+    ) -> bool:
+        """Contact, or nearer than ``clearance`` to anything but the ``spare`` part slot (the
+        part being grasped, which the fingers straddle closely by design: only a real contact
+        with it counts)."""
         if clearance != self._clearance:
             self.model.geom_margin[self.scene.gripper_geoms] = clearance
             self._clearance = clearance
@@ -125,13 +160,24 @@ class CollisionProbe:
         self.scene.place_gripper(self.data, pos, quat)
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_collision(self.model, self.data)
-        return self.data.ncon > 0
+        d = self.data
+        if d.ncon == 0:
+            return False
+        if spare is None:
+            return True
+        geom_part = self.scene.geom_part
+        for c in d.contact[: d.ncon]:
+            if c.dist < 0 or (geom_part[c.geom1] != spare and geom_part[c.geom2] != spare):
+                return True
+        return False
 
-    def path_free(self, pos: np.ndarray, rot: np.ndarray, clearance: float) -> bool:
+    def path_free(
+        self, pos: np.ndarray, rot: np.ndarray, clearance: float, spare: int | None = None
+    ) -> bool:
         """The grasp pose and the straight approach to it from the pre-grasp pose are free."""
         approach = rot[:, 2]
         for back in (0.0, 0.01, 0.025, 0.05, 0.075, PREGRASP_DISTANCE):
-            if self.collides(pos - approach * back, rot, clearance):
+            if self.collides(pos - approach * back, rot, clearance, spare):
                 return False
         return True
 
@@ -149,18 +195,23 @@ class GraspPlan:
         return self.position - self.rotation[:, 2] * PREGRASP_DISTANCE
 
 
-CLEARANCES = (0.006, 0.003, 0.001)
+CLEARANCES = (0.020, 0.012, 0.006, 0.003, 0.001)  # m, most to least comfortable
 
 
 def plan_grasp(
-    probe: CollisionProbe, area: GraspArea, part_pos: np.ndarray, part_rot: np.ndarray
+    probe: CollisionProbe,
+    area: GraspArea,
+    part_pos: np.ndarray,
+    part_rot: np.ndarray,
+    part: int | None = None,
 ) -> GraspPlan | None:
-    """The most natural grasp of a part whose approach is free, keeping the most clearance."""
+    """The most natural grasp of a part whose approach is free, keeping the most clearance
+    from everything else (``part``: the slot being grasped, see :meth:`CollisionProbe.collides`)."""
     g_pos, g_rot = grasp_frame(area, part_pos, part_rot)
     candidates = candidate_grasps(area, g_pos, g_rot)
     for clearance in CLEARANCES:
         for pos, rot in candidates:
-            if probe.path_free(pos, rot, clearance):
+            if probe.path_free(pos, rot, clearance, part):
                 return GraspPlan(pos, rot, clearance)
     return None
 
@@ -171,6 +222,8 @@ def grasp_clearances(scene: Scene, qpos: np.ndarray, in_bin: np.ndarray) -> np.n
     probe.load(qpos)
     out = np.zeros(scene.n_parts)
     for i in np.flatnonzero(in_bin):
-        plan = plan_grasp(probe, scene.specs[i].grasp, qpos[i, :3], quat_to_mat(qpos[i, 3:]))
+        plan = plan_grasp(
+            probe, scene.specs[i].grasp, qpos[i, :3], quat_to_mat(qpos[i, 3:]), part=int(i)
+        )
         out[i] = plan.clearance if plan is not None else 0.0
     return out

@@ -122,3 +122,20 @@ def swing3(a: list[float], b: list[float]) -> tuple[list[float], float]:
     angle = math.atan2(sin, cos)
     k = angle / sin
     return [cx * k, cy * k, cz * k], angle
+
+
+def quat_to_rotvec3(q: list[float]) -> tuple[list[float], float]:
+    """Scalar rotation vector (and angle in [0, pi]) of a unit quaternion."""
+    w, x, y, z = q
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        return [0.0, 0.0, 0.0], 0.0
+    angle = 2.0 * math.atan2(s, w)
+    k = angle / s
+    return [x * k, y * k, z * k], angle
+
+
+def quat_conj(q: list[float]) -> list[float]:
+    return [q[0], -q[1], -q[2], -q[3]]

@@ -20,7 +20,7 @@ def planned_grasp(env):
     probe = CollisionProbe(e.scene)
     probe.load(e.fill.qpos)
     pos, rot = e.target_pose()
-    plan = plan_grasp(probe, e.scene.specs[e.target].grasp, pos, rot)
+    plan = plan_grasp(probe, e.scene.specs[e.target].grasp, pos, rot, part=e.target)
     assert plan is not None
     return plan
 
