@@ -1,10 +1,16 @@
 """IL overhead: env steps/s of HybridPPO with BC + GAIL against plain SB3 PPO, same env, same run.
 
-Both use the hyperparameters of `configs/ref.yaml` (n_envs, n_steps, batch size, epochs, network)
-and the same seed; the hybrid runs BC at constant rate (its most expensive phase) and GAIL on a
-demo set the size of the paper's (350 demos ≈ 35k steps, drawn from random-action rollouts:
-the cost does not depend on what the demos contain). Runs alternate and each figure is the
-median over `--repeats`. Goal: overhead = 1 − hybrid/plain ≤ 25 %.
+All variants use the hyperparameters of `configs/ref.yaml` (n_envs, n_steps, batch size,
+epochs, network, BC and GAIL settings) and the same seed, with a demo set the size of the
+paper's (350 demos ≈ 35k steps, drawn from random-action rollouts: the cost does not depend on
+what the demos contain). Three variants: plain SB3 PPO; HybridPPO with BC (at constant rate)
+and GAIL, the first third of a run; HybridPPO with GAIL alone, the rest of it; plus the run
+average weighted by the config's BC schedule. Runs alternate and each figure is the median
+over `--repeats`. Goal: overhead = 1 − hybrid/plain ≤ 25 %.
+
+Two rates per run: wall clock, and the process's CPU time (one torch thread, DummyVecEnv: the
+whole run is one thread, so CPU time is what it costs, even on a machine shared with other
+jobs, where wall-clock figures swing). The load average is printed alongside.
 
     python bench/trainer.py [--steps N] [--env ID] [--repeats R] [--threads T] [--json]
 """
@@ -12,7 +18,9 @@ median over `--repeats`. Goal: overhead = 1 − hybrid/plain ≤ 25 %.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import os
 import platform
 import statistics
 import sys
@@ -54,12 +62,13 @@ def synthetic_demos(venv, n: int, seed: int) -> SimpleNamespace:
     )
 
 
-def steps_per_second(make_model, steps: int) -> float:
+def steps_per_second(make_model, steps: int) -> tuple[float, float]:
+    """(wall-clock, CPU-time) env steps per second of one `learn` call."""
     model = make_model()
-    start = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=steps)
-    elapsed = time.perf_counter() - start
-    return model.num_timesteps / elapsed
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    return model.num_timesteps / wall, model.num_timesteps / cpu
 
 
 def main() -> None:
@@ -69,77 +78,100 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=4 * 4096, help="env steps per measured run")
     parser.add_argument("--n-envs", type=int, default=None)
     parser.add_argument("--demo-steps", type=int, default=35_000)
-    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
 
     th.set_num_threads(args.threads)
-    config = load_config(args.config)
-    config = config.with_overrides(**{"env.n_envs": args.n_envs, "env.id": args.env})
-    bc = config.bc_settings()
-    if bc is not None:  # BC at constant rate for the whole measurement: its costliest phase
-        config = config.with_overrides(**{"behavioral_cloning.steps_fraction": 0.0})  # 0 = constant
-        bc = config.bc_settings()
+    config = load_config(args.config).with_overrides(
+        **{"env.n_envs": args.n_envs, "env.id": args.env}
+    )
+    if config.bc_settings() is None or config.gail_settings() is None:
+        raise SystemExit(
+            f"{args.config}: the bench needs a config with BC and GAIL (e.g. ref.yaml)"
+        )
+    bc_fraction = config.bc_settings().steps / config.max_steps  # share of a run with BC on
+    bc = dataclasses.replace(config.bc_settings(), steps=0)  # constant rate while measured
     cls, kwargs = algorithm_kwargs(config)
     env_id, n_envs = config.env.id, config.env.n_envs
     demo_env = build_vec_env(env_id, n_envs, seed=1234)
     demos = synthetic_demos(demo_env, args.demo_steps, seed=0)
     demo_env.close()
+    variants = {
+        "plain": lambda venv: PPO("MlpPolicy", venv, device="cpu", **kwargs),
+        "bc_gail": lambda venv: cls(
+            "MlpPolicy",
+            venv,
+            device="cpu",
+            demos=demos,
+            behavioral_cloning=bc,
+            gail=config.gail_settings(),
+            **kwargs,
+        ),
+        "gail": lambda venv: cls(
+            "MlpPolicy", venv, device="cpu", demos=demos, gail=config.gail_settings(), **kwargs
+        ),
+    }
 
-    def run(kind: str) -> float:
+    def run(kind: str) -> tuple[float, float]:
         venv = build_vec_env(env_id, n_envs, seed=config.seed)
         try:
-            if kind == "plain":
-                return steps_per_second(
-                    lambda: PPO("MlpPolicy", venv, device="cpu", **kwargs), args.steps
-                )
-            return steps_per_second(
-                lambda: cls(
-                    "MlpPolicy",
-                    venv,
-                    device="cpu",
-                    demos=demos,
-                    behavioral_cloning=bc,
-                    gail=config.gail_settings(),
-                    **kwargs,
-                ),
-                args.steps,
-            )
+            return steps_per_second(lambda: variants[kind](venv), args.steps)
         finally:
             venv.close()
 
-    results: dict[str, list[float]] = {"plain": [], "hybrid": []}
+    load_before = os.getloadavg()[0]
+    results: dict[str, list[tuple[float, float]]] = {kind: [] for kind in variants}
     for i in range(args.repeats):
-        for kind in ("plain", "hybrid") if i % 2 == 0 else ("hybrid", "plain"):
+        for kind in list(variants) if i % 2 == 0 else list(variants)[::-1]:
             results[kind].append(run(kind))
-    plain, hybrid = statistics.median(results["plain"]), statistics.median(results["hybrid"])
-    report = {
+    report: dict = {
         "env": env_id,
         "n_envs": n_envs,
         "steps_per_run": args.steps,
         "repeats": args.repeats,
         "torch_threads": args.threads,
         "demo_steps": args.demo_steps,
-        "bc": None
-        if bc is None
-        else {"num_epoch": bc.num_epoch, "samples_per_update": bc.samples_per_update},
-        "gail": config.gail_settings() is not None,
-        "plain_ppo_steps_per_s": round(plain, 1),
-        "hybrid_ppo_steps_per_s": round(hybrid, 1),
-        "ratio": round(hybrid / plain, 3),
-        "overhead_pct": round(100 * (1 - hybrid / plain), 1),
+        "bc": {
+            "num_epoch": bc.num_epoch,
+            "batch_size": bc.batch_size,
+            "samples_per_update": bc.samples_per_update,
+        },
+        "gail_batch_size": config.gail_settings().batch_size,
+        "bc_fraction_of_run": round(bc_fraction, 4),
+        "load_average": [round(load_before, 2), round(os.getloadavg()[0], 2)],
         "goal_overhead_pct": 25.0,
-        "machine": f"{platform.processor() or platform.machine()}, torch {th.__version__}",
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, torch {th.__version__}",
     }
+    for j, clock in enumerate(("wall", "cpu")):
+        rate = {kind: statistics.median(r[j] for r in results[kind]) for kind in variants}
+        # a run spends bc_fraction of its steps with BC on: average the time per step
+        run_avg = 1 / (bc_fraction / rate["bc_gail"] + (1 - bc_fraction) / rate["gail"])
+        rate["run_average"] = run_avg
+        report[clock] = {f"{k}_steps_per_s": round(v, 1) for k, v in rate.items()}
+        for kind in ("bc_gail", "gail", "run_average"):
+            report[clock][f"{kind}_overhead_pct"] = round(100 * (1 - rate[kind] / rate["plain"]), 1)
     if args.json:
         print(json.dumps(report))
         return
-    print(f"env {env_id} × {n_envs}, {args.steps} steps per run, median of {args.repeats}")
-    print(f"  plain SB3 PPO          {plain:9.1f} steps/s")
-    print(f"  HybridPPO (BC + GAIL)  {hybrid:9.1f} steps/s")
-    verdict = "ok" if report["overhead_pct"] <= 25 else "over the 25 % goal"
-    print(f"  ratio {report['ratio']:.3f}, IL overhead {report['overhead_pct']:.1f} % ({verdict})")
+    print(
+        f"env {env_id} × {n_envs}, {args.steps} steps per run, median of {args.repeats}, "
+        f"load average {report['load_average']}; BC on for {bc_fraction:.0%} of a run"
+    )
+    names = {
+        "plain": "plain SB3 PPO",
+        "bc_gail": "HybridPPO BC + GAIL",
+        "gail": "HybridPPO GAIL only",
+    }
+    names["run_average"] = "HybridPPO run average"
+    for clock, title in (("wall", "wall clock"), ("cpu", "CPU time")):
+        print(f"  {title}")
+        for kind, name in names.items():
+            line = f"    {name:24} {report[clock][f'{kind}_steps_per_s']:9.1f} steps/s"
+            if kind != "plain":
+                line += f"   overhead {report[clock][f'{kind}_overhead_pct']:5.1f} %"
+            print(line)
 
 
 if __name__ == "__main__":

@@ -39,6 +39,8 @@ reward_signals:
     hidden_units: 128
     num_layers: 2
     gradient_penalty: 10.0
+    batch_size: 256       # samples per discriminator step: one step per PPO minibatch (as
+                          # ML-Agents) on half of it, for half the cost (docs/benchmarks.md)
 behavioral_cloning:
   strength: 0.2
   steps_fraction: 0.3333333

@@ -1,6 +1,6 @@
 """Demonstrations as the trainer sees them, and their per-sample weights.
 
-Any object with the fields of `demos_store.dataset.TrainingArrays` works (duck typing: a
+Any object with the fields of `demos_store.datasets.TrainingArrays` works (duck typing: a
 dataclass, a `SimpleNamespace`, the arrays of an `.npz` file), so the algorithms never import
 `demos_store`. Row i must hold the action taken *in* `obs[i]` (not the previous step's action,
 a fault of the ML-Agents recorder), and actions are in the env's action space.

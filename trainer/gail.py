@@ -143,12 +143,13 @@ class GAIL:
         # −log D(expert) − log(1 − D(policy)), written with logits for stability
         bce = (F.softplus(-e_logit) * expert_w).mean() + F.softplus(p_logit).mean()
         loss = bce
-        stats = {
-            "gail/expert_acc": (e_logit > 0).float().mean().item(),
-            "gail/policy_acc": (p_logit < 0).float().mean().item(),
-            "gail/expert_estimate": th.sigmoid(e_logit).mean().item(),
-            "gail/policy_estimate": th.sigmoid(p_logit).mean().item(),
-        }
+        with th.no_grad():
+            stats = {
+                "gail/expert_acc": (e_logit > 0).float().mean().item(),
+                "gail/policy_acc": (p_logit < 0).float().mean().item(),
+                "gail/expert_estimate": th.sigmoid(e_logit).mean().item(),
+                "gail/policy_estimate": th.sigmoid(p_logit).mean().item(),
+            }
         if self.settings.use_vail:
             assert mus is not None
             log_sigma = self.discriminator.z_log_sigma

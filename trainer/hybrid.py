@@ -76,6 +76,12 @@ class HybridMixin:
             self._imitation_detached = True  # e.g. `load(path)` for inference
             return
         check_demos(self.demos, self.observation_space, self.action_space)
+        vec_normalize = self.get_vec_normalize_env()
+        if vec_normalize is not None and vec_normalize.norm_obs:
+            raise ValueError(
+                "BC and GAIL compare raw demo observations with the policy's: "
+                "VecNormalize(norm_obs=True) is not supported with demos"
+            )
         device = self.device
         obs = th.as_tensor(np.asarray(self.demos.obs, dtype=np.float32), device=device)
         env_actions = np.asarray(self.demos.actions, dtype=np.float32)

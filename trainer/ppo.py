@@ -49,10 +49,15 @@ class HybridPPO(HybridMixin, PPO):
       to 0 at `steps` (see `trainer.bc`). The Gaussian's raw sample is compared with the demo
       action: SB3 only clips that sample to the Box, so both live in the env's action space.
 
+    Logged each rollout: `reward/extrinsic` (mean per-step env reward before GAIL, with SB3's
+    timeout bootstrap), `gail/reward`, `gail/loss`, `gail/bce`, `gail/grad_penalty`,
+    `gail/expert_acc`, `gail/policy_acc`, `gail/expert_estimate`, `gail/policy_estimate`
+    (+ `gail/kl`, `gail/beta` with VAIL), `bc/loss`, `bc/lr`, `bc/n_updates`.
+
     Every other argument is PPO's. Without `behavioral_cloning` and `gail` this is exactly PPO
     (same updates, same random stream).
 
-    :param demos: demonstration arrays (fields of `demos_store.dataset.TrainingArrays`); required
+    :param demos: demonstration arrays (fields of `demos_store.datasets.TrainingArrays`); required
         when an IL term is on, except when loading for inference
     :param behavioral_cloning: BC settings (absolute env steps), None or strength 0 = off
     :param gail: GAIL settings, None or strength 0 = off

@@ -58,7 +58,7 @@ class HybridSAC(HybridMixin, SAC):
 
     Every other argument is SAC's. Without both terms this is exactly SAC.
 
-    :param demos: demonstration arrays (fields of `demos_store.dataset.TrainingArrays`)
+    :param demos: demonstration arrays (fields of `demos_store.datasets.TrainingArrays`)
     :param behavioral_cloning: BC settings (absolute env steps), None or strength 0 = off
     :param gail: GAIL settings, None or strength 0 = off
     :param label_weights: per provenance label IL weights; None weighs demo steps equally
