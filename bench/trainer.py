@@ -12,7 +12,8 @@ Two rates per run: wall clock, and the process's CPU time (one torch thread, Dum
 whole run is one thread, so CPU time is what it costs, even on a machine shared with other
 jobs, where wall-clock figures swing). The load average is printed alongside.
 
-    python bench/trainer.py [--steps N] [--env ID] [--repeats R] [--threads T] [--json]
+    python bench/trainer.py [--steps N] [--env ID] [--env-kwargs JSON] [--warmup N]
+                            [--repeats R] [--threads T] [--json]
 """
 
 from __future__ import annotations
@@ -43,10 +44,11 @@ def synthetic_demos(venv, n: int, seed: int) -> SimpleNamespace:
     """`n` (obs, random action) rows from random-action rollouts of the bench env."""
     rng = np.random.default_rng(seed)
     low, high = venv.action_space.low, venv.action_space.high
-    obs_rows = []
+    obs_rows, count = [], 0
     obs = venv.reset()
-    while sum(len(o) for o in obs_rows) < n:
+    while count < n:
         obs_rows.append(obs)
+        count += len(obs)
         obs, _, _, _ = venv.step(
             rng.uniform(low, high, (venv.num_envs, *low.shape)).astype(np.float32)
         )
@@ -80,13 +82,16 @@ def main() -> None:
     parser.add_argument("--demo-steps", type=int, default=35_000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument(
+        "--env-kwargs", type=json.loads, default=None, help='JSON, e.g. {"pool_size": 8}'
+    )
+    parser.add_argument("--warmup", type=int, default=0, help="random-action steps per env first")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
 
     th.set_num_threads(args.threads)
-    config = load_config(args.config).with_overrides(
-        **{"env.n_envs": args.n_envs, "env.id": args.env}
-    )
+    overrides = {"env.n_envs": args.n_envs, "env.id": args.env, "env.kwargs": args.env_kwargs}
+    config = load_config(args.config).with_overrides(**overrides)
     if config.bc_settings() is None or config.gail_settings() is None:
         raise SystemExit(
             f"{args.config}: the bench needs a config with BC and GAIL (e.g. ref.yaml)"
@@ -95,9 +100,13 @@ def main() -> None:
     bc = dataclasses.replace(config.bc_settings(), steps=0)  # constant rate while measured
     cls, kwargs = algorithm_kwargs(config)
     env_id, n_envs = config.env.id, config.env.n_envs
-    demo_env = build_vec_env(env_id, n_envs, seed=1234)
-    demos = synthetic_demos(demo_env, args.demo_steps, seed=0)
-    demo_env.close()
+    # One VecEnv for every run, warmed up first (e.g. the twin's lazily filled scene pool).
+    venv = build_vec_env(env_id, n_envs, seed=config.seed, env_kwargs=config.env.kwargs)
+    demos = synthetic_demos(venv, args.demo_steps, seed=0)
+    warm = time.perf_counter()
+    if args.warmup > 0:
+        synthetic_demos(venv, args.warmup * n_envs, seed=1)
+    warm = time.perf_counter() - warm
     variants = {
         "plain": lambda venv: PPO("MlpPolicy", venv, device="cpu", **kwargs),
         "bc_gail": lambda venv: cls(
@@ -115,11 +124,7 @@ def main() -> None:
     }
 
     def run(kind: str) -> tuple[float, float]:
-        venv = build_vec_env(env_id, n_envs, seed=config.seed)
-        try:
-            return steps_per_second(lambda: variants[kind](venv), args.steps)
-        finally:
-            venv.close()
+        return steps_per_second(lambda: variants[kind](venv), args.steps)
 
     load_before = os.getloadavg()[0]
     results: dict[str, list[tuple[float, float]]] = {kind: [] for kind in variants}
@@ -140,6 +145,9 @@ def main() -> None:
         },
         "gail_batch_size": config.gail_settings().batch_size,
         "bc_fraction_of_run": round(bc_fraction, 4),
+        "env_kwargs": config.env.kwargs,
+        "warmup_steps_per_env": args.warmup,
+        "warmup_s": round(warm, 1),
         "load_average": [round(load_before, 2), round(os.getloadavg()[0], 2)],
         "goal_overhead_pct": 25.0,
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, torch {th.__version__}",
