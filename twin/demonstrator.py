@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.grasping import CollisionProbe, GraspPlan, candidate_grasps, grasp_frame, plan_grasp
-from twin.rotations import mat_to_rotvec
+from twin.rotations import mat_to_rotvec, quat_to_mat
 
 SAFE_HEIGHT = 0.20  # m above the bin floor for moves across the bin
 _FLIP = np.diag([-1.0, -1.0, 1.0])  # 180° about the gripper's z: the same gripper pose
@@ -50,14 +50,21 @@ class ScriptedDemonstrator:
 
     def reset(self) -> GraspPlan:
         env, cfg = self.env, self.config
-        self.probe.load(env.fill.qpos)
         pos, rot = env.target_pose()
-        area = env.scene.specs[env.target].grasp
-        plan = plan_grasp(self.probe, area, pos, rot, part=env.target)
-        if plan is None:  # no clear approach: try the most natural grasp anyway
-            g_pos, g_rot = grasp_frame(area, pos, rot)
-            cands = candidate_grasps(area, g_pos, g_rot) or [(g_pos, g_rot)]
-            plan = GraspPlan(cands[0][0], cands[0][1], 0.0)
+        fill, target = env.fill, env.target
+        if fill.clearance[target] > 0:  # the fill already planned this part's clear grasp
+            local = fill.grasp[target]
+            plan = GraspPlan(
+                pos + rot @ local[:3], rot @ quat_to_mat(local[3:]), float(fill.clearance[target])
+            )
+        else:
+            self.probe.load(fill.qpos)
+            area = env.scene.specs[target].grasp
+            plan = plan_grasp(self.probe, area, pos, rot, part=target)
+            if plan is None:  # no clear approach: try the most natural grasp anyway
+                g_pos, g_rot = grasp_frame(area, pos, rot)
+                cands = candidate_grasps(area, g_pos, g_rot) or [(g_pos, g_rot)]
+                plan = GraspPlan(cands[0][0], cands[0][1], 0.0)
         tcp_pos, tcp_rot = env.tcp_pose()
         goal_rot = plan.rotation
         if _angle(tcp_rot, goal_rot @ _FLIP) < _angle(tcp_rot, goal_rot):

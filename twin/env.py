@@ -340,7 +340,14 @@ class BinPickingEnv(gym.Env):
         axes *= np.where(axes[:, 2:3] < 0, -1.0, 1.0)
         self._n_axes = axes
         self._true_target = GraspTarget(self._area, self._true_g_pos, self._true_g_rot)
-        self._est_target = GraspTarget(self._area, self._est_g_pos, self._est_g_rot)
+        planned = None
+        if fill.clearance[target] > 0:  # the fill's collision-free plan, seen through the estimate
+            local = fill.grasp[target]
+            planned = (
+                self._est_pos + self._est_rot @ local[:3],
+                self._est_rot @ quat_to_mat(local[3:]),
+            )
+        self._est_target = GraspTarget(self._area, self._est_g_pos, self._est_g_rot, planned)
         self._p = np.asarray(tcp_pos, float).tolist()
         self._q = np.asarray(tcp_quat, float).tolist()
         self._tcp_axes = quat_axes(self._q)
@@ -383,7 +390,7 @@ class BinPickingEnv(gym.Env):
     def _observe(self) -> np.ndarray:
         obs, p = self._obs, self._p
         tx, ty, tz = self._tcp_axes
-        e, dist, r, angle = self._est_target.guidance(p, self._q, ty, tz)
+        e, dist, r, angle = self._est_target.guidance(p, self._q)
         self._est_err = (dist, angle)
         hx, hy = self._hx, self._hy
         obs[:32] = [

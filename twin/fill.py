@@ -21,7 +21,7 @@ import numpy as np
 from twin.rotations import mat_to_quat, random_rotation
 from twin.scene import Scene
 
-FILL_FORMAT = 4
+FILL_FORMAT = 5
 
 
 @dataclass(frozen=True)
@@ -31,6 +31,7 @@ class Fill:
     qpos: np.ndarray  # (n_parts, 7)
     in_bin: np.ndarray  # (n_parts,) bool
     clearance: np.ndarray  # (n_parts,) m kept by the part's best collision-free grasp, 0: none
+    grasp: np.ndarray  # (n_parts, 7) that grasp's TCP pose in the part frame (pos, quat)
     seed: int
     settle_time: float  # simulated seconds until rest
 
@@ -57,7 +58,7 @@ def settle_fill(
     data: mujoco.MjData | None = None,
 ) -> Fill:
     """Drop all parts from random poses and simulate until they rest (or ``max_time``)."""
-    from twin.grasping import grasp_clearances
+    from twin.grasping import plan_fill_grasps
 
     rng = np.random.default_rng(seed)
     m = scene.model
@@ -106,8 +107,8 @@ def settle_fill(
         qpos[:, 3:] /= np.linalg.norm(qpos[:, 3:], axis=1, keepdims=True)
     finally:
         scene.set_mode("episode")
-    clearance = grasp_clearances(scene, qpos, in_bin)
-    return Fill(qpos, in_bin, clearance, int(seed), float(settled_at))
+    clearance, grasp = plan_fill_grasps(scene, qpos, in_bin)
+    return Fill(qpos, in_bin, clearance, grasp, int(seed), float(settled_at))
 
 
 class FillPool:
@@ -149,7 +150,14 @@ class FillPool:
             return None
         try:
             with np.load(path) as z:
-                fill = Fill(z["qpos"], z["in_bin"], z["clearance"], int(z["seed"]), float(z["t"]))
+                fill = Fill(
+                    z["qpos"],
+                    z["in_bin"],
+                    z["clearance"],
+                    z["grasp"],
+                    int(z["seed"]),
+                    float(z["t"]),
+                )
         except Exception:  # a torn or foreign cache file is simply remade
             return None
         if fill.qpos.shape != (self.scene.n_parts, 7) or fill.seed != self.fill_seed(index):

@@ -39,17 +39,20 @@ def grasp_frame(area: GraspArea, part_pos: np.ndarray, part_rot: np.ndarray):
 class GraspTarget:
     """A grasp area placed in the bin frame, with a fast error query for the env's hot path."""
 
-    __slots__ = ("area", "free", "hl", "p", "preferred", "x", "y", "z")
+    __slots__ = ("area", "free", "goal", "hl", "p", "preferred", "x", "y", "z")
 
-    def __init__(self, area: GraspArea, g_pos: np.ndarray, g_rot: np.ndarray) -> None:
+    def __init__(self, area: GraspArea, g_pos: np.ndarray, g_rot: np.ndarray, planned=None) -> None:
         self.area, self.free, self.hl = area, area.free_axis, area.half_length
         self.p = np.asarray(g_pos, float).tolist()
         self.x, self.y, self.z = np.asarray(g_rot, float).T.tolist()
-        # The orientation to steer towards: the most top-down allowed grasp and its 180° twin.
-        cands = candidate_grasps(area, np.asarray(g_pos, float), np.asarray(g_rot, float))
-        rot = cands[0][1] if cands else np.asarray(g_rot, float)
-        q = mat_to_quat(rot).tolist()
-        self.preferred = (q, quat_mul(q, [0.0, 0.0, 0.0, 1.0]))  # second: turned 180° about z
+        # The pose to steer towards: a planned collision-free grasp (position, rotation) if
+        # given, else the most top-down allowed grasp; with its 180° twin about the approach.
+        if planned is None:
+            cands = candidate_grasps(area, np.asarray(g_pos, float), np.asarray(g_rot, float))
+            planned = cands[0] if cands else (np.asarray(g_pos, float), np.asarray(g_rot, float))
+        self.goal = np.asarray(planned[0], float).tolist()
+        q = mat_to_quat(np.asarray(planned[1], float)).tolist()
+        self.preferred = (q, quat_mul(q, [0.0, 0.0, 0.0, 1.0]))
 
     def error(self, tp: list[float], ty: list[float], tz: list[float]):
         """(vector TCP -> nearest grasp point, its length, rotation vector, angle left).
@@ -80,16 +83,17 @@ class GraspTarget:
             angle = max(angle, angle_z)
         return e, dist, rot, angle
 
-    def guidance(self, tp: list[float], tq: list[float], ty: list[float], tz: list[float]):
-        """Like :meth:`error`, but the rotation points to one definite grasp orientation.
+    def guidance(self, tp: list[float], tq: list[float]):
+        """(vector TCP -> goal grasp point, its length, rotation vector to the goal grasp
+        orientation or its 180° twin, whichever is nearer, the angle of that rotation).
 
-        A rod may be gripped from any side about its axis; steering towards "any" gives a
-        learner no single direction, so the rotation here leads to the most top-down allowed
-        grasp (or its 180° twin, whichever is nearer). Yaw stays free for round hubs.
+        The grasp area allows many poses (a rod may be gripped anywhere along its band, from
+        any side about its axis); steering towards "any of them" gives a learner no single
+        direction, so guidance leads to one definite grasp: the planned one.
         """
-        e, dist, rot, angle = self.error(tp, ty, tz)
-        if self.free == "z":
-            return e, dist, rot, angle
+        g = self.goal
+        e = [g[0] - tp[0], g[1] - tp[1], g[2] - tp[2]]
+        dist = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
         inv = quat_conj(tq)
         rot, angle = quat_to_rotvec3(quat_mul(self.preferred[0], inv))
         rot2, angle2 = quat_to_rotvec3(quat_mul(self.preferred[1], inv))
@@ -216,14 +220,18 @@ def plan_grasp(
     return None
 
 
-def grasp_clearances(scene: Scene, qpos: np.ndarray, in_bin: np.ndarray) -> np.ndarray:
-    """Per part slot, the clearance (m) its best collision-free grasp keeps; 0 if it has none."""
+def plan_fill_grasps(scene: Scene, qpos: np.ndarray, in_bin: np.ndarray):
+    """Per part slot: the clearance (m) its best collision-free grasp keeps (0: none) and that
+    grasp's TCP pose in the part frame (position + quaternion; zeros where there is none)."""
     probe = CollisionProbe(scene)
     probe.load(qpos)
-    out = np.zeros(scene.n_parts)
+    clearance = np.zeros(scene.n_parts)
+    grasp = np.zeros((scene.n_parts, 7))
     for i in np.flatnonzero(in_bin):
-        plan = plan_grasp(
-            probe, scene.specs[i].grasp, qpos[i, :3], quat_to_mat(qpos[i, 3:]), part=int(i)
-        )
-        out[i] = plan.clearance if plan is not None else 0.0
-    return out
+        part_rot = quat_to_mat(qpos[i, 3:])
+        plan = plan_grasp(probe, scene.specs[i].grasp, qpos[i, :3], part_rot, part=int(i))
+        if plan is not None:
+            clearance[i] = plan.clearance
+            grasp[i, :3] = part_rot.T @ (plan.position - qpos[i, :3])
+            grasp[i, 3:] = mat_to_quat(part_rot.T @ plan.rotation)
+    return clearance, grasp

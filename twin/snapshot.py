@@ -34,6 +34,7 @@ class Snapshot:
     fill_qpos: np.ndarray
     fill_in_bin: np.ndarray
     fill_clearance: np.ndarray
+    fill_grasp: np.ndarray
     fill_seed: int
     target: int
     estimate_offset: np.ndarray  # (3,) position noise of the target estimate
@@ -57,6 +58,7 @@ class Snapshot:
             fill_qpos=fill.qpos.copy(),
             fill_in_bin=fill.in_bin.copy(),
             fill_clearance=fill.clearance.copy(),
+            fill_grasp=fill.grasp.copy(),
             fill_seed=fill.seed,
             target=int(env.target),
             estimate_offset=env._est_noise[0].copy(),
@@ -79,7 +81,14 @@ class Snapshot:
             )
         if self.fill_qpos.shape != (len(parts), 7) or not 0 <= self.target < len(parts):
             raise SnapshotError("snapshot fill does not match its part slots")
-        fill = Fill(self.fill_qpos, self.fill_in_bin, self.fill_clearance, self.fill_seed, 0.0)
+        fill = Fill(
+            self.fill_qpos,
+            self.fill_in_bin,
+            self.fill_clearance,
+            self.fill_grasp,
+            self.fill_seed,
+            0.0,
+        )
         env._start_episode(
             fill,
             self.target,
@@ -102,6 +111,7 @@ class Snapshot:
         "fill_qpos",
         "fill_in_bin",
         "fill_clearance",
+        "fill_grasp",
         "estimate_offset",
         "estimate_rotation",
         "tcp_position",
