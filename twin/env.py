@@ -67,10 +67,10 @@ class BinPickingEnv(gym.Env):
     | 3-5, 6-8 | TCP x axis (closing direction), TCP z axis (approach) | bin |
     | 9-11 | estimated target position (part origin) | bin |
     | 12-14, 15-17 | estimated target part x axis, z axis | bin |
-    | 18-20 | vector from TCP to the nearest allowed grasp point (from the estimate) | TCP |
-    | 21-23 | rotation vector towards the preferred grasp orientation (estimate; see below) | TCP |
-    | 24 | distance to the grasp area (norm of 18-20) | m |
-    | 25 | angle to the grasp orientation (norm-like of 21-23) | rad |
+    | 18-20 | vector from the TCP to the goal grasp point (see below) | TCP |
+    | 21-23 | rotation vector from the TCP to the goal grasp orientation | TCP |
+    | 24 | distance to the goal grasp point (norm of 18-20) | m |
+    | 25 | angle to the goal grasp orientation (norm of 21-23) | rad |
     | 26-30 | TCP clearance to the walls -x, +x, -y, +y and to the floor | m |
     | 31 | elapsed fraction of the episode, t / max_steps | - |
     | 32-59 | 4 nearest other parts (nearest to the target first), 7 values each | see below |
@@ -78,9 +78,12 @@ class BinPickingEnv(gym.Env):
     Each neighbour: centre (3, TCP frame), main axis (3, TCP frame, sign chosen so that its bin
     z component is >= 0), bounding radius (1, m).
 
-    The preferred grasp orientation is the most top-down one the grasp area allows (or its 180°
-    twin about the approach axis, whichever is nearer): a rod may be gripped from any side about
-    its axis, which gives no single direction to steer towards. Success accepts all of them.
+    The goal grasp is the one a grasp planner would hand the robot: when the fill was made,
+    each part got its most natural grasp whose straight approach from 10 cm back keeps the most
+    clearance from everything else (:func:`twin.grasping.plan_fill_grasps`); the observation
+    shows that grasp as seen through the pose estimate (its orientation, or the 180° twin about
+    the approach axis, whichever is nearer). Success accepts the whole grasp area, not only
+    the goal pose.
 
     Absent neighbours (fewer parts in the bin) read as 1 m away with radius 0. The estimate is
     the true pose disturbed once per episode by the camera noise model: Gaussian position noise
@@ -94,8 +97,9 @@ class BinPickingEnv(gym.Env):
     - ``-collision_penalty`` (0.5) on any contact of the gripper with the floor, a wall or a
       part (the target included): the episode terminates.
     - Optional dense shaping while approaching: ``dense_scale × (phi(s') - phi(s))`` with
-      ``phi = -(distance + angle_weight × angle)`` on the estimated grasp error; switch it at
-      run time with :meth:`set_dense_reward` (the paper turns it off at 2/3 of training).
+      ``phi = -(distance + angle_weight × angle)`` on the goal grasp error (obs 24, 25);
+      switch it at run time with :meth:`set_dense_reward` (the paper turns it off at 2/3 of
+      training).
 
     ## Episode end
     Terminated on success or collision; truncated after ``max_steps`` (200) steps. One step is
