@@ -286,57 +286,50 @@ class TrainerConfig(_Model):
 
 def schedule_problems(config: TrainerConfig) -> list[tuple[str, str]]:
     """Schedules that cannot happen within `max_steps`, and other cross-key contradictions."""
-    problems: list[tuple[str, str]] = []
-    total = config.max_steps
-    bc = config.behavioral_cloning
-    if bc is not None and bc.steps is not None and bc.steps > total:
-        problems.append(
-            ("behavioral_cloning.steps", f"{bc.steps} is beyond the run (max_steps {total})")
-        )
-    dense = config.dense_reward
-    if dense.until_step is not None and dense.until_step > total:
-        problems.append(
-            ("dense_reward.until_step", f"{dense.until_step} is beyond the run (max_steps {total})")
-        )
-    gail = config.reward_signals.gail
-    if gail is not None and gail.gamma != config.reward_signals.extrinsic.gamma:
-        problems.append(
-            (
-                "reward_signals.gail.gamma",
-                "must equal reward_signals.extrinsic.gamma (one value head)",
-            )
-        )
-    hp = config.hyperparameters
-    if isinstance(hp, PPOHyperparameters) and hp.batch_size > hp.n_steps * config.env.n_envs:
-        problems.append(
-            (
-                "hyperparameters.batch_size",
-                f"{hp.batch_size} exceeds a rollout "
-                f"(n_steps × n_envs = {hp.n_steps * config.env.n_envs})",
-            )
-        )
-    if (
-        isinstance(hp, SACHyperparameters)
-        and bc is not None
-        and 0 < bc.resolved_steps(total) <= hp.learning_starts
-    ):
-        problems.append(
-            (
-                "behavioral_cloning.steps",
-                f"BC ends at step {bc.resolved_steps(total)}, before SAC's "
-                f"learning_starts {hp.learning_starts}",
-            )
-        )
-    if config.uses_demos and not config.demos:
-        problems.append(("demos", "behavioral_cloning / reward_signals.gail need a demo selection"))
-    if config.demos and not config.uses_demos:
-        problems.append(
-            (
-                "demos",
-                "demos are selected but neither behavioral_cloning nor reward_signals.gail is on",
-            )
-        )
-    return problems
+    total, hp = config.max_steps, config.hyperparameters
+    bc, dense, gail = config.behavioral_cloning, config.dense_reward, config.reward_signals.gail
+    beyond = f"is beyond the run (max_steps {total})"
+    rollout = hp.n_steps * config.env.n_envs if isinstance(hp, PPOHyperparameters) else 0
+    bc_end = bc.resolved_steps(total) if bc is not None else 0
+    starts = hp.learning_starts if isinstance(hp, SACHyperparameters) else 0
+    checks = [
+        (
+            bc is not None and bc.steps is not None and bc_end > total,
+            "behavioral_cloning.steps",
+            f"{bc_end} {beyond}",
+        ),
+        (
+            dense.until_step is not None and dense.until_step > total,
+            "dense_reward.until_step",
+            f"{dense.until_step} {beyond}",
+        ),
+        (
+            gail is not None and gail.gamma != config.reward_signals.extrinsic.gamma,
+            "reward_signals.gail.gamma",
+            "must equal reward_signals.extrinsic.gamma (one value head)",
+        ),
+        (
+            isinstance(hp, PPOHyperparameters) and hp.batch_size > rollout,
+            "hyperparameters.batch_size",
+            f"{hp.batch_size} exceeds a rollout (n_steps × n_envs = {rollout})",
+        ),
+        (
+            0 < bc_end <= starts,
+            "behavioral_cloning.steps",
+            f"BC ends at step {bc_end}, before SAC's learning_starts {starts}",
+        ),
+        (
+            config.uses_demos and not config.demos,
+            "demos",
+            "behavioral_cloning / reward_signals.gail need a demo selection",
+        ),
+        (
+            bool(config.demos) and not config.uses_demos,
+            "demos",
+            "demos are selected but neither behavioral_cloning nor reward_signals.gail is on",
+        ),
+    ]
+    return [(key, message) for failed, key, message in checks if failed]
 
 
 def _key(loc: tuple[Any, ...]) -> str:
