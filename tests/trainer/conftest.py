@@ -13,8 +13,14 @@ from trainer.config import TrainerConfig, load_config
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
-# Two shared cores: one torch thread is faster for these small MLPs and keeps runs comparable.
-th.set_num_threads(1)
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Small MLPs on shared cores: one thread is faster and keeps runs comparable."""
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
 
 
 @pytest.fixture(scope="session")
