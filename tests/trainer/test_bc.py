@@ -8,9 +8,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from reach_env import ReachEnv, success_rate
 from stable_baselines3.common.env_util import make_vec_env
 
+from tests.trainer.reach_env import ReachEnv, success_rate
 from trainer.bc import BCSettings, BehavioralCloning, policy_space_actions
 from trainer.demos import INTERVENTION, PRE_INTERVENTION, check_demos, sample_weights
 from trainer.ppo import HybridPPO

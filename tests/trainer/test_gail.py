@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch as th
-from reach_env import ReachEnv
 
+from tests.trainer.reach_env import ReachEnv
 from trainer.gail import GAIL, GAILSettings
 
 

@@ -7,13 +7,13 @@ import csv
 import numpy as np
 import pytest
 import torch as th
-from reach_env import ReachEnv
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
+from tests.trainer.reach_env import ReachEnv
 from trainer.bc import BCSettings
 from trainer.gail import GAILSettings
 from trainer.ppo import HybridPPO

@@ -7,11 +7,11 @@ import json
 import pytest
 import torch as th
 import yaml
-from conftest import CONFIGS, DenseLog, small_config
-from reach_env import ENV_ID
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from typer.testing import CliRunner
 
+from tests.trainer.reach_env import ENV_ID
+from tests.trainer.support import CONFIGS, DenseLog, small_config
 from trainer.cli import app
 from trainer.config import load_config
 from trainer.demos import save_npz

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import CONFIGS
 
+from tests.trainer.support import CONFIGS
 from trainer.config import ConfigError, dump_config, load_config, validate_config
 
 

@@ -7,14 +7,14 @@ from types import SimpleNamespace
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import DenseLog, small_config
 
+from tests.trainer.support import DenseLog, small_config
 from trainer.train import train
 
 twin = pytest.importorskip("twin")
 from twin.demonstrator import ScriptedDemonstrator  # noqa: E402
 
-ENV_KWARGS = {"pool_size": 4}  # a few settled fills: seconds, not minutes, on a fresh machine
+ENV_KWARGS = {"pool_size": 4, "fill_cache_dir": None}  # a few fills, in memory only
 
 
 @pytest.fixture(scope="module")

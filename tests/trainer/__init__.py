@@ -1,0 +1,1 @@
+"""Tests of trainer/: BC, GAIL, the hybrid algorithms, configs, training runs."""
