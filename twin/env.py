@@ -67,16 +67,17 @@ class BinPickingEnv(gym.Env):
     | 3-5, 6-8 | TCP x axis (closing direction), TCP z axis (approach) | bin |
     | 9-11 | estimated target position (part origin) | bin |
     | 12-14, 15-17 | estimated target part x axis, z axis | bin |
-    | 18-20 | vector from the TCP to the goal grasp point (see below) | TCP |
-    | 21-23 | rotation vector from the TCP to the goal grasp orientation | TCP |
+    | 18-20 | vector from the TCP to the goal grasp point (see below) | bin |
+    | 21-23 | rotation vector from the TCP to the goal grasp orientation | bin |
     | 24 | distance to the goal grasp point (norm of 18-20) | m |
     | 25 | angle to the goal grasp orientation (norm of 21-23) | rad |
     | 26-30 | TCP clearance to the walls -x, +x, -y, +y and to the floor | m |
     | 31 | elapsed fraction of the episode, t / max_steps | - |
     | 32-59 | 4 nearest other parts (nearest to the target first), 7 values each | see below |
 
-    Each neighbour: centre (3, TCP frame), main axis (3, TCP frame, sign chosen so that its bin
-    z component is >= 0), bounding radius (1, m).
+    Each neighbour: centre relative to the TCP (3, bin frame), main axis (3, bin frame, sign
+    chosen so that its z component is >= 0), bounding radius (1, m). Relative vectors are in
+    the bin frame, the frame actions are given in, so that "move along obs[18:21]" is a move.
 
     The goal grasp is the one a grasp planner would hand the robot: when the fill was made,
     each part got its most natural grasp whose straight approach from 10 cm back keeps the most
@@ -362,6 +363,7 @@ class BinPickingEnv(gym.Env):
         obs[:] = 0.0
         block = np.tile(_ABSENT, N_NEIGHBOURS).reshape(N_NEIGHBOURS, 7)
         block[: len(self._neighbours), 6] = self._radii[self._neighbours]
+        block[: len(self._neighbours), 3:6] = self._n_axes
         obs[32:] = block.ravel()
         self._n_count = len(self._neighbours)
         self._n_block = obs[32 : 32 + 7 * self._n_count].reshape(self._n_count, 7)
@@ -393,7 +395,7 @@ class BinPickingEnv(gym.Env):
 
     def _observe(self) -> np.ndarray:
         obs, p = self._obs, self._p
-        tx, ty, tz = self._tcp_axes
+        tx, _, tz = self._tcp_axes
         e, dist, r, angle = self._est_target.guidance(p, self._q)
         self._est_err = (dist, angle)
         hx, hy = self._hx, self._hy
@@ -402,12 +404,8 @@ class BinPickingEnv(gym.Env):
             *tx,
             *tz,
             *self._est_block,
-            e[0] * tx[0] + e[1] * tx[1] + e[2] * tx[2],
-            e[0] * ty[0] + e[1] * ty[1] + e[2] * ty[2],
-            e[0] * tz[0] + e[1] * tz[1] + e[2] * tz[2],
-            r[0] * tx[0] + r[1] * tx[1] + r[2] * tx[2],
-            r[0] * ty[0] + r[1] * ty[1] + r[2] * ty[2],
-            r[0] * tz[0] + r[1] * tz[1] + r[2] * tz[2],
+            *e,
+            *r,
             dist,
             angle,
             p[0] + hx,
@@ -418,10 +416,7 @@ class BinPickingEnv(gym.Env):
             self._t / self.config.max_steps,
         ]
         if self._n_count:
-            rot = np.array(self._tcp_axes).T
-            block = self._n_block
-            block[:, 0:3] = (self._n_pos - p) @ rot
-            block[:, 3:6] = self._n_axes @ rot
+            self._n_block[:, 0:3] = self._n_pos - p
         return obs.copy()
 
     def _potential(self) -> float:
