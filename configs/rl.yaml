@@ -11,19 +11,20 @@ env:
   n_envs: 8
 hyperparameters:
   learning_rate: 3.0e-4
-  learning_rate_schedule: linear
-  n_steps: 512            # per env: a rollout is n_steps × n_envs = 4096 steps
-  batch_size: 512
-  n_epochs: 3             # ML-Agents num_epoch default
+  learning_rate_schedule: constant
+  n_steps: 256            # per env: a rollout is n_steps × n_envs = 2048 steps
+  batch_size: 256
+  n_epochs: 10
   gae_lambda: 0.95
   clip_range: 0.2
-  ent_coef: 0.005
+  ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
 network_settings:
   hidden_units: 128
   num_layers: 2
   activation: tanh
+  log_std_init: -1.0      # exploration noise SD 0.37 of the action range
 reward_signals:
   extrinsic:
     strength: 1.0

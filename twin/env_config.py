@@ -28,8 +28,8 @@ class EnvConfig:
     success_reward: float = 1.0
     collision_penalty: float = 0.5
     dense_reward: bool = True
-    dense_scale: float = 1.0
-    dense_angle_weight: float = 0.05  # m of distance worth one radian of orientation error
+    dense_scale: float = 5.0
+    dense_angle_weight: float = 0.3  # m of distance worth one radian of orientation error
     pose_noise_position: float = 0.002  # m, per axis
     pose_noise_angle: float = math.radians(2.0)  # rad
     pool_size: int = 64
