@@ -95,9 +95,10 @@ class BinPickingEnv(gym.Env):
     - ``+success_reward`` (1.0) when the TCP is within the target's grasp area (position within
       the part's ``position_tolerance`` of the allowed segment and orientation within its
       ``angle_tolerance``) without contact: the episode terminates.
-    - ``-collision_penalty`` (0.5) on any contact of the gripper with the floor, a wall or a
+    - ``-collision_penalty`` (0.1) on any contact of the gripper with the floor, a wall or a
       part (the target included): the episode terminates.
-    - Optional dense shaping while approaching: ``dense_scale × (phi(s') - phi(s))`` with
+    - Dense shaping while approaching (on by default): ``dense_scale (5) × (phi(s') - phi(s))``
+      with
       ``phi = -(distance + angle_weight × angle)`` on the goal grasp error (obs 24, 25);
       switch it at run time with :meth:`set_dense_reward` (the paper turns it off at 2/3 of
       training).

@@ -26,7 +26,7 @@ class EnvConfig:
     action_mode: str = "full"  # "full" or "single_axis"
     target_selection: str = "accessible"  # "accessible" or "any" graspable part
     success_reward: float = 1.0
-    collision_penalty: float = 0.5
+    collision_penalty: float = 0.1
     dense_reward: bool = True
     dense_scale: float = 5.0
     dense_angle_weight: float = 0.3  # m of distance worth one radian of orientation error
