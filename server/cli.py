@@ -3,6 +3,7 @@
 import typer
 
 from demos_store.cli import demos_app, faults_app
+from trainer.cli import experiment_command, train_command
 from twin.cli import app as twin_app
 
 app = typer.Typer(
@@ -13,6 +14,8 @@ app = typer.Typer(
 app.add_typer(twin_app, name="twin")
 app.add_typer(demos_app, name="demos")
 app.add_typer(faults_app, name="faults")
+app.command("train")(train_command)
+app.command("experiment")(experiment_command)
 
 if __name__ == "__main__":
     app()

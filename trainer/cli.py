@@ -1,7 +1,8 @@
-"""`avstudio train`: one training run of a method config, with a progress bar and ETA.
+"""`avstudio train` (one training run of a method config) and `avstudio experiment`.
 
-The root CLI (`server/cli.py`) mounts `train_command` as `avstudio train`; this module's own
-`app` also runs stand-alone: `python -m trainer.cli train --config configs/ref.yaml ...`.
+The root CLI (`server/cli.py`) mounts `train_command` and `experiment_command` as `avstudio
+train` and `avstudio experiment`; this module's own `app` also runs stand-alone:
+`python -m trainer.cli train --config configs/ref.yaml ...`.
 """
 
 from __future__ import annotations
@@ -126,6 +127,83 @@ def train_command(
         f"{final.get('reward_mean', float('nan')):.3f}, "
         f"success {final.get('success_rate', float('nan')):.1%}; policy {summary['policy']}"
     )
+
+
+@app.command("experiment")
+def experiment_command(
+    methods: Annotated[
+        str, typer.Option(help="Comma-separated methods, each a CONFIG_DIR/<method>.yaml.")
+    ] = "rl,rl_il,ref",
+    seeds: Annotated[int, typer.Option(help="Training runs per method (seeds 0..K-1).")] = 10,
+    steps: Annotated[
+        int | None, typer.Option(help="Env steps per run. Default: each config's max_steps.")
+    ] = None,
+    workers: Annotated[
+        int, typer.Option(help="Parallel training processes (one torch thread each).")
+    ] = 1,
+    out: Annotated[
+        Path, typer.Option(help="Output folder: report.md, plots, experiment.json, raw/.")
+    ] = Path("reports/experiment"),
+    config_dir: Annotated[Path, typer.Option(help="Folder of the method YAMLs.")] = Path("configs"),
+    n_envs: Annotated[int | None, typer.Option(help="Override every config's env.n_envs.")] = None,
+    demos: Annotated[int, typer.Option(help="Accepted random-scene demos to record.")] = 350,
+    faults: Annotated[int, typer.Option(help="Faults to take from failed RL grasps.")] = 25,
+    demos_per_fault: Annotated[int, typer.Option(help="Clearance demos per fault.")] = 10,
+    eval_episodes: Annotated[
+        int, typer.Option(help="Held-out evaluation episodes per method.")
+    ] = 51,
+    fault_search_episodes: Annotated[
+        int, typer.Option(help="Budget of RL episodes in which to find the faults.")
+    ] = 1000,
+    progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Reproduce the paper's RL vs RL-IL vs REF procedure end to end, into OUT.
+
+    Records random-scene demos with the scripted demonstrator, trains K runs per method,
+    takes faults from failed grasps of RL's representative policy and clears each with
+    demonstrator runs from its snapshot, trains REF, evaluates each method's representative
+    run on held-out seeds, and writes OUT/report.md with plots. Rerunning with the same OUT
+    reuses the demos, faults and finished runs.
+    """
+    import shlex
+    import sys
+
+    from trainer.config import ConfigError
+    from trainer.experiment import ExperimentError, ExperimentOptions, run_experiment
+
+    options = ExperimentOptions(
+        out=out,
+        methods=tuple(m.strip() for m in methods.split(",") if m.strip()),
+        seeds=seeds,
+        steps=steps,
+        workers=workers,
+        config_dir=config_dir,
+        n_envs=n_envs,
+        demos=demos,
+        faults=faults,
+        demos_per_fault=demos_per_fault,
+        eval_episodes=eval_episodes,
+        fault_search_episodes=fault_search_episodes,
+        progress=progress and not as_json,
+        command=shlex.join(["avstudio", *sys.argv[1:]]),
+    )
+    try:
+        summary = run_experiment(options)
+    except (ConfigError, ExperimentError) as exc:
+        _fail(str(exc))
+    if as_json:
+        typer.echo(json.dumps(summary))
+        return
+    for method, ev in summary["evaluation"].items():
+        lo, hi = ev["wilson_95"]
+        typer.echo(
+            f"{method}: success {ev['success_rate']:.1%} [{lo:.1%}, {hi:.1%}] over "
+            f"{ev['n_episodes']} held-out episodes, mean length {ev['mean_length']:.1f}"
+        )
+    for pair, p in summary["p_values"].items():
+        typer.echo(f"{pair}: p = {p:.4f}")
+    typer.echo(f"report: {summary['report']}")
 
 
 def _fail(message: str) -> NoReturn:

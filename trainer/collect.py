@@ -1,0 +1,235 @@
+"""What the experiment records into the store: random-scene demos, faults and their clearance.
+
+Three recordings stand in for the paper's people and robot cell (`trainer.experiment` calls
+them in this order):
+
+1. `record_random_demos`: the scripted demonstrator in fresh random scenes (mode `vr`),
+   accepted when it grasps, rejected otherwise, until enough are accepted;
+2. `search_faults`: the RL policy runs on fault-search seeds; each failed grasp keeps its
+   start-of-episode snapshot as a scene, its rollout (mode `rollout`) and a fault that asks for
+   clearance demos;
+3. `clear_faults`: the demonstrator replays each fault's scene from its snapshot (mode `av`,
+   `fault_id` set) until the fault has its demos accepted, which resolves it.
+
+Episode and fault ids are derived from their seeds, so a second call on the same store skips
+what is there and records only what is missing. Demonstrators are labelled as simulated
+operators (`trainer.recording.SIM_OPERATOR`); reviews are automatic (`AUTO_REVIEWER`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from trainer.evaluate import policy_episodes, seeds
+from trainer.recording import demo_episode, put_snapshot, rollout_episode
+
+AUTO_REVIEWER = "auto:demonstrator-success"  # an automatic check, not a person
+Tick = Callable[[int], None]
+
+
+def _noop(_: int) -> None:
+    return None
+
+
+def _review(store: Any, episode: Any) -> bool:
+    """Store an episode and accept it if it grasped, reject it otherwise."""
+    store.put(episode)
+    if episode.success:
+        store.accept(episode.id, reviewer=AUTO_REVIEWER, note="grasp succeeded")
+    else:
+        store.reject(episode.id, reviewer=AUTO_REVIEWER, note="grasp failed")
+    return bool(episode.success)
+
+
+def _demonstrate(env: Any, demonstrator: Any, rng_seed: Any, **reset: Any) -> tuple[Any, Any]:
+    """One demonstrator episode: (start snapshot, rollout), reproducible from `rng_seed`."""
+    from twin.rollout import record
+
+    demonstrator.rng = np.random.default_rng(rng_seed)
+    holder: list[Any] = []
+
+    def on_reset() -> None:
+        holder.append(env.unwrapped.snapshot())
+        demonstrator.reset()
+
+    rollout = record(env, demonstrator.act, on_reset=on_reset, **reset)
+    return holder[0], rollout
+
+
+def record_random_demos(
+    store: Any, env: Any, wanted: int, *, max_attempts: int | None = None, tick: Tick = _noop
+) -> dict[str, Any]:
+    """Make sure the store holds `wanted` accepted random-scene demos (`vr-<seed>`)."""
+    from demos_store import NotFoundError
+    from twin.demonstrator import ScriptedDemonstrator
+
+    demonstrator = ScriptedDemonstrator(env)
+    max_attempts = max_attempts if max_attempts is not None else 2 * wanted + 20
+    accepted = rejected = recorded = 0
+    for seed in seeds("demos", max_attempts):
+        if accepted >= wanted:
+            break
+        episode_id = f"vr-{seed}"
+        try:
+            ok = store.info(episode_id).status == "accepted"
+        except NotFoundError:
+            snapshot, rollout = _demonstrate(
+                env, demonstrator, seed, seed=seed, options={"fresh_fill": True}
+            )
+            scene = put_snapshot(store, snapshot, scene_id=f"scene-{seed}", seed=seed)
+            episode = demo_episode(
+                rollout, mode="vr", scene_id=scene, episode_id=episode_id, extra={"seed": seed}
+            )
+            ok = _review(store, episode)
+            recorded += 1
+        accepted += ok
+        rejected += not ok
+        if ok:
+            tick(1)
+    return {
+        "wanted": wanted,
+        "accepted": accepted,
+        "rejected": rejected,
+        "recorded_now": recorded,
+        "attempts": accepted + rejected,
+    }
+
+
+def search_faults(
+    store: Any,
+    model: Any,
+    env: Any,
+    *,
+    policy_version: str,
+    wanted: int,
+    budget: int,
+    demos_per_fault: int,
+    tick: Tick = _noop,
+) -> dict[str, Any]:
+    """Run the policy on fault-search seeds until `wanted` failed grasps or `budget` episodes.
+
+    Every failure becomes a scene (its start snapshot), a `rollout` episode and a fault
+    requiring `demos_per_fault` clearance demos. Seeds whose fault is stored already are not
+    re-run; the search itself is deterministic, so a second call finds the same faults.
+    """
+    from demos_store import NotFoundError
+
+    faults, tried, successes = [], 0, 0
+    for seed in seeds("fault_search", budget):
+        if len(faults) >= wanted:
+            break
+        tried += 1
+        fault_id = f"fault-{seed}"
+        try:
+            known = store.faults.get(fault_id)
+        except NotFoundError:
+            known = None
+        if known is not None:
+            if known.policy_version != policy_version:
+                raise ValueError(
+                    f"{store.path} holds {fault_id} of policy {known.policy_version}, the "
+                    f"search now runs {policy_version}: use a new output folder"
+                )
+            faults.append(fault_id)
+            tick(1)
+            continue
+        _, snapshot, rollout = next(policy_episodes(model, env, [seed]))
+        if rollout.success:
+            successes += 1
+            continue
+        scene = put_snapshot(store, snapshot, scene_id=f"scene-{seed}", seed=seed, fault=True)
+        episode = rollout_episode(
+            rollout,
+            policy_version=policy_version,
+            scene_id=scene,
+            fault_id=fault_id,
+            episode_id=f"rollout-{seed}",
+            extra={"seed": seed},
+        )
+        if not store.has(episode.id):
+            store.put(episode)
+        store.faults.report(
+            fault_id=fault_id,
+            scene_id=scene,
+            policy_version=policy_version,
+            rollout_episode_id=episode.id,
+            required_demos=demos_per_fault,
+            meta={"seed": seed, "collision": rollout.collision, "length": rollout.length},
+        )
+        faults.append(fault_id)
+        tick(1)
+    return {
+        "wanted": wanted,
+        "found": len(faults),
+        "episodes": tried,
+        "budget": budget,
+        "policy_version": policy_version,
+        "seeds": [int(f.rsplit("-", 1)[1]) for f in faults],
+        "faults": faults,
+        "short": len(faults) < wanted,
+    }
+
+
+def clear_faults(
+    store: Any,
+    env: Any,
+    fault_ids: list[str],
+    *,
+    max_attempts_factor: int = 3,
+    tick: Tick = _noop,
+) -> dict[str, Any]:
+    """Record clearance demos from each fault's snapshot until it resolves (or give up).
+
+    A fault needs `required_demos` accepted demos; the demonstrator tries at most
+    `max_attempts_factor` times as many (the scenes are the hard ones the policy failed in).
+    """
+    from demos_store import NotFoundError
+    from twin.demonstrator import ScriptedDemonstrator
+    from twin.snapshot import Snapshot
+
+    demonstrator = ScriptedDemonstrator(env)
+    per_fault: dict[str, dict[str, int | str]] = {}
+    for fault_id in fault_ids:
+        fault = store.faults.get(fault_id)
+        blob, _ = store.get_scene(fault.scene_id)
+        snapshot = Snapshot.from_bytes(blob)
+        accepted = rejected = 0
+        for attempt in range(max_attempts_factor * fault.required_demos):
+            if accepted >= fault.required_demos:
+                break
+            episode_id = f"{fault_id}-demo-{attempt:02d}"
+            try:
+                ok = store.info(episode_id).status == "accepted"
+            except NotFoundError:
+                seed = int(fault.meta.get("seed", 0))
+                _, rollout = _demonstrate(
+                    env, demonstrator, [seed, attempt], options={"snapshot": snapshot}
+                )
+                episode = demo_episode(
+                    rollout,
+                    mode="av",
+                    scene_id=fault.scene_id,
+                    fault_id=fault_id,
+                    episode_id=episode_id,
+                    extra={"attempt": attempt},
+                )
+                ok = _review(store, episode)
+            accepted += ok
+            rejected += not ok
+            if ok:
+                tick(1)
+        per_fault[fault_id] = {
+            "accepted": accepted,
+            "rejected": rejected,
+            "status": store.faults.get(fault_id).status,
+        }
+    return {
+        "faults": len(fault_ids),
+        "resolved": sum(1 for f in per_fault.values() if f["status"] == "resolved"),
+        "demos_accepted": sum(int(f["accepted"]) for f in per_fault.values()),
+        "demos_rejected": sum(int(f["rejected"]) for f in per_fault.values()),
+        "per_fault": per_fault,
+    }

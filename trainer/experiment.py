@@ -1,0 +1,313 @@
+"""The paper's experiment end to end: RL vs RL-IL vs REF, from demos to report.
+
+`run_experiment(ExperimentOptions(...))` (CLI: `avstudio experiment`) writes under `out`:
+
+| path | content |
+|---|---|
+| `report.md`, `*.png` | the report (`trainer.report`) |
+| `experiment.json` | everything the report states: options, command, phases, runs, evaluations |
+| `raw/data/` | the DemoStore: random-scene demos, fault scenes, rollouts, faults, clearance demos |
+| `raw/configs/<method>.yaml` | a method's config as run (steps, n_envs, demo selection) |
+| `raw/runs/<method>/seed-<k>/` | one training run (`trainer.train`: policy, metrics, checkpoints) |
+| `raw/eval/<method>.json` | the evaluation of the method's representative run, per episode |
+
+Phases: (1) the scripted demonstrator records random-scene demos (`trainer.collect`);
+(2) K runs per method train in W spawned worker processes (`trainer.runs`), RL and RL-IL
+first; once RL is done, its representative run searches for faults, each cleared by
+demonstrator runs from the fault's snapshot, and the methods that select fault demos (REF)
+train on them; (3) each method's
+representative run (final training success closest to the method's median) is evaluated on
+held-out seeds (`trainer.evaluate`). A second call with the same `out` reuses the demos, the
+faults and every finished run whose config is unchanged, and resumes unfinished runs.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import Future
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch as th
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from demos_store import DemoStore, EpisodeFilter
+from trainer.collect import clear_faults, record_random_demos, search_faults
+from trainer.config import TrainerConfig, dump_config, load_config
+from trainer.evaluate import (
+    SEED_RANGES,
+    Evaluation,
+    evaluate,
+    fisher_p_value,
+    make_eval_env,
+    representative,
+)
+from trainer.runs import RunPool
+from trainer.train import load_model, make_env
+
+METHODS = ("rl", "rl_il", "ref")
+_SCENES = {True: " of faults", False: " in random scenes", None: ""}
+
+
+class ExperimentError(ValueError):
+    """The experiment cannot run as asked (bad method list, configs that disagree, ...)."""
+
+
+@dataclass
+class ExperimentOptions:
+    """Knobs of one experiment; the counts default to the paper's."""
+
+    out: Path
+    methods: tuple[str, ...] = METHODS
+    seeds: int = 10  # K training runs per method
+    steps: int | None = None  # env steps per run (None: each config's max_steps)
+    workers: int = 1
+    config_dir: Path = Path("configs")
+    n_envs: int | None = None
+    demos: int = 350  # accepted random-scene demos (RL-IL uses all, REF its config's share)
+    faults: int = 25
+    demos_per_fault: int = 10
+    eval_episodes: int = 51
+    fault_search_episodes: int = 1000  # budget of RL episodes to find the faults in
+    progress: bool = True
+    command: str = ""  # the command line, for the report
+    notes: list[str] = field(default_factory=list)
+
+
+def _needs_faults(config: TrainerConfig) -> bool:
+    """Whether a method trains on fault-clearance demos (REF), so it waits for the faults."""
+    return any(sel.fault for sel in config.demos)
+
+
+def _configs(opts: ExperimentOptions) -> dict[str, TrainerConfig]:
+    """Each method's config (`steps`, `n_envs` applied); RL joins when faults need it."""
+    configs = {}
+    for method in ["rl", *opts.methods] if "rl" not in opts.methods else opts.methods:
+        path = opts.config_dir / f"{method}.yaml"
+        if not path.is_file():
+            raise ExperimentError(f"method {method!r}: no config {path}")
+        config = load_config(path, steps=opts.steps)
+        if opts.n_envs is not None:
+            config = config.with_overrides(**{"env.n_envs": opts.n_envs})
+        configs[method] = config
+    if "rl" not in opts.methods:
+        if any(_needs_faults(c) for c in configs.values()):
+            opts.notes.append("The faults come from RL's failures: RL was trained as well.")
+        else:
+            del configs["rl"]
+    envs = {(c.env.id, json.dumps(c.env.kwargs, sort_keys=True)) for c in configs.values()}
+    if len(envs) > 1:
+        raise ExperimentError(f"the methods' configs use different envs {sorted(envs)}")
+    return configs
+
+
+def _selection(config: TrainerConfig, opts: ExperimentOptions, store: DemoStore) -> list[dict]:
+    """The config's demo selection, limits cut to this experiment's counts and to what the
+    store holds (a store reused with larger counts keeps its extra demos out), said in the
+    notes. Parts take the oldest episodes first, so REF's 100 random-scene demos are the
+    first 100 of RL-IL's 350."""
+    notes, parts = opts.notes, []
+    caps = {False: opts.demos, True: opts.faults * opts.demos_per_fault}
+    for sel in config.demos:
+        found = store.count(EpisodeFilter(mode=sel.mode, status=sel.status, has_fault=sel.fault))
+        found = min(found, caps.get(sel.fault, found))
+        what = f"{sel.status} {sel.mode} demos{_SCENES[sel.fault]}"
+        if found == 0:
+            notes.append(f"{config.method}: the store has no {what}; that part was left out.")
+            continue
+        if sel.limit is not None and sel.limit > found:
+            notes.append(f"{config.method}: {found} {what} instead of the config's {sel.limit}.")
+        limit = None if sel.limit is None else min(sel.limit, found)
+        parts.append(sel.model_dump() | {"limit": limit})
+    if config.uses_demos and not parts:
+        raise ExperimentError(f"{config.method} needs demos and the store has none it selects")
+    return parts
+
+
+def _write_config(config: TrainerConfig, opts: ExperimentOptions, store: DemoStore) -> Path:
+    if config.uses_demos:
+        config = config.with_overrides(demos=_selection(config, opts, store))
+    raw = opts.out / "raw"
+    path = raw / "configs" / f"{config.method}.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    dump_config(config, path)
+    return path
+
+
+def _recording_env(config: TrainerConfig) -> Any:
+    env = make_env(config.env.id, dict(config.env.kwargs))
+    env.unwrapped.set_dense_reward(False)  # stored returns are the sparse outcome
+    return env
+
+
+def _faults(
+    opts: ExperimentOptions, store: DemoStore, rl: dict[str, Any], config: TrainerConfig, bar: Any
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Fault search with RL's representative policy, then clearance demos for each fault."""
+    model = load_model(rl["policy"])
+    env = make_eval_env(rl["run_dir"])
+    task = bar.add_task("fault search (failed RL grasps)", total=opts.faults)
+    found = search_faults(
+        store, model, env,
+        policy_version=rl["policy_version"], wanted=opts.faults,
+        budget=opts.fault_search_episodes, demos_per_fault=opts.demos_per_fault,
+        tick=lambda n: bar.advance(task, n),
+    )  # fmt: skip
+    env.close()
+    if found["short"]:
+        opts.notes.append(
+            f"RL failed only {found['found']} times in {found['episodes']} fault-search "
+            f"episodes (wanted {opts.faults}): REF was refined on those {found['found']} faults."
+        )
+    env = _recording_env(config)
+    task = bar.add_task("fault clearance demos", total=found["found"] * opts.demos_per_fault)
+    cleared = clear_faults(store, env, found["faults"], tick=lambda n: bar.advance(task, n))
+    env.close()
+    if cleared["resolved"] < cleared["faults"]:
+        opts.notes.append(
+            f"{cleared['faults'] - cleared['resolved']} fault(s) could not be cleared "
+            "within the demonstrator's attempts; their accepted demos were still used."
+        )
+    return found, cleared
+
+
+def _evaluate(method: str, run: dict[str, Any], n: int, raw: Path, bar: Any) -> dict[str, Any]:
+    """Evaluate a run (or reuse its stored evaluation of the same policy and episode count)."""
+    path = raw / "eval" / f"{method}.json"
+    if path.exists():
+        stored = json.loads(path.read_text())
+        if stored.get("policy_version") == run["policy_version"] and stored["n_episodes"] == n:
+            return stored
+    task = bar.add_task(f"evaluate {method} (seed {run['seed']})", total=n)
+    ev: Evaluation = evaluate(run["policy"], n, on_episode=lambda _: bar.advance(task, 1))
+    result = ev.to_dict() | {"policy_version": run["policy_version"], "run_seed": run["seed"]}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=1))
+    return result
+
+
+def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> dict[str, Any]:
+    """Run every phase and write `experiment.json` and the report; returns the summary."""
+    started = time.time()
+    opts.out = Path(opts.out)
+    opts.methods = tuple(dict.fromkeys(opts.methods))
+    if not opts.methods:
+        raise ExperimentError("no methods given")
+    counts = ("seeds", "workers", "demos", "faults", "demos_per_fault", "eval_episodes",
+              "fault_search_episodes")  # fmt: skip
+    if any(getattr(opts, name) < 1 for name in counts):
+        raise ExperimentError(f"{', '.join(counts)} must each be at least 1")
+    configs = _configs(opts)
+    raw = opts.out / "raw"
+    store = DemoStore(raw / "data")
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    summary: dict[str, Any] = {"fault_search": None, "clearance": None, "demos": None}
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TimeRemainingColumn())  # fmt: skip
+    bar = Progress(*columns, console=console, disable=not opts.progress)
+    training = RunPool(opts.workers, bar)
+    try:
+        with bar:
+            first = next(iter(configs.values()))
+            if any(c.uses_demos for c in configs.values()):
+                env = _recording_env(first)
+                task = bar.add_task("random-scene demos", total=opts.demos)
+                summary["demos"] = record_random_demos(
+                    store, env, opts.demos, tick=lambda n: bar.advance(task, n)
+                )
+                env.close()
+                if summary["demos"]["accepted"] < opts.demos:
+                    opts.notes.append(
+                        f"The demonstrator grasped in only {summary['demos']['accepted']} of "
+                        f"{summary['demos']['attempts']} random scenes (wanted {opts.demos})."
+                    )
+            futures: dict[str, list[Future]] = {}
+            runs: dict[str, list[dict[str, Any]]] = {}
+            late = [m for m, c in configs.items() if _needs_faults(c)]
+            for method in [m for m in configs if m not in late] + late:
+                if method in late and "rl" not in runs:  # first method needing faults
+                    runs["rl"] = training.wait(futures["rl"])
+                    summary["fault_search"], summary["clearance"] = _faults(
+                        opts, store, _pick(runs["rl"]), configs[method], bar
+                    )
+                path = _write_config(configs[method], opts, store)
+                futures[method] = training.submit(
+                    method, path, configs[method].max_steps, opts.seeds, raw
+                )
+            for method in configs:
+                runs[method] = training.wait(futures[method])
+            evals = {
+                m: _evaluate(m, _pick(runs[m]), opts.eval_episodes, raw, bar) for m in opts.methods
+            }
+        summary |= _summary(opts, configs, store, runs, evals, started)
+    finally:
+        training.close()
+        th.set_num_threads(threads)
+        store.close()
+    (opts.out / "experiment.json").write_text(json.dumps(summary, indent=1))
+    from trainer.report import write_report
+
+    summary["report"] = str(write_report(opts.out))
+    return summary
+
+
+def _pick(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    seed = representative({r["seed"]: r["final_success"] for r in runs})
+    return next(r for r in runs if r["seed"] == seed)
+
+
+def _relative(run: dict[str, Any], out: Path) -> dict[str, Any]:
+    """Run paths relative to the output folder, so a moved report still finds its data."""
+    rel = {k: str(Path(run[k]).relative_to(out)) for k in ("run_dir", "policy")}
+    return run | rel
+
+
+def _summary(
+    opts: ExperimentOptions,
+    configs: dict[str, TrainerConfig],
+    store: DemoStore,
+    runs: dict[str, list[dict[str, Any]]],
+    evals: dict[str, dict[str, Any]],
+    started: float,
+) -> dict[str, Any]:
+    methods = list(opts.methods)
+    first = next(iter(configs.values()))
+    options = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(opts).items()}
+    options.pop("notes")
+    return {
+        "command": opts.command,
+        "options": options,
+        "started": started,
+        "wall_time_s": round(time.time() - started, 1),
+        "seed_ranges": SEED_RANGES,
+        "env": {"id": first.env.id, "kwargs": first.env.kwargs},
+        "methods": methods,
+        "runs": {m: [_relative(r, opts.out) for r in rs] for m, rs in runs.items()},
+        "representative": {m: _pick(runs[m])["seed"] for m in runs},
+        "evaluation": {
+            m: {k: v for k, v in e.items() if k != "episodes"} for m, e in evals.items()
+        },
+        "p_values": {
+            f"{a} vs {b}": fisher_p_value(
+                evals[a]["successes"],
+                evals[a]["n_episodes"],
+                evals[b]["successes"],
+                evals[b]["n_episodes"],
+            )
+            for i, a in enumerate(methods)
+            for b in methods[i + 1 :]
+        },
+        "store": {
+            "accepted_vr": store.count(mode="vr", status="accepted"),
+            "accepted_av": store.count(mode="av", status="accepted"),
+            "rollouts": store.count(mode="rollout"),
+            "faults": len(store.faults.list()),
+            "resolved_faults": len(store.faults.list(status="resolved")),
+        },
+        "configs": {m: f"raw/configs/{m}.yaml" for m in configs},
+        "notes": list(opts.notes),
+    }

@@ -1,0 +1,165 @@
+"""Training runs of the experiment in spawned worker processes, reused when already done.
+
+`RunPool.submit` queues K runs of one method (seeds 0..K-1) on a `ProcessPoolExecutor` whose
+workers are spawned (never forked: torch threads and SQLite handles are not fork-safe), one torch
+thread each, so W workers use W cores. Each worker sends its env steps after every rollout;
+`RunPool.wait` turns them into a rich progress bar. `train_job` reuses a run whose
+`config.yaml` equals the one asked for, resumes an interrupted run of the same method, seed
+and length from its newest checkpoint, and starts any other from scratch.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import queue as queue_mod
+import shutil
+from concurrent.futures import Future, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any
+
+import torch as th
+from rich.progress import Progress
+from stable_baselines3.common.callbacks import BaseCallback
+
+from trainer.config import TrainerConfig, dump_config, load_config
+from trainer.demos import from_store
+from trainer.evaluate import final_value
+from trainer.train import train
+
+_QUEUE: Any = None
+
+
+def init_worker(progress_queue: Any) -> None:
+    """Runs once in each worker: where to report, and one torch thread (W workers, W cores)."""
+    global _QUEUE
+    _QUEUE = progress_queue
+    th.set_num_threads(1)
+
+
+class _ReportProgress(BaseCallback):
+    """Sends (method, seed, env steps) to the parent after every rollout."""
+
+    def __init__(self, method: str, seed: int) -> None:
+        super().__init__()
+        self.key = (method, seed)
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if _QUEUE is not None:
+            _QUEUE.put((*self.key, int(self.num_timesteps)))
+
+
+def _run_state(run_dir: Path, config: TrainerConfig) -> str:
+    """'done' (same config, finished), 'resume' (same run, interrupted) or 'fresh'."""
+    if (run_dir / "config.yaml").exists():
+        probe = run_dir / ".config.check.yaml"
+        dump_config(config, probe)
+        same = probe.read_text() == (run_dir / "config.yaml").read_text()
+        probe.unlink()
+        return "done" if same and (run_dir / "policy.zip").exists() else "fresh"
+    try:
+        meta = json.loads((run_dir / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return "fresh"
+    same = (meta.get("method"), meta.get("seed"), meta.get("max_steps")) == (
+        config.method,
+        config.seed,
+        config.max_steps,
+    )
+    return "resume" if same and any((run_dir / "checkpoints").glob("step_*.zip")) else "fresh"
+
+
+def train_job(job: dict[str, Any]) -> dict[str, Any]:
+    """One training run in a worker: reuse, resume or train from scratch."""
+    config = load_config(job["config"], seed=job["seed"])
+    run_dir = Path(job["run_dir"])
+    state = _run_state(run_dir, config)
+    if state == "done":
+        metrics = json.loads((run_dir / "metrics.json").read_text())
+    else:
+        if state == "fresh" and run_dir.exists():
+            shutil.rmtree(run_dir)
+        demos = from_store(job["data"], config.demos) if config.uses_demos else None
+        metrics = train(
+            config,
+            out_dir=run_dir,
+            demos=demos,
+            resume=state == "resume",
+            progress_bar=False,
+            torch_threads=1,
+            callbacks=[_ReportProgress(config.method, config.seed)],
+        ).metrics
+    policy = run_dir / "policy.zip"
+    return {
+        "method": config.method,
+        "seed": config.seed,
+        "run_dir": str(run_dir),
+        "policy": str(policy),
+        "policy_version": policy_version(config.method, config.seed, policy),
+        "num_timesteps": int(metrics["num_timesteps"]),
+        "final_success": final_value(metrics, "success_rate"),
+        "final_reward": final_value(metrics, "reward_mean"),
+        "final_length": final_value(metrics, "length_mean"),
+        "wall_time_s": metrics.get("wall_time_s"),
+        "fps": metrics.get("fps"),
+        "reused": state == "done",
+    }
+
+
+def policy_version(method: str, seed: int, policy: Path) -> str:
+    """Names a trained policy by run and content, so faults know which policy failed."""
+    return f"{method}/seed-{seed}@{hashlib.sha256(policy.read_bytes()).hexdigest()[:12]}"
+
+
+class RunPool:
+    """`workers` spawned training processes; their reports advance `progress`."""
+
+    def __init__(self, workers: int, progress: Progress) -> None:
+        ctx = mp.get_context("spawn")
+        self.reports = ctx.Queue()
+        self.pool = ProcessPoolExecutor(
+            workers, mp_context=ctx, initializer=init_worker, initargs=(self.reports,)
+        )
+        self.progress = progress
+        self.tasks: dict[str, Any] = {}
+        self.seen: dict[tuple[str, int], int] = {}
+
+    def close(self) -> None:
+        """Wait for running jobs, drop queued ones (after a failure) and end the workers."""
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        self.reports.close()
+
+    def submit(self, method: str, config: Path, steps: int, k: int, out: Path) -> list[Future]:
+        """Queue runs of seeds 0..k-1 of one config into `out/runs/<method>/seed-<k>`."""
+        self.tasks[method] = self.progress.add_task(f"train {method} ({k} runs)", total=k * steps)
+        jobs = [
+            {"config": str(config), "seed": seed, "data": str(out / "data"),
+             "run_dir": str(out / "runs" / method / f"seed-{seed}")}
+            for seed in range(k)
+        ]  # fmt: skip
+        return [self.pool.submit(train_job, job) for job in jobs]
+
+    def _advance(self, method: str, seed: int, steps: int) -> None:
+        delta = steps - self.seen.get((method, seed), 0)
+        self.seen[(method, seed)] = steps
+        if delta > 0 and method in self.tasks:
+            self.progress.advance(self.tasks[method], delta)
+
+    def wait(self, futures: list[Future]) -> list[dict[str, Any]]:
+        """The runs' results, in order, updating the bars meanwhile; a failed run raises."""
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=0.5)
+            for future in done:
+                result = future.result()  # a failed run stops the experiment here
+                self._advance(result["method"], result["seed"], result["num_timesteps"])
+            while True:
+                try:
+                    self._advance(*self.reports.get_nowait())
+                except queue_mod.Empty:
+                    break
+        return [f.result() for f in futures]
