@@ -4,7 +4,7 @@ A policy is judged where it never trained: every evaluation episode starts from 
 settled fill drawn from its own seed range, so neither the training envs (which draw from the
 config's fixed fill pool), the recorded demos nor the fault search ever saw that scene.
 Actions are deterministic (the mean of the policy), dense shaping is off, so the return is
-the sparse outcome: +1 grasp, −0.5 collision, 0 time-out.
+the sparse outcome: the success reward, minus the collision penalty, or 0 on time-out.
 
 Seed ranges (`SEED_RANGES`; reset seeds, disjoint by construction):
 
