@@ -1,6 +1,7 @@
 # REF: weighted RL-IL refined with fault-clearance demonstrations (Blank et al., FAIM 2022).
 # Paper schedule as fractions of the run, so `avstudio train --steps N` scales it: BC strength 0.2
-# annealed to 0 over the first third, GAIL strength 0.1 throughout, dense shaping for the first
+# annealed to 0 over the first third, GAIL throughout (strength 0.01, not the paper's 0.1: see
+# below), dense shaping for the first
 # two thirds (paper: 1e7 / 3e7 and 2e7 / 3e7). Hyperparameters are identical in rl.yaml,
 # rl_il.yaml and ref.yaml; only the IL terms and the demo selection differ.
 method: ref
@@ -32,7 +33,9 @@ reward_signals:
     strength: 1.0
     gamma: 0.99
   gail:
-    strength: 0.1
+    strength: 0.01        # paper: 0.1; at 0.1 the always-positive GAIL reward (up to 200
+                          # steps × 0.07) outweighs the +1 of a grasp: measured, the policy stops
+                          # grasping after ~250k steps and farms it until timeout (survival bias)
     gamma: 0.99
     use_actions: false    # ML-Agents default: discriminate observations only
     use_vail: false

@@ -39,7 +39,9 @@ def test_the_three_methods_keep_the_papers_proportions_at_any_length():
         for il in (rl_il, ref):
             assert il.bc_settings().strength == 0.2
             assert il.bc_settings().steps == round(steps / 3)
-            assert il.gail_settings().strength == 0.1
+            # the paper's 0.1 makes the always-positive GAIL reward outweigh a grasp in this
+            # twin (survival bias, see configs/rl_il.yaml): both IL methods use 0.01
+            assert il.gail_settings().strength == 0.01
         for method in (rl, rl_il, ref):
             assert method.dense_reward.switch_step(steps) == round(2 * steps / 3)
             assert method.max_steps == steps
