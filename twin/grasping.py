@@ -102,15 +102,6 @@ class GraspTarget:
         return e, dist, rot, angle
 
 
-def grasp_error(area: GraspArea, g_pos, g_rot, tcp_pos, tcp_rot):
-    """:meth:`GraspTarget.error` for numpy poses; vectors come back as arrays (bin frame)."""
-    cols = np.asarray(tcp_rot, float).T.tolist()
-    e, dist, rot, angle = GraspTarget(area, g_pos, g_rot).error(
-        np.asarray(tcp_pos, float).tolist(), cols[1], cols[2]
-    )
-    return np.array(e), dist, np.array(rot), angle
-
-
 def candidate_grasps(area: GraspArea, g_pos: np.ndarray, g_rot: np.ndarray):
     """Allowed TCP poses of a grasp area, most natural first (near the middle, near vertical)."""
     if area.free_axis == "y":

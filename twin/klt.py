@@ -56,4 +56,3 @@ KLT_6429 = Klt(
     outer_width=0.396,
     floor_thickness=0.020,
 )
-CARRIERS = {"klt4147": KLT_4147, "klt6429": KLT_6429}
