@@ -252,6 +252,9 @@ def train(
     ]
     first_step = model.num_timesteps
     remaining = config.max_steps - first_step
+    if is_ppo:  # PPO learns in whole rollouts: stop at the last one that fits in max_steps
+        rollout = config.hyperparameters.n_steps * config.env.n_envs
+        remaining = max(remaining // rollout, 1 if remaining > 0 else 0) * rollout
     started = time.monotonic()
     if remaining > 0:
         model.learn(

@@ -57,6 +57,12 @@ def test_each_method_trains_end_to_end(method, demos, tmp_path):
         } <= tags
 
 
+def test_ppo_runs_never_exceed_their_step_budget(tmp_path):
+    config = small_config("rl", steps=2748)  # 5.4 rollouts of 2 envs × 256 steps
+    result = train(config, env=ENV_ID, out_dir=tmp_path, progress_bar=False)
+    assert result.model.num_timesteps == 5 * 512  # the last whole rollout that fits
+
+
 def test_sac_variant_trains_end_to_end(demos, tmp_path):
     sac = {"learning_starts": 256, "batch_size": 64, "buffer_size": 10_000}
     bc = {"strength": 0.2, "samples_per_update": 64, "num_epoch": 1, "batch_size": 64, "steps": 0}
