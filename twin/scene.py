@@ -152,6 +152,7 @@ def _build_model(config: SceneConfig, specs: Sequence[PartSpec]) -> mujoco.MjMod
     spec.option.timestep = 0.002
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     klt, grip = config.carrier, config.gripper
+    friction = [config.friction, 0.005, 0.0001]  # sliding, torsional, rolling
     world = spec.worldbody
     box, cyl = mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CYLINDER
     world.add_geom(
@@ -160,7 +161,7 @@ def _build_model(config: SceneConfig, specs: Sequence[PartSpec]) -> mujoco.MjMod
         size=[2.0, 2.0, 0.1],
         pos=[0, 0, -klt.floor_thickness],
         rgba=[0.35, 0.36, 0.38, 1],
-        friction=[config.friction, 0.005, 0.0001],
+        friction=friction,
     )
     for name, half, centre in klt.boxes():
         world.add_geom(
@@ -169,7 +170,7 @@ def _build_model(config: SceneConfig, specs: Sequence[PartSpec]) -> mujoco.MjMod
             size=list(half),
             pos=list(centre),
             rgba=[0.16, 0.32, 0.62, 1],
-            friction=[config.friction, 0.005, 0.0001],
+            friction=friction,
         )
     meshes: dict[str, list[str]] = {}
     for i, part in enumerate(specs):
@@ -198,7 +199,7 @@ def _build_model(config: SceneConfig, specs: Sequence[PartSpec]) -> mujoco.MjMod
                 quat=list(piece.quat),
                 density=part.density,
                 rgba=list(part.rgba),
-                friction=[config.friction, 0.005, 0.0001],
+                friction=friction,
                 **kwargs,
             )
     # MuJoCo never collides two static bodies, and a mocap body counts as static: the mocap body
