@@ -3,8 +3,10 @@ PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp-install
-# Debian packages the stack needs at run time (checked with dpkg, installed when missing).
-APT_PACKAGES ?=
+# Debian packages the stack needs (checked with dpkg, installed when missing): open3d loads
+# libusb, the browser tests drive Debian's chromium, the web UI's packages come from npm.
+APT_PACKAGES ?= libusb-1.0-0 chromium
+NPM_PACKAGES := $(shell command -v npm >/dev/null 2>&1 || echo nodejs npm)
 
 .PHONY: run test install lint format bench clean system-deps
 
@@ -28,7 +30,7 @@ $(STAMP): pyproject.toml | $(VENV)/bin/python
 	@touch $@
 
 system-deps:
-	@missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	@missing=""; for p in $(APT_PACKAGES) $(NPM_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \
 		echo "installing Debian packages:$$missing"; \
 		SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; \
