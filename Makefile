@@ -3,6 +3,8 @@ PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp-install
+# The web UI's browser modules (three.js, iwer), installed exactly as webui/package-lock.json says.
+WEBUI_STAMP := webui/node_modules/.stamp-npm
 # Debian packages the stack needs (checked with dpkg, installed when missing): open3d loads
 # libusb, the browser tests drive Debian's chromium, the web UI's packages come from npm.
 APT_PACKAGES ?= libusb-1.0-0 chromium
@@ -18,7 +20,7 @@ test: install
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest
 
-install: system-deps $(STAMP)
+install: system-deps $(STAMP) $(WEBUI_STAMP)
 
 $(VENV)/bin/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found; install Python 3.11"; exit 1; }
@@ -27,6 +29,10 @@ $(VENV)/bin/python:
 
 $(STAMP): pyproject.toml | $(VENV)/bin/python
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@touch $@
+
+$(WEBUI_STAMP): webui/package-lock.json | system-deps
+	npm ci --prefix webui --no-audit --no-fund
 	@touch $@
 
 system-deps:

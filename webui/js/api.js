@@ -1,0 +1,159 @@
+// The studio's REST client shared by every page: the token, JSON requests, errors and toasts.
+
+const TOKEN_KEY = "avstudio.token";
+const OPERATOR_KEY = "avstudio.operator";
+
+/** Move `#token=...` from the URL into localStorage (the link `avstudio serve` prints). */
+export function adoptTokenFromUrl() {
+  const hash = new URLSearchParams(window.location.hash.slice(1));
+  const token = hash.get("token");
+  if (token) {
+    setToken(token);
+    hash.delete("token");
+    const rest = hash.toString();
+    const url = window.location.pathname + window.location.search + (rest ? `#${rest}` : "");
+    window.history.replaceState(null, "", url);
+  }
+  return getToken();
+}
+
+export function getToken() {
+  return window.localStorage.getItem(TOKEN_KEY) || "";
+}
+
+export function setToken(token) {
+  if (token) window.localStorage.setItem(TOKEN_KEY, token.trim());
+  else window.localStorage.removeItem(TOKEN_KEY);
+}
+
+export function getOperator() {
+  return window.localStorage.getItem(OPERATOR_KEY) || "operator";
+}
+
+export function setOperator(name) {
+  window.localStorage.setItem(OPERATOR_KEY, name.trim() || "operator");
+}
+
+/** An answer the server refused; `detail` is the server's own sentence. */
+export class ApiError extends Error {
+  constructor(status, detail) {
+    super(`${status}: ${detail}`);
+    this.status = status;
+    this.detail = detail;
+  }
+}
+
+function detailText(body, status) {
+  if (!body || body.detail === undefined) return `the server answered ${status}`;
+  const d = body.detail;
+  if (typeof d === "string") return d;
+  // FastAPI's 422: a list of {loc, msg}.
+  if (Array.isArray(d)) {
+    return d.map((e) => `${(e.loc || []).filter((p) => p !== "body").join(".")}: ${e.msg}`).join("; ");
+  }
+  return JSON.stringify(d);
+}
+
+/** `fetch` a studio route: JSON in and out, the bearer token on every call. */
+export async function api(path, { method = "GET", body, raw = false } = {}) {
+  const headers = {};
+  const token = getToken();
+  if (token) headers.Authorization = `Bearer ${token}`;
+  if (body !== undefined) headers["Content-Type"] = "application/json";
+  let res;
+  try {
+    res = await fetch(path, {
+      method,
+      headers,
+      body: body === undefined ? undefined : JSON.stringify(body),
+    });
+  } catch (err) {
+    throw new ApiError(0, `cannot reach the studio server (${err.message})`);
+  }
+  if (!res.ok) {
+    let parsed = null;
+    try {
+      parsed = await res.json();
+    } catch {
+      parsed = null;
+    }
+    let detail = detailText(parsed, res.status);
+    if (res.status === 401 && !token) detail += " (enter the studio token on the start page)";
+    throw new ApiError(res.status, detail);
+  }
+  if (raw) return res;
+  if (res.status === 204) return null;
+  const type = res.headers.get("content-type") || "";
+  return type.includes("json") ? res.json() : res.text();
+}
+
+/** The page a session opens in viser: `viser_url` with `?session=ID` (added if missing). */
+export function viserSessionUrl(session) {
+  if (!session.viser_url) throw new Error("the server runs without viser (no viser_url)");
+  const url = new URL(session.viser_url, window.location.href);
+  if (!url.searchParams.get("session")) url.searchParams.set("session", session.id);
+  return url.toString();
+}
+
+/** The WebXR client for a session. */
+export function xrSessionUrl(session, { emulate = false } = {}) {
+  const url = new URL(session.xr_url || "/xr.html", window.location.href);
+  if (!url.searchParams.get("session")) url.searchParams.set("session", session.id);
+  if (emulate) url.searchParams.set("emulate", "1");
+  return url.toString();
+}
+
+/** Open a URL in a new tab; if the browser blocks it, offer a link in a toast instead. */
+export function openTab(url, label) {
+  const win = window.open(url, "_blank");
+  if (!win) toast(`Pop-up blocked: <a href="${escapeHtml(url)}" target="_blank">${escapeHtml(label)}</a>`, "info", 15000, true);
+  return win;
+}
+
+function toastBox() {
+  let box = document.getElementById("toasts");
+  if (!box) {
+    box = document.createElement("div");
+    box.id = "toasts";
+    box.setAttribute("role", "status");
+    box.setAttribute("aria-live", "polite");
+    document.body.append(box);
+  }
+  return box;
+}
+
+/** A short message in the corner; errors stay longer. */
+export function toast(message, kind = "info", ms = kind === "error" ? 8000 : 3000, html = false) {
+  const el = document.createElement("div");
+  el.className = `toast ${kind}`;
+  if (html) el.innerHTML = message;
+  else el.textContent = message;
+  el.addEventListener("click", () => el.remove());
+  toastBox().append(el);
+  window.setTimeout(() => el.remove(), ms);
+  return el;
+}
+
+/** Run an async action from a button; show the server's `detail` when it fails. */
+export async function guarded(what, fn) {
+  try {
+    return await fn();
+  } catch (err) {
+    const detail = err instanceof ApiError ? err.detail : err.message;
+    toast(`${what} failed: ${detail}`, "error");
+    return undefined;
+  }
+}
+
+export function escapeHtml(text) {
+  return String(text ?? "").replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
+}
+
+export function formatAge(seconds) {
+  if (seconds === null || seconds === undefined) return "–";
+  const s = Math.max(0, Math.round(seconds));
+  if (s < 90) return `${s} s`;
+  if (s < 5400) return `${Math.round(s / 60)} min`;
+  if (s < 172800) return `${(s / 3600).toFixed(1)} h`;
+  return `${Math.round(s / 86400)} d`;
+}
