@@ -95,9 +95,13 @@ export function viserSessionUrl(session) {
   return url.toString();
 }
 
-/** The WebXR client for a session. */
+/**
+ * The WebXR client for a session, on this page's own origin: the pages and the API share a port,
+ * and the token lives in this origin's localStorage (`xr_url` may name the host differently).
+ */
 export function xrSessionUrl(session, { emulate = false } = {}) {
-  const url = new URL(session.xr_url || "/xr.html", window.location.href);
+  const given = new URL(session.xr_url || "/xr.html", window.location.href);
+  const url = new URL(given.pathname + given.search, window.location.href);
   if (!url.searchParams.get("session")) url.searchParams.set("session", session.id);
   if (emulate) url.searchParams.set("emulate", "1");
   return url.toString();
