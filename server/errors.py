@@ -1,0 +1,118 @@
+"""The studio's typed errors and how every typed error of ours becomes an HTTP answer.
+
+Each error carries a message a person can act on; the handlers turn them into
+``{"detail": ...}`` with 404 (unknown id), 409 (wrong state), 413 (too large) or 422 (bad
+input), so no typed error of the store, the twin, perception or the policy registry surfaces
+as a 500.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+
+from demos_store import (
+    BlobError,
+    ClaimError,
+    ConflictError,
+    EpisodeFormatError,
+    InvalidTransitionError,
+    NotFoundError,
+    SelectionError,
+)
+from twin.env_config import EnvConfigError
+from twin.parts import PartError
+from twin.snapshot import SnapshotError
+
+log = logging.getLogger("avstudio.server")
+
+
+class StudioError(Exception):
+    status_code = 400
+
+
+class NotFound(StudioError):
+    status_code = 404
+
+
+class Conflict(StudioError):
+    status_code = 409
+
+
+class Invalid(StudioError):
+    status_code = 422
+
+
+class TooLarge(StudioError):
+    status_code = 413
+
+
+def _policy_errors() -> list[tuple[type[Exception], int]]:
+    try:
+        from trainer.policies import PolicyError, PolicyNotFoundError
+    except ImportError:  # the trainer is optional for a bare studio
+        return []
+    return [(PolicyNotFoundError, 404), (PolicyError, 409)]
+
+
+def _perception_errors() -> list[tuple[type[Exception], int]]:
+    try:
+        from twin.perception import PerceptionError
+    except ImportError:
+        return []
+    return [(PerceptionError, 422)]
+
+
+# Order matters: the first matching class wins (subclasses before their bases).
+ERROR_STATUS: list[tuple[type[Exception], int]] = [
+    (StudioError, 0),
+    (NotFoundError, 404),
+    *_policy_errors(),
+    (ClaimError, 409),
+    (InvalidTransitionError, 409),
+    (ConflictError, 409),
+    (BlobError, 409),
+    (EpisodeFormatError, 422),
+    (SelectionError, 422),
+    (SnapshotError, 422),
+    (EnvConfigError, 422),
+    (PartError, 422),
+    *_perception_errors(),
+]
+
+
+def status_for(exc: Exception) -> int | None:
+    for cls, status in ERROR_STATUS:
+        if isinstance(exc, cls):
+            return status or getattr(exc, "status_code", 400)
+    return None
+
+
+def install(app: FastAPI) -> None:
+    """Register the handlers on an app."""
+
+    async def typed(request: Request, exc: Exception) -> JSONResponse:
+        status = status_for(exc) or 422
+        detail = str(exc)
+        if isinstance(exc, BlobError):
+            detail += " (the data directory is damaged: run `avstudio demos check`)"
+        return JSONResponse({"detail": detail}, status_code=status)
+
+    for cls, _ in ERROR_STATUS:
+        app.add_exception_handler(cls, typed)
+
+    async def value_error(request: Request, exc: Exception) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=422)
+
+    app.add_exception_handler(ValueError, value_error)
+
+    async def unexpected(request: Request, exc: Exception) -> JSONResponse:
+        log.exception("unexpected error on %s %s", request.method, request.url.path)
+        return JSONResponse(
+            {"detail": f"internal error ({type(exc).__name__}); the server log has details"},
+            status_code=500,
+        )
+
+    app.add_exception_handler(Exception, unexpected)

@@ -1,0 +1,313 @@
+"""Pydantic models of every REST request and response (the contract in docs/api.md).
+
+Requests forbid unknown fields, so a typo in a body is a 422 that names the field instead of
+a silently ignored option.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+ID_PATTERN = r"^[A-Za-z0-9_-]{1,128}$"
+Vec3 = list[float]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+def _finite(values: list[float], n: int, what: str) -> list[float]:
+    if len(values) != n:
+        raise ValueError(f"{what} needs {n} numbers, got {len(values)}")
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{what} must be finite numbers")
+    return values
+
+
+# -- health -----------------------------------------------------------------------------------
+class Counts(BaseModel):
+    demos: int
+    faults_open: int
+
+
+class Health(BaseModel):
+    status: Literal["ok"] = "ok"
+    version: str
+    viser_url: str | None
+    sessions: int
+    active_policy: str | None
+    counts: Counts
+
+
+# -- sessions ---------------------------------------------------------------------------------
+InputDevice = Literal["keyboard", "mouse", "webxr", "api"]
+
+
+class SessionCreate(Strict):
+    mode: Literal["vr", "av"]
+    operator: str = Field(min_length=1, max_length=128)
+    input_device: InputDevice = "keyboard"
+    seed: int | None = Field(default=None, ge=0, le=2**31 - 1)
+    fault_id: str | None = Field(default=None, pattern=ID_PATTERN)
+    claim_token: str | None = Field(default=None, max_length=128)
+    scene_id: str | None = Field(default=None, pattern=ID_PATTERN)
+
+    @field_validator("operator")
+    @classmethod
+    def _operator(cls, value: str) -> str:
+        if not value.strip():
+            raise ValueError("operator must not be blank")
+        return value.strip()
+
+
+class Pose(BaseModel):
+    position: Vec3
+    wxyz: list[float]
+
+    @field_validator("position")
+    @classmethod
+    def _position(cls, value: list[float]) -> list[float]:
+        return _finite(value, 3, "position")
+
+    @field_validator("wxyz")
+    @classmethod
+    def _wxyz(cls, value: list[float]) -> list[float]:
+        _finite(value, 4, "wxyz")
+        norm = math.sqrt(sum(v * v for v in value))
+        if norm < 1e-6:
+            raise ValueError("wxyz must be a non-zero quaternion")
+        return [v / norm for v in value]
+
+
+class SessionStateModel(BaseModel):
+    episode: int
+    step: int
+    reward: float
+    return_: float = Field(alias="return")
+    collision: str | None
+    success: bool
+    done: bool
+    recording: Literal["idle", "recording", "review"]
+    recorded_steps: int
+    last_episode_id: str | None
+    tcp: Pose
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class SessionModel(BaseModel):
+    id: str
+    mode: Literal["vr", "av"]
+    operator: str
+    input_device: str
+    fault_id: str | None
+    scene_id: str | None
+    viser_url: str | None
+    xr_url: str
+    state: SessionStateModel
+
+
+class SessionReset(Strict):
+    seed: int | None = Field(default=None, ge=0, le=2**31 - 1)
+
+
+class RecordingCommand(Strict):
+    action: Literal["start", "stop", "accept", "discard"]
+
+
+class Teleop(Strict):
+    """Exactly one of ``key``, ``action`` or ``target``."""
+
+    key: str | None = Field(default=None, min_length=1, max_length=1)
+    action: list[float] | None = None
+    target: Pose | None = None
+
+    @field_validator("action")
+    @classmethod
+    def _action(cls, value: list[float] | None) -> list[float] | None:
+        if value is None:
+            return None
+        _finite(value, 6, "action")
+        if any(abs(v) > 1.0 for v in value):
+            raise ValueError("action components must be within [-1, 1] (env action space)")
+        return value
+
+    def model_post_init(self, __context: Any) -> None:
+        given = [n for n in ("key", "action", "target") if getattr(self, n) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of key, action or target")
+
+
+# -- demos ------------------------------------------------------------------------------------
+class DemoRecord(BaseModel):
+    id: str
+    mode: str
+    status: str
+    scene_id: str | None
+    fault_id: str | None
+    operator: str
+    input_device: str
+    policy_version: str | None
+    success: bool
+    return_: float = Field(alias="return")
+    n_steps: int
+    duration: float
+    created_at: float
+    stored_at: float
+    size: int
+    reviewer: str | None
+    reviewed_at: float | None
+    review_note: str | None
+    download_url: str
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class Review(Strict):
+    reviewer: str | None = Field(default=None, max_length=128)
+    note: str | None = Field(default=None, max_length=256)
+
+
+class Replay(Strict):
+    session_id: str | None = Field(default=None, pattern=ID_PATTERN)
+    speed: float = Field(default=1.0, gt=0.0, le=20.0)
+
+
+class Accepted(BaseModel):
+    status: str
+    detail: str
+
+
+# -- scenes -----------------------------------------------------------------------------------
+class SceneInfo(BaseModel):
+    scene_id: str
+    meta: dict[str, Any]
+    created_at: float | None = None
+    thumbnail_url: str
+
+
+# -- faults -----------------------------------------------------------------------------------
+class FaultReport(Strict):
+    scene_id: str = Field(pattern=ID_PATTERN)
+    policy_version: str | None = Field(default=None, max_length=256)
+    rollout_episode_id: str | None = Field(default=None, pattern=ID_PATTERN)
+    required_demos: int = Field(default=10, ge=1, le=1000)
+
+
+class FaultModel(BaseModel):
+    id: str
+    status: str
+    created_at: float
+    age_s: float
+    policy_version: str | None
+    scene_id: str | None
+    rollout_episode_id: str | None
+    required_demos: int
+    accepted_demos: int
+    pending_demos: int
+    claimed_by: str | None
+    claim_expires_at: float | None
+    discard_reason: str | None
+    thumbnail_url: str | None
+
+
+class ClaimRequest(Strict):
+    operator: str = Field(min_length=1, max_length=128)
+
+
+class ClaimModel(BaseModel):
+    token: str
+    expires_at: float
+    fault: FaultModel
+
+
+class ReleaseRequest(Strict):
+    token: str = Field(min_length=1, max_length=128)
+
+
+class DiscardRequest(Strict):
+    reason: str = Field(min_length=1, max_length=512)
+
+
+# -- training and policies --------------------------------------------------------------------
+class TrainRequest(Strict):
+    method: Literal["rl", "rl_il", "ref"]
+    steps: int | None = Field(default=None, ge=1, le=10**10)
+    seed: int | None = Field(default=None, ge=0, le=2**31 - 1)
+
+
+class TrainJob(BaseModel):
+    job_id: str
+    status: str
+    method: str | None = None
+    steps: int | None = None
+    seed: int | None = None
+    created_at: float | None = None
+    progress: dict[str, Any] = Field(default_factory=dict)
+
+
+class PolicyModel(BaseModel):
+    version: str
+    method: str
+    created_at: str
+    metrics: dict[str, Any]
+    active: bool
+
+
+# -- scene geometry ---------------------------------------------------------------------------
+class Box(BaseModel):
+    size: Vec3
+    position: Vec3
+    wxyz: list[float]
+
+
+class Mesh(BaseModel):
+    vertices: list[float]
+    faces: list[int]
+
+
+class PartGeometry(BaseModel):
+    slot: int
+    class_: str = Field(alias="class")
+    target: bool
+    position: Vec3
+    wxyz: list[float]
+    mesh: Mesh
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class GraspArea(BaseModel):
+    position: Vec3
+    wxyz: list[float]
+    half_length: float
+
+
+class Estimate(BaseModel):
+    class_: str = Field(alias="class")
+    confidence: float
+    position: Vec3
+    wxyz: list[float]
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class BinGeometry(BaseModel):
+    boxes: list[Box]
+
+
+class GripperGeometry(BaseModel):
+    mesh: Mesh
+
+
+class SceneGeometry(BaseModel):
+    bin: BinGeometry
+    parts: list[PartGeometry]
+    grasp_area: GraspArea
+    gripper: GripperGeometry
+    tcp: Pose
+    cloud_url: str | None
+    estimates: list[Estimate]

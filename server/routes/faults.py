@@ -1,0 +1,75 @@
+"""``/api/faults``: the queue of failed grasps waiting for clearance demos."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import APIRouter, Depends
+
+from server.auth import require_token
+from server.models import (
+    ClaimModel,
+    ClaimRequest,
+    DiscardRequest,
+    FaultModel,
+    FaultReport,
+    ReleaseRequest,
+)
+from server.routes import StudioDep
+from server.views import fault_view
+
+router = APIRouter(prefix="/faults", tags=["faults"])
+auth = [Depends(require_token)]
+
+
+@router.post("", status_code=201, response_model=FaultModel, dependencies=auth)
+def report(studio: StudioDep, body: FaultReport):
+    fault = studio.store.faults.report(**body.model_dump())
+    studio.publish_json(f"faults/{fault.id}", fault.id.encode())
+    return fault_view(studio.store, fault)
+
+
+@router.get("", response_model=list[FaultModel])
+def list_faults(
+    studio: StudioDep,
+    status: Literal["open", "claimed", "resolved", "discarded"] | None = None,
+):
+    """Oldest first (the order operators work in)."""
+    return [fault_view(studio.store, f) for f in studio.store.faults.list(status)]
+
+
+@router.get("/{fault_id}", response_model=FaultModel)
+def get_fault(studio: StudioDep, fault_id: str):
+    return fault_view(studio.store, studio.store.faults.get(fault_id))
+
+
+@router.post("/{fault_id}/claim", response_model=ClaimModel, dependencies=auth)
+def claim(studio: StudioDep, fault_id: str, body: ClaimRequest):
+    """409 while someone else holds it; pass the token to ``POST /api/sessions`` (mode av)."""
+    held = studio.store.faults.claim(fault_id, body.operator.strip())
+    fault = studio.store.faults.get(fault_id)
+    return {
+        "token": held.token,
+        "expires_at": held.expires_at,
+        "fault": fault_view(studio.store, fault),
+    }
+
+
+@router.post("/{fault_id}/release", response_model=FaultModel, dependencies=auth)
+def release(studio: StudioDep, fault_id: str, body: ReleaseRequest):
+    from server.errors import Conflict
+
+    studio.store.faults.get(fault_id)  # 404 first
+    fault = studio.store.faults.get(fault_id)
+    if fault.status != "claimed":
+        raise Conflict(f"fault {fault_id} is {fault.status}, not claimed")
+    released = studio.store.faults.release(body.token)
+    if released.id != fault_id:
+        raise Conflict(f"that token holds fault {released.id}, not {fault_id}")
+    return fault_view(studio.store, released)
+
+
+@router.post("/{fault_id}/discard", response_model=FaultModel, dependencies=auth)
+def discard(studio: StudioDep, fault_id: str, body: DiscardRequest):
+    fault = studio.store.faults.discard(fault_id, body.reason.strip())
+    return fault_view(studio.store, fault)

@@ -1,0 +1,42 @@
+"""``/api/policies``: trained policy versions (``trainer.policies.PolicyRegistry``)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends
+
+from server.auth import require_token
+from server.errors import NotFound
+from server.models import PolicyModel
+from server.routes import StudioDep
+
+router = APIRouter(prefix="/policies", tags=["policies"])
+
+
+def _view(info) -> dict:
+    return {
+        "version": info.version,
+        "method": info.method,
+        "created_at": info.created_at,
+        "metrics": info.metrics,
+        "active": info.active,
+    }
+
+
+@router.get("", response_model=list[PolicyModel])
+def list_policies(studio: StudioDep):
+    registry = studio.policies
+    return [] if registry is None else [_view(i) for i in registry.list()]
+
+
+@router.post(
+    "/{version}/activate", response_model=PolicyModel, dependencies=[Depends(require_token)]
+)
+def activate(studio: StudioDep, version: str):
+    registry = studio.policies
+    if registry is None:
+        raise NotFound("this studio has no policy registry (trainer not installed)")
+    try:
+        info = registry.activate(version)
+    except ValueError as exc:  # a malformed version name
+        raise NotFound(str(exc)) from None
+    return _view(info)

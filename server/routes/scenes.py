@@ -1,0 +1,130 @@
+"""``/api/scenes``: scene snapshots (uploads go through the perception pipeline)."""
+
+from __future__ import annotations
+
+import inspect
+import tempfile
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, File, Form, Response, UploadFile
+from fastapi.concurrency import run_in_threadpool
+
+from demos_store.episode import ID_RE
+from server.auth import require_token
+from server.errors import Conflict, Invalid, NotFound
+from server.models import SceneInfo
+from server.routes import StudioDep
+from server.scenes import load_snapshot, top_view_png
+from server.views import scene_view
+
+router = APIRouter(prefix="/scenes", tags=["scenes"])
+CLOUD_SUFFIXES = (".ply", ".pcd", ".png", ".npz")
+UPLOAD_HELP = ".ply/.pcd point cloud, 16-bit .png depth image, or a twin snapshot .npz"
+
+
+def _intrinsics(text: str | None) -> tuple[float, float, float, float] | None:
+    if not text:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 4 or any(v <= 0 for v in values[:2]):
+        raise Invalid(f"intrinsics must be 'fx,fy,cx,cy' with fx, fy > 0, got {text!r}")
+    return values  # type: ignore[return-value]
+
+
+def _models(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        name, sep, source = item.partition("=")
+        if not sep or not name.strip() or not source.strip():
+            raise Invalid(f"model {item!r} must be NAME=builtin (e.g. shifting_rod=builtin)")
+        out[name.strip()] = source.strip()
+    return out
+
+
+def _perceive(path: Path, depth_scale, intrinsics, models, store):
+    """Run the perception pipeline on an uploaded cloud / depth image; the new scene id."""
+    try:
+        from twin.perception.generate import snapshot_from_files, store_snapshot
+    except ImportError:
+        raise Conflict(
+            "the perception pipeline is not in this build yet: upload a twin snapshot (.npz)"
+        ) from None
+    params = inspect.signature(snapshot_from_files).parameters
+    kwargs = {}
+    for name, value in (
+        ("depth_scale", depth_scale),
+        ("intrinsics", intrinsics),
+        ("models", models or None),
+    ):
+        if name in params and value is not None:
+            kwargs[name] = value
+    snapshot = snapshot_from_files(path, **kwargs)
+    return store_snapshot(store, snapshot)
+
+
+@router.post("", status_code=201, response_model=SceneInfo, dependencies=[Depends(require_token)])
+async def upload(
+    studio: StudioDep,
+    file: Annotated[UploadFile, File(description=UPLOAD_HELP)],
+    depth_scale: Annotated[float | None, Form(gt=0)] = None,
+    intrinsics: Annotated[str | None, Form(description="fx,fy,cx,cy")] = None,
+    model: Annotated[list[str] | None, Form(description="NAME=builtin, repeatable")] = None,
+):
+    suffix = Path(file.filename or "").suffix.lower()
+    if suffix not in CLOUD_SUFFIXES:
+        raise Invalid(f"file {file.filename!r}: upload one of {', '.join(CLOUD_SUFFIXES)}")
+    data = await file.read()
+    if not data:
+        raise Invalid("the uploaded file is empty")
+    k = _intrinsics(intrinsics)
+    models = _models(model or [])
+    store = studio.store
+    if suffix == ".npz":
+        snapshot = load_snapshot(data)  # SnapshotError → 422
+        scene_id = store.put_scene(
+            data, {"source": "upload", "filename": file.filename, "target": snapshot.target}
+        )
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / f"upload{suffix}"
+            path.write_bytes(data)
+            scene_id = await run_in_threadpool(_perceive, path, depth_scale, k, models, store)
+    rows = {r["id"]: r for r in store.list_scenes()}
+    return scene_view(rows[scene_id])
+
+
+@router.get("", response_model=list[SceneInfo])
+def list_scenes(studio: StudioDep):
+    return [scene_view(r) for r in studio.store.list_scenes()]
+
+
+@router.get("/{scene_id}", response_model=SceneInfo)
+def get_scene(studio: StudioDep, scene_id: str):
+    for row in studio.store.list_scenes():
+        if row["id"] == scene_id:
+            return scene_view(row)
+    raise NotFound(f"no scene {scene_id!r}")
+
+
+@router.get(
+    "/{scene_id}/thumbnail.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+def thumbnail(studio: StudioDep, scene_id: str, size: int = 256):
+    if not 32 <= size <= 1024:
+        raise Invalid("size must be within 32..1024 pixels")
+    if not ID_RE.match(scene_id):
+        raise NotFound(f"no scene {scene_id!r}")
+    cache = studio.data_dir / "thumbnails" / f"{scene_id}_{size}.png"
+    if cache.is_file():
+        return Response(cache.read_bytes(), media_type="image/png")
+    blob, _ = studio.store.get_scene(scene_id)  # 404 for unknown ids
+    png = top_view_png(load_snapshot(blob), size)
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    cache.write_bytes(png)
+    return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=3600"})

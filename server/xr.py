@@ -1,0 +1,128 @@
+"""The WebXR teleop socket: ``/api/sessions/{id}/xr?token=...`` (docs/api.md).
+
+The client sends one ``pose`` message per XR frame (grip pose in XR ``local-floor``, squeeze
+and trigger states). While squeeze is held the TCP follows the controller's motion since the
+squeeze began (:class:`server.teleop.XrClutch`), servoed by the session's control loop within
+the action limits; a rising trigger edge toggles recording (episodes labelled ``webxr``).
+The server answers every control tick that changed something with a ``state`` message that
+echoes ``t`` of the newest pose the step applied (clients measure their latency with it).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+from typing import Any
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from fastapi.concurrency import run_in_threadpool
+
+from server.auth import token_ok
+from server.errors import StudioError
+from server.teleop import TeleopError, XrClutch
+
+router = APIRouter(tags=["xr"])
+MAX_MESSAGE = 64 * 1024
+
+
+class XrMessageError(ValueError):
+    pass
+
+
+def parse_pose(raw: str) -> dict[str, Any]:
+    """Validate one client message; XrMessageError says what is wrong."""
+    if len(raw) > MAX_MESSAGE:
+        raise XrMessageError(f"message over {MAX_MESSAGE} bytes")
+    try:
+        msg = json.loads(raw)
+    except ValueError:
+        raise XrMessageError("not JSON") from None
+    if not isinstance(msg, dict):
+        raise XrMessageError("a message is a JSON object")
+    kind = msg.get("type")
+    if kind != "pose":
+        raise XrMessageError(f"unknown message type {kind!r}: send type 'pose'")
+    for name, n in (("position", 3), ("xyzw", 4)):
+        value = msg.get(name)
+        if (
+            not isinstance(value, list)
+            or len(value) != n
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+            or not all(math.isfinite(v) for v in value)
+        ):
+            raise XrMessageError(f"'{name}' must be {n} finite numbers")
+    for name in ("squeeze", "trigger"):
+        if not isinstance(msg.get(name, False), bool):
+            raise XrMessageError(f"'{name}' must be true or false")
+    t = msg.get("t")
+    if t is not None and (not isinstance(t, int | float) or not math.isfinite(t)):
+        raise XrMessageError("'t' must be a finite number")
+    return msg
+
+
+@router.websocket("/sessions/{session_id}/xr")
+async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = None):
+    studio = websocket.app.state.studio
+    await websocket.accept()
+    if not token_ok(token, studio.token):
+        await websocket.close(code=4403, reason="missing or wrong token (?token=...)")
+        return
+    session = studio.sessions.get(session_id)
+    if session is None:
+        await websocket.close(code=4404, reason=f"no session {session_id}")
+        return
+    loop = asyncio.get_running_loop()
+    outbox: asyncio.Queue = asyncio.Queue()
+
+    def on_event(event: dict[str, Any]) -> None:
+        if event["kind"] == "closed":
+            loop.call_soon_threadsafe(outbox.put_nowait, None)
+            return
+        message = {"type": "state", "session": session.id, "state": event["state"]}
+        if event.get("t") is not None:
+            message["t"] = event["t"]
+        if event.get("detail"):
+            message["detail"] = event["detail"]
+        loop.call_soon_threadsafe(outbox.put_nowait, message)
+
+    remove = session.add_listener(on_event)
+
+    async def sender() -> None:
+        while True:
+            message = await outbox.get()
+            if message is None:
+                await websocket.close(code=1001, reason="session closed")
+                return
+            await websocket.send_text(json.dumps(message))
+
+    send_task = asyncio.create_task(sender())
+    clutch = XrClutch()
+    trigger_was = False
+    await outbox.put({"type": "state", "session": session.id, "state": session.state()})
+    try:
+        while True:
+            raw = await websocket.receive_text()
+            try:
+                msg = parse_pose(raw)
+                trigger = bool(msg.get("trigger", False))
+                if trigger and not trigger_was:
+                    await run_in_threadpool(session.toggle_recording, "webxr")
+                trigger_was = trigger
+                with session._lock:
+                    tcp_p, tcp_r = session.env.tcp_pose()
+                was_engaged = clutch.engaged
+                target = clutch.update(
+                    msg["position"], msg["xyzw"], bool(msg.get("squeeze")), tcp_p, tcp_r
+                )
+                if target is not None:
+                    session.set_target(*target, "webxr", t_client=msg.get("t"))
+                elif was_engaged:
+                    session.clear_target()
+            except (XrMessageError, TeleopError, StudioError) as exc:
+                await outbox.put({"type": "error", "detail": str(exc)})
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        remove()
+        send_task.cancel()
