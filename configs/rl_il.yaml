@@ -43,6 +43,8 @@ reward_signals:
     hidden_units: 128
     num_layers: 2
     gradient_penalty: 10.0
+    num_epoch: 3          # passes over the rollout (ML-Agents: PPO's 10 epochs = 80 steps per
+                          # rollout, 42 % overhead; 3 passes = 24 steps, see docs/benchmarks.md)
     batch_size: 256       # samples per discriminator step: one step per PPO minibatch (as
                           # ML-Agents) on half of it, for half the cost (docs/benchmarks.md)
 behavioral_cloning:

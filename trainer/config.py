@@ -140,6 +140,7 @@ class GAILSignal(_Model):
     num_layers: PositiveInt = 2
     gradient_penalty: Annotated[float, Field(ge=0)] = 10.0
     batch_size: PositiveInt | None = None  # None: the RL minibatch (ML-Agents)
+    num_epoch: PositiveInt | None = None  # None: PPO's n_epochs (ML-Agents); PPO only
 
     def settings(self) -> GAILSettings:
         return GAILSettings(**self.model_dump(exclude={"gamma"}))
@@ -312,6 +313,13 @@ def schedule_problems(config: TrainerConfig) -> list[tuple[str, str]]:
             isinstance(hp, PPOHyperparameters) and hp.batch_size > rollout,
             "hyperparameters.batch_size",
             f"{hp.batch_size} exceeds a rollout (n_steps × n_envs = {rollout})",
+        ),
+        (
+            gail is not None
+            and gail.num_epoch is not None
+            and not isinstance(hp, PPOHyperparameters),
+            "reward_signals.gail.num_epoch",
+            "applies to PPO only (SAC trains the discriminator once per gradient step)",
         ),
         (
             0 < bc_end <= starts,

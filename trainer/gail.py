@@ -41,6 +41,10 @@ class GAILSettings:
     :param batch_size: policy (and expert) samples per discriminator step; None = the RL
         algorithm's minibatch, as in ML-Agents. Smaller is cheaper: the step count stays one
         per RL minibatch, each looks at a random part of it.
+    :param num_epoch: passes over the rollout per update; None = the RL algorithm's epochs,
+        i.e. one discriminator step per RL minibatch (ML-Agents). The discriminator's steps
+        are the main IL cost (a gradient penalty needs a double backward), so fewer passes
+        than PPO's 10 epochs keep the overhead down; PPO-only.
     :param vail_z_size: size of the VAIL encoding
     :param vail_mutual_information: KL target of the bottleneck
     :param vail_beta_lr: step size of the adaptive β
@@ -54,6 +58,7 @@ class GAILSettings:
     num_layers: int = 2
     gradient_penalty: float = 10.0
     batch_size: int | None = None
+    num_epoch: int | None = None
     vail_z_size: int = 128
     vail_mutual_information: float = 0.5
     vail_beta_lr: float = 1e-4

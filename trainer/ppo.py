@@ -42,8 +42,9 @@ class HybridPPO(HybridMixin, PPO):
     - **GAIL** (`gail`): after each rollout, `strength × −log(1 − D(s, a))` is added to the
       buffer's rewards *before* returns and advantages are computed (a single value head on the
       summed reward, equivalent to ML-Agents' one head per signal when the discounts are equal).
-      After PPO's epochs the discriminator takes one step per PPO minibatch
-      (`n_epochs × ceil(n_steps × n_envs / batch_size)` steps) on the rollout just used.
+      After PPO's epochs the discriminator takes one step per PPO minibatch of
+      `gail.num_epoch` passes (default PPO's `n_epochs`, as ML-Agents:
+      `num_epoch × ceil(n_steps × n_envs / batch_size)` steps) on the rollout just used.
     - **Behavioral cloning** (`behavioral_cloning`): after PPO's epochs, a separate Adam on the
       actor runs `num_epoch` passes over the demos with learning rate `strength × lr` annealed
       to 0 at `steps` (see `trainer.bc`). The Gaussian's raw sample is compared with the demo
@@ -125,7 +126,8 @@ class HybridPPO(HybridMixin, PPO):
         super().train()
         if self.gail is not None and self._gail_batch is not None:
             n_samples = self.n_steps * self.n_envs
-            n_steps = self.n_epochs * count_minibatches(n_samples, self.batch_size)
+            epochs = self.gail.settings.num_epoch or self.n_epochs
+            n_steps = epochs * count_minibatches(n_samples, self.batch_size)
             self._record(
                 self.gail.update(*self._gail_batch, n_steps=n_steps, batch_size=self.batch_size)
             )

@@ -70,6 +70,19 @@ def test_gail_reward_is_in_the_buffer_before_advantages_are_computed(demos, monk
     assert np.allclose(seen["rewards"], np.array(extrinsic) + 0.25)
 
 
+@pytest.mark.parametrize(("num_epoch", "expected"), [(None, 2 * 4), (1, 4)])
+def test_one_discriminator_step_per_minibatch_of_num_epoch_passes(
+    demos, monkeypatch, num_epoch, expected
+):
+    gail = GAILSettings(strength=0.1, use_actions=True, hidden_units=32, num_epoch=num_epoch)
+    model = HybridPPO("MlpPolicy", _venv(), seed=0, demos=demos, gail=gail, **PPO_KW)
+    steps = []
+    step = model.gail.optimizer.step
+    monkeypatch.setattr(model.gail.optimizer, "step", lambda: steps.append(1) or step())
+    model.learn(PPO_KW["n_steps"] * 2)  # one rollout of 2 envs × 128 = 4 minibatches of 64
+    assert len(steps) == expected
+
+
 def test_logs_every_il_loss_and_reward_signal(demos, tmp_path):
     model = HybridPPO(
         "MlpPolicy", _venv(), seed=0, demos=demos, behavioral_cloning=BC, gail=GAIL_ON, **PPO_KW

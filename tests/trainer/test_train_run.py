@@ -66,8 +66,14 @@ def test_ppo_runs_never_exceed_their_step_budget(tmp_path):
 def test_sac_variant_trains_end_to_end(demos, tmp_path):
     sac = {"learning_starts": 256, "batch_size": 64, "buffer_size": 10_000}
     bc = {"strength": 0.2, "samples_per_update": 64, "num_epoch": 1, "batch_size": 64, "steps": 0}
+    gail = small_config("ref").reward_signals.gail.model_dump(exclude={"num_epoch"})  # PPO-only
     config = small_config(
-        "ref", steps=512, trainer_type="sac", hyperparameters=sac, behavioral_cloning=bc
+        "ref",
+        steps=512,
+        trainer_type="sac",
+        hyperparameters=sac,
+        behavioral_cloning=bc,
+        **{"reward_signals.gail": gail},
     )
     result = train(config, env=ENV_ID, out_dir=tmp_path, demos=demos, progress_bar=False)
     assert type(result.model).__name__ == "HybridSAC" and result.model.num_timesteps == 512

@@ -116,6 +116,11 @@ def test_bad_keys_and_types_name_the_key(tmp_path, data, key, message):
             "behavioral_cloning.steps",
             "before SAC's learning_starts",
         ),
+        (
+            {"trainer_type": "sac", "hyperparameters": {}, "reward_signals.gail.num_epoch": 2},
+            "reward_signals.gail.num_epoch",
+            "PPO only",
+        ),
         ({"demos": []}, "demos", "need a demo selection"),
         (
             {"hyperparameters.batch_size": 100_000},
