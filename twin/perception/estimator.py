@@ -1,0 +1,275 @@
+"""The ``PoseEstimator`` interface, the classical estimator and the FPFH + RANSAC baseline.
+
+A learned detector replaces the classical one by implementing :class:`PoseEstimator`:
+``estimate(observation, models) -> PerceptionResult``; the rest of the studio (snapshots,
+the rebuilt twin, the CLI) only sees the result.
+
+:class:`ClassicalEstimator` stages (their times are reported separately):
+
+1. ``roi``: crop to the known bin's interior, off floor and walls; or, with an unknown bin,
+   remove every planar patch larger than the largest part (RANSAC planes).
+2. ``downsample``: voxel grid (2.5 mm); a coarse depth grid of *all* points for scoring.
+3. ``segment``: normals, connected components.
+4. ``register``: per instance and plausible model (its extents must fit), a few principal-axis
+   hypotheses (deduplicated by symmetry), a short ICP each, visibility-aware scores, the best
+   two refined; the winner explains its points, and what it leaves unexplained is clustered
+   again (merged touching parts come apart one at a time).
+5. ``select``: estimates under ``min_confidence`` go; of two that occupy the same space the
+   lower-scoring one goes.
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.perception.models import PartModel
+from twin.perception.pipeline import Estimate, Observation, PerceptionResult
+from twin.perception.register import DepthGrid, hypotheses, icp, principal_frame, score
+from twin.perception.segment import (
+    cluster,
+    crop_to_bin,
+    downsample,
+    normals_towards_camera,
+    remove_support_planes,
+)
+
+
+class PoseEstimator(ABC):
+    """Detects known parts in an observation and estimates their 6DoF poses."""
+
+    name: str = "estimator"
+
+    @abstractmethod
+    def estimate(self, observation: Observation, models: list[PartModel]) -> PerceptionResult:
+        """One :class:`Estimate` per detected part (pose model → camera)."""
+
+
+def _part_points(observation: Observation, models: list[PartModel]) -> np.ndarray:
+    if observation.bin is not None:
+        mask = crop_to_bin(observation.world_points(), observation.bin)
+    else:
+        largest = max(m.diameter for m in models)
+        mask = remove_support_planes(observation.points, 1.2 * largest)
+    return observation.points[mask]
+
+
+@dataclass
+class ClassicalEstimator(PoseEstimator):
+    """Principal-axis hypotheses + normal-compatible ICP + visibility-aware scoring."""
+
+    voxel: float = 0.0025  # m
+    link: float = 0.0055  # m: neighbours closer than this belong to one instance
+    min_points: int = 40  # smallest instance considered (after downsampling)
+    min_confidence: float = 0.35
+    coarse_points: int = 150
+    fine_points: int = 500
+    refine_top: int = 2
+    max_splits: int = 4
+    seed: int = 0
+    name: str = "classical"
+
+    def estimate(self, observation: Observation, models: list[PartModel]) -> PerceptionResult:
+        timings: dict[str, float] = {}
+        t = time.perf_counter()
+        part_pts = _part_points(observation, models)
+        timings["roi"] = time.perf_counter() - (t0 := t)
+        t = time.perf_counter()
+        down = downsample(part_pts, self.voxel)
+        grid = DepthGrid.from_points(
+            observation.points, observation.intrinsics, observation.image_size
+        )
+        timings["downsample"] = time.perf_counter() - t
+        t = time.perf_counter()
+        instances = []
+        normals = np.zeros_like(down)
+        if len(down) >= self.min_points:
+            normals = normals_towards_camera(down)
+            instances = cluster(down, self.link, self.min_points, normals)
+        n_instances = len(instances)
+        timings["segment"] = time.perf_counter() - t
+        t = time.perf_counter()
+        rng = np.random.default_rng(self.seed)
+        found: list[tuple[Estimate, PartModel]] = []
+        claimed = np.zeros(len(down), bool)
+        queue = [(idx, 0) for idx in instances]
+        while queue:
+            idx, depth = queue.pop(0)
+            idx = idx[~claimed[idx]]  # an earlier part may have explained some of its points
+            if len(idx) < self.min_points:
+                continue
+            fit = self._fit(grid, down[idx], normals[idx], models, rng)
+            if fit is None:
+                continue
+            estimate, model, explained = fit
+            found.append((estimate, model))
+            if estimate.confidence >= self.min_confidence:
+                claimed |= _near_surface(down, estimate.pose, model, 0.004)
+            claimed[idx[explained]] = True
+            rest = idx[~claimed[idx]]
+            if depth < self.max_splits and len(rest) >= self.min_points:
+                for sub in cluster(down[rest], self.link, self.min_points, normals[rest]):
+                    queue.append((rest[sub], depth + 1))
+        timings["register"] = time.perf_counter() - t
+        t = time.perf_counter()
+        estimates = self._select(found)
+        timings["select"] = time.perf_counter() - t
+        del t0
+        return PerceptionResult(
+            estimates, timings, len(observation.points), len(part_pts), n_instances, self.name
+        )
+
+    # -- stages -----------------------------------------------------------------------------
+    def _fit(self, grid, points, normals, models, rng):
+        _, _, extents = principal_frame(points)
+        cells = np.unique(grid.cells(points))
+        cells = cells[cells >= 0]
+        coarse = _subsample(len(points), self.coarse_points, rng)
+        candidates = []
+        for model in models:
+            if not _plausible(extents, model):
+                continue
+            for pose in hypotheses(points, model):
+                r = icp(points[coarse], normals[coarse], model, pose, iterations=8)
+                s = score(grid, model, r.pose, cells)
+                candidates.append((s.value, model, r.pose))
+        if not candidates:
+            return None
+        candidates.sort(key=lambda c: -c[0])
+        fine = _subsample(len(points), self.fine_points, rng)
+        best = None
+        for _, model, pose in candidates[: self.refine_top]:
+            r = icp(
+                points[fine], normals[fine], model, pose, iterations=10, max_distance=(0.006, 0.003)
+            )
+            s = score(grid, model, r.pose, cells)
+            if best is None or s.value > best[0].value:
+                best = (s, model, r.pose)
+        s, model, pose = best
+        local = (points - pose[:3, 3]) @ pose[:3, :3]
+        dist, _ = model.tree.query(local, k=1, distance_upper_bound=0.005)
+        explained = np.isfinite(dist)
+        estimate = Estimate(model.name, s.confidence, pose, int(explained.sum()), s.value)
+        return estimate, model, explained
+
+    def _select(self, found: list[tuple[Estimate, PartModel]]) -> list[Estimate]:
+        kept: list[tuple[Estimate, PartModel]] = []
+        for est, model in sorted(found, key=lambda f: -f[0].score):
+            if est.confidence < self.min_confidence:
+                continue
+            pts = model.points @ est.pose[:3, :3].T + est.pose[:3, 3]
+            if any(_overlap(pts, other, om) > 0.3 for other, om in kept):
+                continue
+            kept.append((est, model))
+        return [e for e, _ in kept]
+
+
+def _subsample(n: int, k: int, rng) -> np.ndarray:
+    return np.arange(n) if n <= k else np.sort(rng.choice(n, k, replace=False))
+
+
+def _plausible(extents: np.ndarray, model: PartModel) -> bool:
+    """Can an instance of this spread be (part of) this model? Noise and merging allowed."""
+    _, m_ext = model.principal
+    return extents[0] <= 1.1 * model.diameter + 0.008 and extents[1] <= 1.25 * m_ext[1] + 0.008
+
+
+def _near_surface(points: np.ndarray, pose: np.ndarray, model: PartModel, tol: float) -> np.ndarray:
+    """Mask of camera-frame ``points`` within ``tol`` of the model surface under ``pose``."""
+    centre = pose[:3, :3] @ model.centre + pose[:3, 3]
+    radius = np.linalg.norm(model.points - model.centre, axis=1).max() + tol
+    near = np.flatnonzero(np.sum((points - centre) ** 2, axis=1) < radius**2)
+    out = np.zeros(len(points), bool)
+    if len(near):
+        local = (points[near] - pose[:3, 3]) @ pose[:3, :3]
+        dist, _ = model.tree.query(local, k=1, distance_upper_bound=tol)
+        out[near[np.isfinite(dist)]] = True
+    return out
+
+
+def _overlap(points: np.ndarray, other: Estimate, model: PartModel) -> float:
+    """Fraction of ``points`` (camera frame) inside or on ``other``'s model surface (±3 mm)."""
+    local = (points - other.pose[:3, 3]) @ other.pose[:3, :3]
+    dist, _ = model.tree.query(local, k=1, distance_upper_bound=0.003)
+    return float(np.isfinite(dist).mean())
+
+
+@dataclass
+class FpfhRansacEstimator(PoseEstimator):
+    """The plain open3d baseline: DBSCAN clusters, FPFH + RANSAC per model, ICP, best fitness."""
+
+    voxel: float = 0.003
+    min_points: int = 30
+    min_fitness: float = 0.3
+    name: str = "fpfh_ransac_icp"
+
+    def estimate(self, observation: Observation, models: list[PartModel]) -> PerceptionResult:
+        import open3d as o3d
+
+        reg = o3d.pipelines.registration
+        timings: dict[str, float] = {}
+        t = time.perf_counter()
+        part_pts = _part_points(observation, models)
+        timings["roi"] = time.perf_counter() - t
+        t = time.perf_counter()
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(part_pts)).voxel_down_sample(
+            self.voxel
+        )
+        pcd.estimate_normals(
+            o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * self.voxel, max_nn=30)
+        )
+        pcd.orient_normals_towards_camera_location(np.zeros(3))
+        timings["downsample"] = time.perf_counter() - t
+        t = time.perf_counter()
+        labels = np.asarray(pcd.cluster_dbscan(eps=2 * self.voxel, min_points=8))
+        clusters = [
+            np.flatnonzero(labels == lab)
+            for lab in range(labels.max() + 1)
+            if (labels == lab).sum() >= self.min_points
+        ]
+        timings["segment"] = time.perf_counter() - t
+        t = time.perf_counter()
+        estimates = []
+        radius = 5 * self.voxel
+        for idx in clusters:
+            seg = pcd.select_by_index(idx.tolist())
+            feat = reg.compute_fpfh_feature(
+                seg, o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=100)
+            )
+            best = None
+            for model in models:
+                ransac = reg.registration_ransac_based_on_feature_matching(
+                    model.o3d_cloud,
+                    seg,
+                    model.fpfh,
+                    feat,
+                    True,
+                    1.5 * self.voxel,
+                    reg.TransformationEstimationPointToPoint(False),
+                    3,
+                    [reg.CorrespondenceCheckerBasedOnDistance(1.5 * self.voxel)],
+                    reg.RANSACConvergenceCriteria(20000, 0.99),
+                )
+                fine = reg.registration_icp(
+                    model.o3d_cloud,
+                    seg,
+                    2 * self.voxel,
+                    ransac.transformation,
+                    reg.TransformationEstimationPointToPlane(),
+                )
+                # fitness here = fraction of the *instance* explained by the model
+                back = reg.evaluate_registration(
+                    seg, model.o3d_cloud, 2 * self.voxel, np.linalg.inv(fine.transformation)
+                )
+                if best is None or back.fitness > best[0]:
+                    best = (back.fitness, model, np.asarray(fine.transformation))
+            if best is not None and best[0] >= self.min_fitness:
+                estimates.append(Estimate(best[1].name, float(best[0]), best[2], len(idx), best[0]))
+        timings["register"] = time.perf_counter() - t
+        timings["select"] = 0.0
+        return PerceptionResult(
+            estimates, timings, len(observation.points), len(part_pts), len(clusters), self.name
+        )

@@ -1,0 +1,299 @@
+"""Known part models: surface samples with normals, principal frame, symmetries, cached features.
+
+A :class:`PartModel` is built once per part type and kept in a process-wide cache (built-in
+parts by name, files by path, modification time and unit). Its frame is the frame the poses
+are given in: the built-in part's own frame (as in :mod:`twin.parts`), or the mesh file's
+frame for a user model (``spec_offset`` maps it to the centred frame of the physics part).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from twin.parts import BUILTIN_PARTS, PartError, PartSpec, load_part_file
+from twin.perception.errors import PerceptionError
+from twin.perception.io import unit_scale
+from twin.rotations import rot_about
+
+MODEL_SUFFIXES = (".stl", ".obj", ".ply")
+SAMPLE_SPACING = 0.0025  # m between ICP/score samples
+RENDER_SPACING = 0.0015  # m between the samples a hypothesis is rendered from
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    """Rotations about ``centre`` (model frame) that map the part onto itself.
+
+    ``axis``: a continuous symmetry axis (any rotation about it), or None. ``discrete``: the
+    other proper symmetries as 3×3 rotations, identity first.
+    """
+
+    centre: np.ndarray
+    axis: np.ndarray | None
+    discrete: np.ndarray  # (K, 3, 3)
+
+    def group(self, steps: int = 36) -> np.ndarray:
+        """(G, 4, 4) transforms of the group (the continuous part sampled at ``steps``)."""
+        rots = list(self.discrete)
+        if self.axis is not None:
+            about = [rot_about(self.axis, 2 * np.pi * k / steps) for k in range(steps)]
+            rots = [a @ d for a in about for d in self.discrete]
+        out = np.tile(np.eye(4), (len(rots), 1, 1))
+        for i, r in enumerate(rots):
+            out[i, :3, :3] = r
+            out[i, :3, 3] = self.centre - r @ self.centre
+        return out
+
+    def describe(self) -> str:
+        parts = []
+        if self.axis is not None:
+            parts.append(f"continuous about {np.round(self.axis, 3).tolist()}")
+        if len(self.discrete) > 1:
+            parts.append(f"{len(self.discrete) - 1} discrete")
+        return ", ".join(parts) or "none"
+
+
+@dataclass
+class PartModel:
+    """A part type as the estimator sees it (all in metres, model frame)."""
+
+    name: str
+    mesh: trimesh.Trimesh
+    points: np.ndarray  # (M, 3) surface samples, SAMPLE_SPACING apart
+    normals: np.ndarray  # (M, 3) outward unit normals
+    render_points: np.ndarray  # denser samples for rendering hypotheses
+    render_normals: np.ndarray
+    symmetry: Symmetry
+    spec: PartSpec | None = field(default=None, repr=False)
+    spec_offset: np.ndarray = field(default_factory=lambda: np.eye(4))  # model → spec frame
+    source: tuple | None = None  # (path, units) of a mesh file, for its physics part
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        return cKDTree(self.points)
+
+    @cached_property
+    def centre(self) -> np.ndarray:
+        return self.points.mean(axis=0)
+
+    @cached_property
+    def diameter(self) -> float:
+        """Largest distance between two points of the part (the ADD-S threshold's base)."""
+        hull = self.mesh.convex_hull.vertices
+        d = np.linalg.norm(hull[:, None] - hull[None], axis=-1)
+        return float(d.max())
+
+    @cached_property
+    def principal(self) -> tuple[np.ndarray, np.ndarray]:
+        """(3×3 axes as columns, largest extent first; (3,) extents along them)."""
+        centred = self.points - self.centre
+        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        axes = vt.T
+        if np.linalg.det(axes) < 0:
+            axes[:, 2] *= -1
+        extents = np.ptp(centred @ axes, axis=0)
+        return axes, extents
+
+    @cached_property
+    def fpfh(self):
+        """open3d FPFH features of the samples (the baseline estimator's model features)."""
+        import open3d as o3d
+
+        cloud = self.o3d_cloud
+        return o3d.pipelines.registration.compute_fpfh_feature(
+            cloud, o3d.geometry.KDTreeSearchParamHybrid(radius=0.0125, max_nn=100)
+        )
+
+    @cached_property
+    def o3d_cloud(self):
+        import open3d as o3d
+
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.points))
+        cloud.normals = o3d.utility.Vector3dVector(self.normals)
+        return cloud
+
+    def physics_spec(self) -> PartSpec:
+        """The physics part (collision pieces) for the twin rebuilt from estimates."""
+        if self.spec is None:
+            if self.source is None:
+                raise PerceptionError(f"model {self.name!r} has no physics part")
+            path, units = self.source
+            try:  # convex decomposition (CoACD) is slow: done only when a twin needs it
+                self.spec = load_part_file(path, self.name, unit=units)
+            except PartError as exc:
+                raise PerceptionError(str(exc)) from None
+        return self.spec
+
+
+_CACHE: dict[tuple, PartModel] = {}
+
+
+def get_model(
+    source: str | os.PathLike | PartSpec,
+    name: str | None = None,
+    *,
+    units: str = "m",
+) -> PartModel:
+    """A cached model: a built-in part name (``shifting_rod``...), a PartSpec or a mesh file."""
+    if isinstance(source, PartSpec):
+        key = ("spec", id(source))
+        if key not in _CACHE:
+            _CACHE[key] = _from_spec(source)
+        return _CACHE[key]
+    if isinstance(source, str) and source in BUILTIN_PARTS:
+        key = ("builtin", source)
+        if key not in _CACHE:
+            _CACHE[key] = _from_spec(BUILTIN_PARTS[source]())
+        model = _CACHE[key]
+        return model if name in (None, model.name) else _renamed(model, name)
+    path = Path(source)
+    if not path.is_file():
+        if isinstance(source, str) and os.sep not in source and not path.suffix:
+            raise PerceptionError(
+                f"unknown model {source!r}: not a built-in part "
+                f"({', '.join(sorted(BUILTIN_PARTS))}) and no such file; give NAME=FILE for a mesh"
+            )
+        raise PerceptionError(f"model file not found: {path}")
+    scale = unit_scale(units)
+    if path.suffix.lower() not in MODEL_SUFFIXES:
+        raise PerceptionError(
+            f"unsupported model format {path.suffix!r} ({path}); use STL, OBJ or PLY"
+        )
+    key = ("file", str(path.resolve()), path.stat().st_mtime_ns, units, name)
+    if key not in _CACHE:
+        _CACHE[key] = _from_file(path, name or path.stem, units, scale)
+    return _CACHE[key]
+
+
+def load_model_bytes(data: bytes, filename: str, name: str, *, units: str = "m") -> PartModel:
+    """A model from uploaded mesh bytes (the REST API); not cached."""
+    import tempfile
+
+    suffix = Path(filename).suffix.lower()
+    if suffix not in MODEL_SUFFIXES:
+        raise PerceptionError(f"unsupported model format {suffix!r} ({filename}); use STL/OBJ/PLY")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{name}{suffix}"
+        path.write_bytes(data)
+        return _from_file(path, name, units, unit_scale(units))
+
+
+def _renamed(model: PartModel, name: str) -> PartModel:
+    import dataclasses
+
+    return dataclasses.replace(model, name=name)
+
+
+def _from_file(path: Path, name: str, units: str, scale: float) -> PartModel:
+    try:
+        loaded = trimesh.load(path, force="mesh")
+    except Exception as exc:  # trimesh raises many types for malformed files
+        raise PerceptionError(f"cannot read model mesh {path}: {exc}") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) < 4:
+        raise PerceptionError(f"{path} holds no usable triangle mesh")
+    mesh = loaded.copy()
+    mesh.apply_scale(scale)
+    if not np.isfinite(mesh.vertices).all():
+        raise PerceptionError(f"model {path} has non-finite vertex coordinates")
+    extent = float(np.ptp(mesh.vertices, axis=0).max())
+    if not 0.005 <= extent <= 0.6:
+        raise PerceptionError(
+            f"model {path} is {extent:.4f} m across with units {units!r}; parts must be 5 mm "
+            "to 0.6 m: give the right unit (NAME=FILE:mm on the CLI, units='mm')"
+        )
+    offset = np.eye(4)
+    offset[:3, 3] = -mesh.centroid  # load_part_file centres the physics part on the centroid
+    model = _build(name, mesh, None, offset)
+    model.source = (str(path), units)
+    return model
+
+
+def _inside(piece, pts: np.ndarray) -> np.ndarray:
+    """Which points lie strictly inside a collision piece (cylinder, box or convex mesh)."""
+    from twin.rotations import quat_to_mat
+
+    local = (pts - np.asarray(piece.pos)) @ quat_to_mat(np.asarray(piece.quat, float))
+    if piece.kind == "cylinder":
+        r, h = piece.size[0], piece.size[1]
+        return (np.hypot(local[:, 0], local[:, 1]) < r) & (np.abs(local[:, 2]) < h)
+    if piece.kind == "box":
+        return np.all(np.abs(local) < np.asarray(piece.size), axis=1)
+    hull = trimesh.convex.convex_hull(piece.vertices)
+    return np.all(
+        local @ hull.face_normals.T
+        - np.sum(hull.face_normals * hull.vertices[hull.faces[:, 0]], axis=1)
+        < 0,
+        axis=1,
+    )
+
+
+def _from_spec(spec: PartSpec) -> PartModel:
+    if spec.visual is not None:
+        return _build(spec.name, spec.visual.copy(), spec, np.eye(4))
+    return _build(spec.name, spec.mesh(), spec, np.eye(4), list(spec.pieces))
+
+
+def _build(name, mesh, spec, offset, pieces=None) -> PartModel:
+    points, normals = _surface_samples(mesh, SAMPLE_SPACING, pieces, seed=0)
+    rpoints, rnormals = _surface_samples(mesh, RENDER_SPACING, pieces, seed=1)
+    if len(points) < 20:
+        raise PerceptionError(f"model {name!r} is too small to perceive ({len(points)} samples)")
+    symmetry = _find_symmetry(points)
+    return PartModel(name, mesh, points, normals, rpoints, rnormals, symmetry, spec, offset)
+
+
+def _surface_samples(mesh, spacing, pieces, seed) -> tuple[np.ndarray, np.ndarray]:
+    """Evenly spaced outer-surface samples (samples inside another piece are dropped)."""
+    import open3d as o3d
+
+    count = int(4 * mesh.area / spacing**2) + 100
+    pts, faces = trimesh.sample.sample_surface(mesh, count, seed=seed)
+    normals = mesh.face_normals[faces]
+    if pieces and len(pieces) > 1:
+        # a sample on one piece that lies inside another is an inner, unseen face
+        probe = pts + 0.0003 * normals  # just outside: still inside a piece = covered
+        keep = ~np.any([_inside(piece, probe) for piece in pieces], axis=0)
+        pts, normals = pts[keep], normals[keep]
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    cloud.normals = o3d.utility.Vector3dVector(normals)
+    cloud = cloud.voxel_down_sample(spacing)
+    n = np.asarray(cloud.normals)
+    n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-12
+    return np.asarray(cloud.points), n
+
+
+def _find_symmetry(points: np.ndarray, tolerance: float = 0.0008) -> Symmetry:
+    """Continuous and 180° symmetries about the principal axes, tested on the samples."""
+    centre = points.mean(axis=0)
+    tree = cKDTree(points)
+    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
+    axes = list(vt)
+
+    def maps_onto_itself(rot: np.ndarray) -> bool:
+        moved = (points - centre) @ rot.T + centre
+        dist, _ = tree.query(moved, k=1)
+        return float(np.mean(dist)) < tolerance + 0.25 * SAMPLE_SPACING
+
+    axis = None
+    for a in axes:
+        if all(maps_onto_itself(rot_about(a, ang)) for ang in (0.61, 1.57, 2.3)):
+            axis = a / np.linalg.norm(a)
+            k = int(np.argmax(np.abs(axis)))
+            if abs(axis[k]) > np.cos(np.deg2rad(1.0)):  # snap to a frame axis (built-in parts)
+                axis = np.eye(3)[k] * np.sign(axis[k])
+            break
+    discrete = [np.eye(3)]
+    for a in axes:
+        if axis is not None and abs(float(a @ axis)) > 0.99:
+            continue  # a turn about the continuous axis is already in the group
+        rot = rot_about(a, np.pi)
+        if maps_onto_itself(rot):
+            discrete.append(rot)
+    return Symmetry(centre, axis, np.array(discrete))

@@ -1,0 +1,271 @@
+"""Pose hypotheses, ICP refinement and visibility-aware scoring of one part instance.
+
+- :func:`hypotheses`: a few initial poses from the instance's principal frame aligned with the
+  model's, turned about the main axis and flipped end for end, deduplicated under the model's
+  symmetry (a rod needs 2, a disc 4, an unsymmetric bracket 16). The translation puts the
+  centroid of the model's camera-facing surface on the instance's centroid.
+- :func:`icp`: point-to-plane ICP of the instance onto the cached model samples, with
+  correspondences only between compatible normals (a partial view never locks onto the back
+  of the model) and robust weights.
+- :class:`DepthGrid` + :func:`score`: the hypothesis is rendered into a coarse depth grid
+  (z-buffered model samples, back faces culled) and compared with what the camera saw there:
+  confirmed cells count for it, cells where the camera saw *through* the hypothesised surface
+  count against it, occluded and missing cells are neutral. This is what tells a right pose
+  from a flipped or slid one on flat partial views, where ICP fitness cannot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.perception.io import Intrinsics
+from twin.perception.metrics import rotation_error
+from twin.perception.models import PartModel
+
+MATCH_TOLERANCE = 0.005  # m: linear match weight 1 → 0 over this depth difference
+FREE_SPACE_TOLERANCE = 0.006  # m: seen this far behind the hypothesis = violation
+
+
+@dataclass
+class DepthGrid:
+    """The observed depth on a coarse pinhole grid (camera frame), 0 where nothing was seen."""
+
+    intrinsics: Intrinsics
+    width: int
+    height: int
+    z: np.ndarray  # (height, width) float32
+
+    @classmethod
+    def from_points(
+        cls,
+        points: np.ndarray,
+        intrinsics: Intrinsics | None = None,
+        image_size: tuple[int, int] | None = None,
+        pitch: float = 0.002,
+    ) -> DepthGrid:
+        """Bin the camera-frame points into cells about ``pitch`` m wide at their median depth.
+
+        With the sensor's intrinsics the grid is that image, subsampled; without (a bare cloud)
+        a virtual pinhole camera at the origin looking along +z is used, so the cloud must be
+        in the frame of the sensor that took it.
+        """
+        z_med = float(np.median(points[:, 2]))
+        if intrinsics is not None:
+            step = max(1, round(pitch * intrinsics.fx / z_med))
+            intr = Intrinsics(
+                intrinsics.fx / step,
+                intrinsics.fy / step,
+                (intrinsics.cx + 0.5) / step - 0.5,
+                (intrinsics.cy + 0.5) / step - 0.5,
+            )
+            if image_size is not None:
+                width, height = -(-image_size[0] // step), -(-image_size[1] // step)
+            else:
+                width = height = 0
+        else:
+            f = z_med / pitch
+            x, y = points[:, 0] / points[:, 2], points[:, 1] / points[:, 2]
+            intr = Intrinsics(f, f, -f * x.min() + 1, -f * y.min() + 1)
+            width = height = 0
+        u, v = _project(intr, points)
+        if width == 0:
+            width, height = int(u.max()) + 2, int(v.max()) + 2
+        ok = (u >= 0) & (u < width) & (v >= 0) & (v < height) & (points[:, 2] > 0)
+        z = np.full(width * height, np.inf, np.float32)
+        np.minimum.at(z, v[ok] * width + u[ok], points[ok, 2].astype(np.float32))
+        z[~np.isfinite(z)] = 0.0
+        return cls(intr, width, height, z.reshape(height, width))
+
+    def cells(self, points: np.ndarray) -> np.ndarray:
+        """Flat cell index of each camera-frame point (-1 outside the grid)."""
+        u, v = _project(self.intrinsics, points)
+        ok = (u >= 0) & (u < self.width) & (v >= 0) & (v < self.height)
+        return np.where(ok, v * self.width + u, -1)
+
+
+def _project(intr: Intrinsics, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    z = np.maximum(points[:, 2], 1e-6)
+    u = np.floor(points[:, 0] / z * intr.fx + intr.cx + 0.5).astype(np.int64)
+    v = np.floor(points[:, 1] / z * intr.fy + intr.cy + 0.5).astype(np.int64)
+    return u, v
+
+
+def render(grid: DepthGrid, model: PartModel, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(flat cells, depths) of the model's visible surface under ``pose`` (model → camera)."""
+    rot, t = pose[:3, :3], pose[:3, 3]
+    pts = model.render_points @ rot.T + t
+    nrm = model.render_normals @ rot.T
+    facing = np.einsum("ij,ij->i", nrm, pts) < 0
+    pts = pts[facing]
+    cells = grid.cells(pts)
+    ok = cells >= 0
+    cells, depth = cells[ok], pts[ok, 2]
+    if len(cells) == 0:
+        return cells, depth
+    order = np.lexsort((depth, cells))
+    cells, depth = cells[order], depth[order]
+    first = np.ones(len(cells), bool)
+    first[1:] = cells[1:] != cells[:-1]
+    return cells[first], depth[first]
+
+
+@dataclass(frozen=True)
+class Score:
+    """How well a pose hypothesis agrees with the depth the camera saw."""
+
+    value: float  # confirmed cells (weighted) minus violations: ranks hypotheses
+    matched: float  # weighted confirmed cells
+    violations: int  # cells where the camera saw through the hypothesised surface
+    observable: int  # predicted cells that were neither occluded nor missing
+    coverage: float  # fraction of the instance's cells the hypothesis explains
+
+    @property
+    def fit(self) -> float:
+        return self.matched / self.observable if self.observable else 0.0
+
+    @property
+    def confidence(self) -> float:
+        return float(np.clip(self.fit * self.coverage, 0.0, 1.0))
+
+
+def score(grid: DepthGrid, model: PartModel, pose: np.ndarray, instance_cells: np.ndarray) -> Score:
+    """Score ``pose`` against the grid; ``instance_cells`` are the instance's unique cells."""
+    cells, pred = render(grid, model, pose)
+    if len(cells) == 0:
+        return Score(-np.inf, 0.0, 0, 0, 0.0)
+    obs = grid.z.ravel()[cells]
+    seen = obs > 0
+    delta = obs - pred
+    weight = np.where(seen, np.clip(1.0 - np.abs(delta) / MATCH_TOLERANCE, 0.0, 1.0), 0.0)
+    violation = seen & (delta > FREE_SPACE_TOLERANCE)
+    occluded = seen & (delta < -MATCH_TOLERANCE)
+    observable = int((seen & ~occluded).sum())
+    matched = float(weight.sum())
+    n_violations = int(violation.sum())
+    explained = cells[weight > 0.3]
+    coverage = (
+        float(np.isin(instance_cells, explained, assume_unique=True).mean())
+        if len(instance_cells)
+        else 0.0
+    )
+    return Score(matched - 1.5 * n_violations, matched, n_violations, observable, coverage)
+
+
+def principal_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centroid, 3×3 right-handed axes as columns by decreasing spread, extents)."""
+    centroid = points.mean(axis=0)
+    centred = points - centroid
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    axes = vt.T.copy()
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] *= -1
+    return centroid, axes, np.ptp(centred @ axes, axis=0)
+
+
+def _rx(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+_FLIP = np.diag([-1.0, -1.0, 1.0])  # end for end: 180° about the third axis
+
+
+def hypotheses(points: np.ndarray, model: PartModel, *, dedupe_deg: float = 20.0) -> list:
+    """Initial poses (model → camera) for one instance's camera-frame ``points``."""
+    centroid, s_axes, _ = principal_frame(points)
+    m_axes, _ = model.principal
+    step = np.pi / 2 if model.symmetry.axis is not None else np.pi / 4
+    view = centroid / np.linalg.norm(centroid)
+    rotations: list[np.ndarray] = []
+    for flip in (np.eye(3), _FLIP):
+        for k in range(round(2 * np.pi / step)):
+            rot = s_axes @ _rx(k * step) @ flip @ m_axes.T
+            if all(
+                rotation_error(model, rot, other) > np.deg2rad(dedupe_deg) for other in rotations
+            ):
+                rotations.append(rot)
+    _, m_ext = model.principal
+    slides = [0.0]
+    if m_ext[0] > 2.5 * m_ext[1]:  # elongated: the instance may be any stretch of the part
+        _, _, s_ext = principal_frame(points)
+        gap = max(m_ext[0] - s_ext[0], 0.0) / 2
+        if gap > 0.01:
+            slides = [0.0, -gap, gap]
+    poses = []
+    for rot in rotations:
+        facing = (model.normals @ rot.T) @ view < 0
+        visible = model.points[facing] if facing.any() else model.points
+        for slide in slides:
+            pose = np.eye(4)
+            pose[:3, :3] = rot
+            pose[:3, 3] = centroid - rot @ visible.mean(axis=0) + slide * s_axes[:, 0]
+            poses.append(pose)
+    return poses
+
+
+def _exp(w: np.ndarray) -> np.ndarray:
+    theta = float(np.linalg.norm(w))
+    k = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if theta < 1e-9:
+        return np.eye(3) + k
+    k /= theta
+    return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    pose: np.ndarray
+    rms: float  # m, point-to-plane residual of the inliers
+    inliers: float  # fraction of instance points with a compatible correspondence
+
+
+def icp(
+    points: np.ndarray,
+    normals: np.ndarray,
+    model: PartModel,
+    pose: np.ndarray,
+    *,
+    iterations: int = 12,
+    max_distance: tuple[float, float] = (0.015, 0.004),
+    min_normal_cos: float = 0.5,
+) -> IcpResult:
+    """Refine ``pose`` (model → camera) by normal-compatible point-to-plane ICP."""
+    rot, t = pose[:3, :3].copy(), pose[:3, 3].copy()
+    tree, mpts, mnrm = model.tree, model.points, model.normals
+    rms, frac = np.inf, 0.0
+    schedule = np.geomspace(max_distance[0], max_distance[1], iterations)
+    for dmax in schedule:
+        q = (points - t) @ rot  # instance in the model frame
+        qn = normals @ rot
+        dist, idx = tree.query(q, k=1, distance_upper_bound=dmax)
+        ok = np.isfinite(dist)
+        if ok.sum() < 6:
+            break
+        idx_ok = idx[ok]
+        ok_idx = np.flatnonzero(ok)
+        compatible = np.einsum("ij,ij->i", mnrm[idx_ok], qn[ok_idx]) > min_normal_cos
+        ok_idx, idx_ok = ok_idx[compatible], idx_ok[compatible]
+        if len(ok_idx) < 6:
+            break
+        qs, m, n = q[ok_idx], mpts[idx_ok], mnrm[idx_ok]
+        r = np.einsum("ij,ij->i", qs - m, n)
+        w = 1.0 / (1.0 + (r / 0.002) ** 2)
+        a = np.hstack([np.cross(qs, n), n])
+        aw = a * w[:, None]
+        h = aw.T @ a + 1e-6 * np.eye(6)
+        x = np.linalg.solve(h, -aw.T @ r)
+        d_rot, d_t = _exp(x[:3]), x[3:]
+        # the instance moves by (d_rot, d_t) in the model frame: the model moves inversely
+        rot = rot @ d_rot.T
+        t = t - rot @ d_t
+        rms = float(np.sqrt(np.average(r**2, weights=w)))
+        frac = len(ok_idx) / len(points)
+        if np.linalg.norm(x) < 1e-5:
+            break
+    u, _, vt = np.linalg.svd(rot)
+    rot = u @ vt
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = rot, t
+    return IcpResult(out, rms, frac)
