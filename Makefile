@@ -13,7 +13,7 @@ NPM_PACKAGES := $(shell command -v npm >/dev/null 2>&1 || echo nodejs npm)
 .PHONY: run test install lint format bench clean system-deps
 
 run: install
-	$(BIN)/avstudio twin demo --episodes 20
+	$(BIN)/avstudio serve --data-dir data
 
 test: install
 	$(BIN)/ruff check .

@@ -3,6 +3,7 @@
 import typer
 
 from demos_store.cli import demos_app, faults_app
+from server.serve import serve_command
 from trainer.cli import experiment_command, train_command
 from twin.cli import app as twin_app
 
@@ -16,6 +17,7 @@ app.add_typer(demos_app, name="demos")
 app.add_typer(faults_app, name="faults")
 app.command("train")(train_command)
 app.command("experiment")(experiment_command)
+app.command("serve")(serve_command)
 
 if __name__ == "__main__":
     app()
