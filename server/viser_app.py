@@ -120,8 +120,6 @@ class ClientView:
                 wxyz=tuple(tcp["wxyz"]),
             )
         self._gizmo.on_update(self._on_gizmo)
-        self._gizmo.on_drag_start(lambda _: setattr(self, "_dragging", True))
-        self._gizmo.on_drag_end(lambda _: setattr(self, "_dragging", False))
 
     def _add_parts(self, geo: dict[str, Any]) -> None:
         scene = self.client.scene
@@ -154,6 +152,8 @@ class ClientView:
         )
 
     def _on_gizmo(self, event) -> None:
+        phase = getattr(event, "phase", "update")
+        self._dragging = phase != "end"
         handle = event.target
         rot = geometry.quat_matrix(handle.wxyz)
         try:
@@ -320,7 +320,7 @@ class ViserFrontend:
     def __init__(self, studio, host: str = "127.0.0.1", port: int = 8080) -> None:
         self.studio = studio
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self.server.gui.configure_theme(titlebar_content=None, control_layout="fixed")
+        self.server.gui.configure_theme(titlebar_content=None)
         self.port = self.server.get_port()
         self.views: dict[int, ClientView] = {}
         self._owned: dict[int, str] = {}  # client id -> session made for that tab
