@@ -1,0 +1,154 @@
+"""A real studio for browser tests: `avstudio serve` as a child process on free loopback ports.
+
+The process gets its own data directory and a known token, and is stopped at the end. Tests talk
+to it through :class:`Studio` (REST with the token) and read its store directly to check that
+what the pages did reached the disk.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from demos_store import DemoStore
+
+REPO = Path(__file__).resolve().parents[2]
+START_TIMEOUT_S = 120.0
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class Studio:
+    """A running `avstudio serve`: its URLs, token and data directory."""
+
+    base_url: str
+    token: str
+    data_dir: Path
+    log_path: Path
+    process: subprocess.Popen
+    client: httpx.Client = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.client = httpx.Client(
+            base_url=self.base_url,
+            headers={"Authorization": f"Bearer {self.token}"},
+            timeout=30.0,
+        )
+
+    def call(self, method: str, path: str, json: Any = None, expect: int | None = None) -> Any:
+        """One REST call; a status other than ``expect`` (default: any 2xx) fails with the body."""
+        res = self.client.request(method, path, json=json)
+        ok = res.status_code == expect if expect is not None else res.is_success
+        if not ok:
+            raise AssertionError(f"{method} {path} -> {res.status_code}: {res.text}")
+        return res.json() if res.content and "json" in res.headers.get("content-type", "") else None
+
+    def get(self, path: str) -> Any:
+        return self.call("GET", path)
+
+    def post(self, path: str, json: Any = None) -> Any:
+        return self.call("POST", path, json={} if json is None else json)
+
+    def session(self, session_id: str) -> dict[str, Any]:
+        return self.get(f"/api/sessions/{session_id}")
+
+    def wait_for(self, what: str, fn, timeout: float = 20.0, every: float = 0.1) -> Any:
+        """Poll ``fn()`` until it returns something truthy; fail with ``what`` on timeout."""
+        deadline = time.monotonic() + timeout
+        last = None
+        while time.monotonic() < deadline:
+            last = fn()
+            if last:
+                return last
+            time.sleep(every)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what} (last: {last!r})")
+
+    @contextlib.contextmanager
+    def store(self) -> Iterator[DemoStore]:
+        """The studio's own store, opened beside the server (the store allows several processes)."""
+        found = sorted(self.data_dir.rglob("store.sqlite"))
+        if not found:
+            raise AssertionError(f"no store.sqlite under {self.data_dir}")
+        with DemoStore(found[0].parent, create=False, verify="none") as s:
+            yield s
+
+    def log_tail(self, n: int = 60) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
+        except OSError:
+            return "(no log)"
+
+
+def start_studio(tmp: Path, token: str = "e2e-token") -> Studio:
+    """Start `avstudio serve` and wait until `GET /api/health` answers."""
+    api_port, viser_port = free_port(), free_port()
+    data_dir = tmp / "data"
+    log_path = tmp / "serve.log"
+    env = {**os.environ, "AVSTUDIO_TOKEN": token, "PYTHONUNBUFFERED": "1"}
+    env.setdefault("OMP_NUM_THREADS", "1")
+    cmd = [
+        sys.executable,
+        "-m",
+        "server.cli",
+        "serve",
+        "--host",
+        "127.0.0.1",
+        "--api-port",
+        str(api_port),
+        "--viser-port",
+        str(viser_port),
+        "--data-dir",
+        str(data_dir),
+        "--token",
+        token,
+        "--zenoh-listen",
+        f"tcp/127.0.0.1:{free_port()}",
+    ]
+    log = log_path.open("wb")
+    process = subprocess.Popen(
+        cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+    )
+    studio = Studio(f"http://127.0.0.1:{api_port}", token, data_dir, log_path, process)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(
+                f"avstudio serve exited with {process.returncode}:\n{studio.log_tail()}"
+            )
+        try:
+            if studio.client.get("/api/health", timeout=2.0).status_code == 200:
+                return studio
+        except httpx.TransportError:
+            pass
+        time.sleep(0.25)
+    stop_studio(studio)
+    raise RuntimeError(f"avstudio serve not up after {START_TIMEOUT_S} s:\n{studio.log_tail()}")
+
+
+def stop_studio(studio: Studio) -> None:
+    studio.client.close()
+    if studio.process.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(studio.process.pid, signal.SIGINT)
+        try:
+            studio.process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(studio.process.pid, signal.SIGKILL)
+            studio.process.wait(timeout=5)
