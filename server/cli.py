@@ -6,6 +6,7 @@ from demos_store.cli import demos_app, faults_app
 from server.serve import serve_command
 from trainer.cli import experiment_command, train_command
 from twin.cli import app as twin_app
+from twin.perception.cli import perceive_command
 
 app = typer.Typer(
     help="AV Studio: bin-picking twin, demonstrations, training and the operator studio.",
@@ -17,6 +18,7 @@ app.add_typer(demos_app, name="demos")
 app.add_typer(faults_app, name="faults")
 app.command("train")(train_command)
 app.command("experiment")(experiment_command)
+app.command("perceive")(perceive_command)
 app.command("serve")(serve_command)
 
 if __name__ == "__main__":

@@ -113,6 +113,38 @@ def remove_support_planes(
     return keep
 
 
+def estimate_bin_pose(
+    points: np.ndarray, part_bottoms: np.ndarray, part_centres: np.ndarray, seed: int = 0
+) -> np.ndarray:
+    """Bin frame → camera (4×4) of an unknown bin, from its floor and the detected parts.
+
+    z: the dominant plane's normal, towards the camera; the floor lies at the lowest point
+    of the detected parts (``part_bottoms``, camera frame); x: the dominant plane's long
+    direction; origin: below the mean of ``part_centres``.
+    """
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).voxel_down_sample(0.005)
+    o3d.utility.random.seed(seed)
+    plane, inliers = pcd.segment_plane(0.003, 3, 300)
+    n = np.asarray(plane[:3], float)
+    n /= np.linalg.norm(n)
+    if n @ np.asarray(pcd.points)[inliers].mean(axis=0) > 0:
+        n = -n  # the camera (origin) is on the side the normal points to
+    floor = np.asarray(pcd.points)[inliers]
+    centred = floor - floor.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred - np.outer(centred @ n, n), full_matrices=False)
+    x = vt[0] - (vt[0] @ n) * n
+    x /= np.linalg.norm(x)
+    centre = part_centres.mean(axis=0)
+    low = float(np.min(part_bottoms @ n))
+    origin = centre - (centre @ n - low) * n
+    pose = np.eye(4)
+    pose[:3, :3] = np.column_stack([x, np.cross(n, x), n])
+    pose[:3, 3] = origin
+    return pose
+
+
 def _extent(points: np.ndarray) -> float:
     if len(points) < 3:
         return 0.0

@@ -1,0 +1,108 @@
+"""`avstudio perceive`: detect known parts in a point cloud or depth image and print their poses."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from twin.perception.errors import PerceptionError
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+def _parse_model(item: str) -> tuple[str, object]:
+    """``NAME`` (built-in), ``NAME=FILE`` or ``NAME=FILE:UNIT``."""
+    name, sep, rest = item.partition("=")
+    name = name.strip()
+    if not name:
+        raise PerceptionError(f"--model takes NAME or NAME=FILE[:unit], got {item!r}")
+    if not sep:
+        return name, None
+    path, colon, unit = rest.rpartition(":")
+    if colon and unit in ("m", "cm", "mm", "in"):
+        return name, (path, unit)
+    return name, rest
+
+
+def perceive_command(
+    cloud: Annotated[
+        str | None, typer.Option(help="Point cloud file (PLY/PCD/XYZ), camera frame.")
+    ] = None,
+    depth: Annotated[str | None, typer.Option(help="16-bit depth PNG.")] = None,
+    depth_scale: Annotated[
+        float | None, typer.Option(help="Metres per depth PNG unit (0.001 for mm).")
+    ] = None,
+    intrinsics: Annotated[
+        str | None, typer.Option(help="Pinhole intrinsics fx,fy,cx,cy in pixels.")
+    ] = None,
+    model: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Part model NAME=FILE[:unit] (STL/OBJ/PLY), or a built-in NAME "
+            "(shifting_rod, flange_disc, l_bracket). Repeat for several. Default: built-ins."
+        ),
+    ] = None,
+    units: Annotated[str, typer.Option(help="Unit of the cloud file: m, cm, mm, in.")] = "m",
+    drop_invalid: Annotated[
+        bool, typer.Option("--drop-invalid", help="Drop NaN/inf points of the cloud.")
+    ] = False,
+    min_confidence: Annotated[
+        float, typer.Option(min=0.0, max=1.0, help="Report parts at least this confident.")
+    ] = 0.35,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Detect known parts and print class, confidence and pose (model → camera frame).
+
+    Give either --cloud FILE or --depth PNG --depth-scale S --intrinsics fx,fy,cx,cy. The bin
+    is found and removed from the scan itself (floor, walls and rims as large planes).
+    """
+    from twin.perception.estimator import ClassicalEstimator
+    from twin.perception.generate import load_observation
+    from twin.perception.pipeline import perceive, resolve_models
+
+    try:
+        models = dict(_parse_model(m) for m in model) if model else None
+        observation = load_observation(
+            cloud=cloud,
+            depth=depth,
+            depth_scale=depth_scale,
+            intrinsics=intrinsics,
+            units=units,
+            drop_invalid=drop_invalid,
+        )
+        part_models = resolve_models(models, default=("shifting_rod", "flange_disc", "l_bracket"))
+        result = perceive(
+            observation, part_models, ClassicalEstimator(min_confidence=min_confidence)
+        )
+    except (PerceptionError, OSError) as exc:
+        err_console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    if as_json:
+        out = {
+            "n_points": result.n_points,
+            "timings_s": {k: round(v, 4) for k, v in result.timings.items()},
+            "parts": [e.to_dict() for e in result.estimates],
+        }
+        typer.echo(json.dumps(out))
+        return
+    if not result.estimates:
+        console.print(f"no known part found in {result.n_points} points")
+        return
+    table = Table(title=f"{len(result.estimates)} parts ({result.total_time:.2f} s)")
+    for col in ("class", "confidence", "rotation (model → camera)", "translation (m)"):
+        table.add_column(col)
+    for e in result.estimates:
+        rot = "\n".join(" ".join(f"{v:+.4f}" for v in row) for row in e.rotation)
+        table.add_row(
+            e.name,
+            f"{e.confidence:.2f}",
+            rot,
+            " ".join(f"{v:+.4f}" for v in np.asarray(e.translation)),
+        )
+    console.print(table)
