@@ -114,12 +114,19 @@ def estimates(snapshot) -> list[dict[str, Any]]:
     """Pose estimates a perception snapshot carries (``meta["estimates"]``), normalised."""
     if snapshot is None:
         return []
-    raw = snapshot.meta.get("estimates") or snapshot.meta.get("pose_estimates") or []
+    raw = (
+        snapshot.meta.get("estimates")
+        or (snapshot.meta.get("perception") or {}).get("estimates")
+        or []
+    )
     out = []
     for item in raw if isinstance(raw, list) else []:
         if not isinstance(item, dict):
             continue
         try:
+            if "pose" in item:  # the perception pipeline: a 4x4 world pose
+                pose = np.asarray(item["pose"], dtype=float).reshape(4, 4)
+                item = {**item, "position": pose[:3, 3].tolist(), "rotation": pose[:3, :3]}
             position = [float(v) for v in item["position"]][:3]
             if "wxyz" in item:
                 wxyz = [float(v) for v in item["wxyz"]][:4]

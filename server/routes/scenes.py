@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
-import tempfile
 from pathlib import Path
 from typing import Annotated
 
@@ -45,24 +43,24 @@ def _models(items: list[str]) -> dict[str, str]:
     return out
 
 
-def _perceive(path: Path, depth_scale, intrinsics, models, store):
+def _perceive(data: bytes, filename: str, depth_scale, intrinsics, models, store) -> str:
     """Run the perception pipeline on an uploaded cloud / depth image; the new scene id."""
     try:
         from twin.perception.generate import snapshot_from_files, store_snapshot
     except ImportError:
         raise Conflict(
-            "the perception pipeline is not in this build yet: upload a twin snapshot (.npz)"
+            "the perception pipeline is not in this build: upload a twin snapshot (.npz)"
         ) from None
-    params = inspect.signature(snapshot_from_files).parameters
-    kwargs = {}
-    for name, value in (
-        ("depth_scale", depth_scale),
-        ("intrinsics", intrinsics),
-        ("models", models or None),
-    ):
-        if name in params and value is not None:
-            kwargs[name] = value
-    snapshot = snapshot_from_files(path, **kwargs)
+    kwargs: dict = {"filename": filename}
+    if filename.lower().endswith(".png"):
+        kwargs.update(depth_bytes=data, depth_scale=depth_scale, intrinsics=intrinsics)
+    else:
+        kwargs.update(cloud_bytes=data)
+        if intrinsics is not None:
+            kwargs["intrinsics"] = intrinsics
+    if models:
+        kwargs["models"] = {name: None if src == "builtin" else src for name, src in models.items()}
+    snapshot = snapshot_from_files(**kwargs)  # PerceptionError → 422
     return store_snapshot(store, snapshot)
 
 
@@ -89,10 +87,8 @@ async def upload(
             data, {"source": "upload", "filename": file.filename, "target": snapshot.target}
         )
     else:
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / f"upload{suffix}"
-            path.write_bytes(data)
-            scene_id = await run_in_threadpool(_perceive, path, depth_scale, k, models, store)
+        name = f"upload{suffix}"
+        scene_id = await run_in_threadpool(_perceive, data, name, depth_scale, k, models, store)
     rows = {r["id"]: r for r in store.list_scenes()}
     return scene_view(rows[scene_id])
 

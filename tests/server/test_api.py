@@ -348,6 +348,8 @@ def test_scenes_upload_list_and_refusals(tmp_path, seeded):
             assert bad.status_code == 422
             junk = client.post("/api/scenes", files={"file": ("c.npz", b"junk")}, headers=auth)
             assert junk.status_code == 422
+            cloud = client.post("/api/scenes", files={"file": ("c.ply", b"ply junk")}, headers=auth)
+            assert cloud.status_code == 422 and cloud.json()["detail"]
             k = client.post(
                 "/api/scenes",
                 files={"file": ("d.png", b"x")},
