@@ -1,0 +1,180 @@
+"""The trainer service as its own OS process, on real Zenoh over loopback.
+
+The test process plays the studio: it listens (peer), publishes demos from its own store and
+talks to the service through `TrainingClient`. The service runs `python -m trainer.service_cli`
+(what `avstudio trainer-service` runs) in client mode, and is killed with SIGKILL mid-job.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from demos_store import DemoStore
+from demos_store.bus import BusConfig, free_endpoint, open_session
+from demos_store.stream import EpisodePublisher
+from demos_store.synthetic import synthetic_episode
+from trainer.policies import PolicyRegistry
+from trainer.service_client import JobRejectedError, TrainerUnavailableError, TrainingClient
+
+REPO = Path(__file__).resolve().parents[2]
+ENV = "tests.trainer.reach_env:avstudio-test/Reach-v0"  # importable by the worker process
+SMALL = {
+    "env.id": ENV,
+    "env.n_envs": 2,
+    "hyperparameters.n_steps": 256,
+    "hyperparameters.batch_size": 128,
+    "checkpoint_interval": 512,
+}
+
+
+def wait_for(predicate, timeout: float = 60.0, every: float = 0.1):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(every)
+    raise AssertionError(f"timed out after {timeout} s")
+
+
+class Service:
+    """`python -m trainer.service_cli` in its own process; its ready line is `self.ready`."""
+
+    def __init__(self, data: Path, endpoint: str, log: Path) -> None:
+        self.log = open(log, "a")  # noqa: SIM115 (closed in stop/kill)
+        self.proc = subprocess.Popen(
+            [
+                sys.executable, "-m", "trainer.service_cli", "--data-dir", str(data),
+                "--zenoh-connect", endpoint, "--resync-s", "0.5", "--log-level", "WARNING",
+            ],
+            stdout=subprocess.PIPE, stderr=self.log, text=True, cwd=REPO,
+            env=dict(os.environ, PYTHONPATH=str(REPO)),
+        )  # fmt: skip
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"service exited with {self.proc.wait()}: see {log}")
+        self.ready = json.loads(line)
+
+    def kill(self) -> None:
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(10)
+        self.log.close()
+
+    def stop(self) -> None:
+        self.proc.send_signal(signal.SIGTERM)
+        self.proc.wait(30)
+        self.log.close()
+
+
+@pytest.fixture
+def studio(tmp_path):
+    """(session, demo publisher with its store, training client): the studio's side."""
+    endpoint = free_endpoint()
+    session = open_session(BusConfig(listen=[endpoint]))
+    store = DemoStore(tmp_path / "studio", durable=False)
+    publisher = EpisodePublisher(session, store)
+    client = TrainingClient(session, timeout_s=5.0)
+    yield endpoint, session, publisher, client
+    client.close()
+    publisher.close()
+    store.close()
+    session.close()
+
+
+def publish_demos(publisher: EpisodePublisher, seeds: range) -> list[str]:
+    eps = [synthetic_episode(20, obs_dim=9, act_dim=3, seed=s, id=f"d{s}") for s in seeds]
+    return [publisher.publish(e).rsplit("/", 1)[-1] for e in eps]
+
+
+def test_a_job_trains_in_the_service_and_its_policy_reaches_a_late_studio(studio, tmp_path):
+    endpoint, session, _, client = studio
+    with pytest.raises(TrainerUnavailableError):
+        TrainingClient(session, timeout_s=0.5).submit({"method": "rl"})
+    service = Service(tmp_path / "trainer", endpoint, tmp_path / "service.log")
+    try:
+        with pytest.raises(JobRejectedError, match="unknown method 'sac9'"):
+            client.submit({"method": "sac9"})
+        with pytest.raises(JobRejectedError, match=r"hyperparameters\.batch_size"):
+            client.submit({"method": "rl", "overrides": {"hyperparameters.batch_size": 10**6}})
+        statuses: list[dict] = []
+        client.on_status(statuses.append)
+        received: list[tuple[bytes, dict]] = []
+        client.on_policy(lambda bundle, meta: received.append((bundle, meta)))
+
+        job_id = client.submit({"method": "rl", "steps": 1024, "seed": 1, "overrides": SMALL})
+        done = wait_for(lambda: (s := client.progress(job_id)) and s["status"] == "done" and s)
+        mine = [s for s in statuses if s["job_id"] == job_id]
+        assert mine[0]["status"] in ("queued", "running")
+        running = [s for s in mine if s["status"] == "running" and s["step"]]
+        assert running and all(s["total"] == 1024 and s["eta_s"] is not None for s in running)
+        assert done["step"] == 1024 and done["policy_version"].startswith("v0001-rl-")
+
+        bundle, meta = wait_for(lambda: received and received[0])
+        assert meta["version"] == done["policy_version"] and len(received) == 1
+        studio_registry = PolicyRegistry(tmp_path / "studio-policies")
+        info = studio_registry.add_bundle(bundle)
+        action = studio_registry.load(info.version).act(np.zeros(9, np.float32))
+        assert action.shape == (3,)
+
+        # a studio that starts after the job finished still gets the newest policy
+        late_session = open_session(BusConfig(mode="client", connect=[endpoint]))
+        late = TrainingClient(late_session)
+        late_received: list[dict] = []
+        late.on_policy(lambda bundle, meta: late_received.append(meta))
+        assert wait_for(lambda: late_received)[0]["version"] == info.version
+        assert late.progress(job_id)["status"] == "done"  # asked from the service's SQLite
+        assert {j["status"] for j in late.jobs()} == {"failed", "done"}  # refused ones kept
+        late.close()
+        late_session.close()
+    finally:
+        service.stop()
+
+
+def test_a_killed_service_resumes_its_job_and_catches_up_on_demos(studio, tmp_path):
+    endpoint, _, publisher, client = studio
+    data = tmp_path / "trainer"
+    first_ids = publish_demos(publisher, range(5))
+    service = Service(data, endpoint, tmp_path / "service.log")
+    assert service.ready["ready"]
+    job_id = client.submit({"method": "rl", "steps": 4096, "overrides": SMALL})
+    wait_for(lambda: (client.progress(job_id) or {}).get("step", 0) >= 1536, timeout=90)
+    service.kill()  # SIGKILL mid-job: the worker dies with it (PR_SET_PDEATHSIG)
+    killed_at = client.progress(job_id)
+    assert killed_at["status"] == "running" and killed_at["step"] < 4096
+
+    later_ids = publish_demos(publisher, range(5, 12))  # published while the service is down
+    service = Service(data, endpoint, tmp_path / "service.log")
+    assert service.ready["recovered"] == [job_id]
+    try:
+        done = wait_for(
+            lambda: (s := client.progress(job_id, refresh=True)) and s["status"] == "done" and s,
+            timeout=90,
+            every=0.3,
+        )
+        assert done["attempt"] == 2 and "resumed after a restart from checkpoint" in done["message"]
+        run = data / "jobs" / job_id / "run"
+        metrics = json.loads((run / "metrics.json").read_text())
+        assert metrics["num_timesteps"] == 4096
+        steps = [p["timesteps"] for p in metrics["curve"]]
+        assert steps == sorted(set(steps)) and steps[-1] == 4096  # one curve across the crash
+        wait_for(lambda: _ingested(data) >= 12, timeout=30, every=0.5)
+    finally:
+        service.stop()
+    with DemoStore(data / "demos") as store:
+        assert {r.id for r in store.list()} == set(first_ids + later_ids)
+
+
+def _ingested(data: Path) -> int:
+    import sqlite3
+
+    with sqlite3.connect(data / "demos" / "store.sqlite") as db:
+        return db.execute("SELECT count(*) FROM episodes").fetchone()[0]

@@ -1,0 +1,352 @@
+"""The trainer service: demos in over Zenoh, jobs in, progress and policies out.
+
+`avstudio trainer-service` runs one `TrainerService` in its own process with its own data
+folder::
+
+    <data>/demos/           a DemoStore: every episode published on {prefix}/demos/** (live,
+                            and caught up from each publishing store after any downtime)
+    <data>/jobs.sqlite      job rows (status, progress, attempts, policy version, error)
+    <data>/jobs/<id>/run/   the job's training run (checkpoints, metrics, policy.zip)
+    <data>/policies/        a PolicyRegistry of every policy the service trained
+
+Jobs arrive on `{prefix}/train/jobs/{id}` (see `trainer.service_wire`) and are validated at
+once: a bad job gets a `failed` status with the reason, never a crash. Valid jobs are queued
+and run one at a time (`workers`) in spawned processes (`trainer.service_worker`), so the
+service keeps answering while it trains. Each status change is written to SQLite first and then
+put on `{prefix}/train/progress/{id}`; a finished job's policy is added to the registry and put
+on `{prefix}/policy/{version}`. Puts to nobody are lost, so the same keys are also queryables
+served from disk: a client that starts late (or after a restart of either side) asks for the
+newest policy and the latest status of its jobs.
+
+On start, a job left `running` by a crash is resumed from its newest checkpoint (or from the
+start without one) up to `max_attempts` times in all, then marked failed; a finished run whose
+policy was not yet registered is registered. No job is silently lost.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import queue as queue_mod
+import shutil
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from demos_store import DemoStore
+from demos_store.bus import DEFAULT_PREFIX, check_prefix
+from demos_store.stream import EpisodeSubscriber
+from trainer.jobs import JOB_ID_RE, JobError, JobSpec, JobStore, parse_job, resolve_config
+from trainer.policies import PolicyError, PolicyRegistry
+from trainer.service_wire import (
+    JSON,
+    POLICY_ENCODING,
+    dumps,
+    policy_key,
+    progress_key,
+    service_token,
+    status_message,
+)
+
+log = logging.getLogger(__name__)
+DEFAULT_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+@dataclass
+class _Running:
+    process: Any
+    started: float
+    done: dict[str, Any] | None = None
+    failed: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class TrainerService:
+    """See the module docstring; `close()` stops workers and undeclares everything."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        data_dir: str | Path,
+        *,
+        prefix: str = DEFAULT_PREFIX,
+        configs_dir: str | Path = DEFAULT_CONFIGS,
+        workers: int = 1,
+        max_attempts: int = 3,
+        resync_s: float | None = 10.0,
+        torch_threads: int = 1,
+        tick_s: float = 0.2,
+    ) -> None:
+        self.session, self.prefix = session, check_prefix(prefix)
+        self.data = Path(data_dir)
+        self.data.mkdir(parents=True, exist_ok=True)
+        self.configs_dir = Path(configs_dir)
+        self.workers, self.max_attempts = workers, max_attempts
+        self.torch_threads, self.tick_s = torch_threads, tick_s
+        self.store = DemoStore(self.data / "demos")
+        self.jobs = JobStore(self.data / "jobs.sqlite")
+        self.registry = PolicyRegistry(self.data / "policies")
+        self._ctx = mp.get_context("spawn")
+        self._reports = self._ctx.Queue()
+        self._running: dict[str, _Running] = {}
+        self._stop = threading.Event()
+        self._inbox = ThreadPoolExecutor(max_workers=1, thread_name_prefix="train-jobs")
+        self.recovered = self._recover()
+        self.demos = EpisodeSubscriber(session, self.store, prefix=prefix, resync_s=resync_s)
+        p = self.prefix
+        self._entities: list[Any] = [
+            session.declare_subscriber(f"{p}/train/jobs/*", self._on_job_put),
+            session.declare_queryable(f"{p}/train/jobs/*", self._on_job_query, complete=True),
+            session.declare_queryable(f"{p}/train/progress/*", self._on_progress_query),
+            session.declare_queryable(f"{p}/policy/*", self._on_policy_query),
+        ]
+        for row in self.jobs.list():  # statuses as they are now, for anyone already listening
+            self._publish_status(row)
+        self._entities.append(session.liveliness().declare_token(service_token(p)))
+        self._loop = threading.Thread(target=self._run, daemon=True, name="train-scheduler")
+        self._loop.start()
+
+    # -- jobs in --------------------------------------------------------------------------------
+    def submit(self, payload: bytes | str | dict[str, Any], job_id: str | None = None) -> dict:
+        """Validate and queue a job; returns its status (`failed` with the reason if refused)."""
+        try:
+            spec = parse_job(payload, job_id)
+            resolve_config(spec, self.configs_dir)
+        except JobError as exc:
+            fallback = job_id if job_id and JOB_ID_RE.match(job_id) else None
+            if fallback is None:
+                raise
+            row = self.jobs.add_failed(fallback, _text(payload), str(exc))
+            self._publish_status(row)
+            if row["error"] != str(exc):  # the id was already taken by a real job
+                raise JobError(f"job id {fallback} is taken: {exc}") from None
+            return status_message(row)
+        row, new = self.jobs.add(spec)
+        if new:
+            log.info("job %s queued: %s", spec.id, spec.model_dump_json())
+            self._publish_status(row)
+        return status_message(row)
+
+    def _on_job_put(self, sample: zenoh.Sample) -> None:
+        job_id = str(sample.key_expr).rsplit("/", 1)[-1]
+        payload = sample.payload.to_bytes()
+        self._inbox.submit(self._guard, self.submit, payload, job_id)
+
+    def _on_job_query(self, query: zenoh.Query) -> None:
+        job_id = str(query.key_expr).rsplit("/", 1)[-1]
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            if not payload:  # a plain get: the job's status
+                row = self.jobs.get(job_id)
+                if row is not None:
+                    query.reply(query.key_expr, dumps(status_message(row)), encoding=JSON)
+                return
+            status = self._inbox.submit(self.submit, payload, job_id).result(30)
+            query.reply(query.key_expr, dumps(status), encoding=JSON)
+        except Exception as exc:  # a bad query must never kill the Zenoh thread
+            query.reply_err(dumps({"error": str(exc)}))
+
+    def _guard(self, fn: Any, *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except Exception as exc:
+            log.warning("trainer service: %s", exc)
+            return None
+
+    # -- status and policies out ----------------------------------------------------------------
+    def _publish_status(self, row: dict[str, Any] | None) -> None:
+        if row is None or self._stop.is_set():
+            return
+        self.session.put(
+            progress_key(self.prefix, row["id"]), dumps(status_message(row)), encoding=JSON,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )  # fmt: skip
+
+    def _publish_policy(self, version: str) -> None:
+        info = self.registry.get(version)
+        self.session.put(
+            policy_key(self.prefix, version), self.registry.bundle(version),
+            encoding=POLICY_ENCODING, attachment=dumps(info.to_dict()),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )  # fmt: skip
+
+    def _on_progress_query(self, query: zenoh.Query) -> None:
+        try:
+            rows = self.jobs.list()
+            for row in rows:
+                key = progress_key(self.prefix, row["id"])
+                if zenoh.KeyExpr(key).intersects(query.key_expr):
+                    query.reply(key, dumps(status_message(row)), encoding=JSON)
+        except Exception as exc:
+            query.reply_err(dumps({"error": str(exc)}))
+
+    def _on_policy_query(self, query: zenoh.Query) -> None:
+        try:
+            newest = max(1, min(int(query.parameters.get("newest") or 1), 100))
+            infos = [
+                i
+                for i in self.registry.list()
+                if zenoh.KeyExpr(policy_key(self.prefix, i.version)).intersects(query.key_expr)
+            ]
+            for info in infos[-newest:]:
+                query.reply(
+                    policy_key(self.prefix, info.version), self.registry.bundle(info.version),
+                    encoding=POLICY_ENCODING, attachment=dumps(info.to_dict()),
+                )  # fmt: skip
+        except Exception as exc:
+            query.reply_err(dumps({"error": str(exc)}))
+
+    # -- running ----------------------------------------------------------------------------
+    def _run_dir(self, job_id: str) -> Path:
+        return self.data / "jobs" / job_id / "run"
+
+    def _recover(self) -> list[str]:
+        """Jobs a crash left `running`: register, resume, or fail them (see module docstring)."""
+        touched = []
+        for row in self.jobs.list("running"):
+            job_id, run_dir = row["id"], self._run_dir(row["id"])
+            touched.append(job_id)
+            if (run_dir / "policy.zip").exists() and (run_dir / "config.yaml").exists():
+                self._finish(job_id, note="registered after a restart")
+            elif row["attempts"] >= self.max_attempts:
+                self.jobs.update(
+                    job_id,
+                    status="failed",
+                    error=f"interrupted {row['attempts']} times (service crash or kill)",
+                )
+            else:
+                checkpoints = sorted((run_dir / "checkpoints").glob("step_*.zip"))
+                note = (
+                    f"resumed after a restart from checkpoint {checkpoints[-1].stem}"
+                    if checkpoints
+                    else "restarted from the beginning after a restart (no checkpoint yet)"
+                )
+                self.jobs.update(job_id, status="queued", message=note)
+                log.warning("job %s: %s", job_id, note)
+        return touched
+
+    def _start(self, row: dict[str, Any]) -> None:
+        job_id = row["id"]
+        run_dir = self._run_dir(job_id)
+        if row["attempts"] == 0 and run_dir.exists():  # leftovers of an unrelated earlier try
+            shutil.rmtree(run_dir, ignore_errors=True)
+        job = {
+            "id": job_id,
+            "spec": row["spec"],
+            "configs_dir": str(self.configs_dir),
+            "demos_dir": str(self.store.path),
+            "run_dir": str(run_dir),
+            "torch_threads": self.torch_threads,
+        }
+        from trainer.service_worker import run_job
+
+        process = self._ctx.Process(target=run_job, args=(job, self._reports), daemon=True)
+        updated = self.jobs.update(job_id, status="running", attempts=row["attempts"] + 1)
+        process.start()
+        self._running[job_id] = _Running(process=process, started=time.monotonic())
+        self._publish_status(updated)
+
+    def _finish(self, job_id: str, note: str | None = None) -> None:
+        row = self.jobs.get(job_id)
+        assert row is not None
+        source = {"job": job_id, **dict((row["spec"] or {}).get("source") or {})}
+        try:
+            info = self.registry.add_run(self._run_dir(job_id), meta={"source": source})
+        except PolicyError as exc:
+            self._publish_status(self.jobs.update(job_id, status="failed", error=str(exc)))
+            return
+        progress = dict(row["progress"])
+        progress["step"] = info.metrics.get("num_timesteps", progress.get("step"))
+        progress |= {"eta_s": 0.0, "success": info.metrics.get("final_success")}
+        progress["mean_reward"] = info.metrics.get("final_reward")
+        notes = {"message": note} if note else {}
+        updated = self.jobs.update(
+            job_id, status="done", policy_version=info.version, progress=progress, **notes
+        )
+        self._publish_policy(info.version)
+        self._publish_status(updated)
+        log.info("job %s done: policy %s", job_id, info.version)
+
+    def _handle(self, report: dict[str, Any]) -> None:
+        job_id, event = report.get("job"), report.get("event")
+        running = self._running.get(job_id)  # type: ignore[arg-type]
+        if running is None:
+            return
+        if event == "progress":
+            row = self.jobs.get(job_id)  # type: ignore[arg-type]
+            if row is not None and row["status"] == "running":
+                keys = ("step", "total", "mean_reward", "success", "fps", "eta_s")
+                progress = {k: report.get(k) for k in keys}
+                self._publish_status(self.jobs.update(job_id, progress=progress))  # type: ignore[arg-type]
+        elif event == "done":
+            running.done = report
+        elif event == "failed":
+            running.failed = str(report.get("error"))
+
+    def _reap(self) -> None:
+        for job_id, running in list(self._running.items()):
+            if running.process.is_alive() and running.done is None and running.failed is None:
+                continue
+            running.process.join(timeout=5)
+            if running.process.is_alive():
+                continue
+            del self._running[job_id]
+            if running.done is not None and running.process.exitcode == 0:
+                self._finish(job_id)
+            else:
+                error = running.failed or f"worker exited with code {running.process.exitcode}"
+                self._publish_status(self.jobs.update(job_id, status="failed", error=error))
+                log.warning("job %s failed: %s", job_id, error)
+
+    def _tick(self) -> None:
+        while True:
+            try:
+                self._handle(self._reports.get_nowait())
+            except queue_mod.Empty:
+                break
+        self._reap()
+        if len(self._running) < self.workers:
+            for row in self.jobs.list("queued")[: self.workers - len(self._running)]:
+                self._start(row)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.tick_s):
+            try:
+                self._tick()
+            except Exception:
+                log.exception("trainer service: scheduler tick failed")
+
+    # -- queries for callers in the same process -------------------------------------------------
+    def status(self, job_id: str) -> dict[str, Any] | None:
+        row = self.jobs.get(job_id)
+        return status_message(row) if row is not None else None
+
+    def close(self) -> None:
+        """Stop accepting, end the workers (their jobs stay `running`: resumed next start)."""
+        self._stop.set()
+        self._loop.join(timeout=10)
+        for entity in self._entities:
+            entity.undeclare()
+        self._entities.clear()
+        self.demos.close()
+        self._inbox.shutdown(wait=True, cancel_futures=True)
+        for running in self._running.values():
+            running.process.terminate()
+            running.process.join(timeout=10)
+        self._running.clear()
+        self.jobs.close()
+        self.store.close()
+
+
+def _text(payload: Any) -> str:
+    if isinstance(payload, bytes):
+        return payload.decode("utf-8", "replace")
+    return payload if isinstance(payload, str) else str(payload)
+
+
+__all__ = ["JobSpec", "TrainerService"]
