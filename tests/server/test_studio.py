@@ -15,8 +15,8 @@ from server.app import create_app
 from server.defaults import seed_defaults
 from server.tls import self_signed
 from server.viser_app import ViserFrontend
+from server.viser_protocol import ViserProtocolClient
 from tests.server.conftest import make_studio
-from tests.server.viser_client import ViserProtocolClient
 
 
 def test_first_start_seeds_once_with_a_real_failed_grasp(studio):

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from server.viser_app import ViserFrontend
-from tests.server.viser_client import ViserProtocolClient
+from server.viser_protocol import ViserProtocolClient
 
 
 @pytest.fixture

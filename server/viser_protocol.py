@@ -1,4 +1,4 @@
-"""A protocol-level viser client: what the browser page does, spoken over the WebSocket.
+"""A protocol-level viser client (tests, benchmarks): what the page does, over the WebSocket.
 
 viser's wire format (1.1.1): the client sends plain msgpack of a message dict (with its
 ``type``); the server sends batches as ``[u64 msgpack size][u64 zstd size][zstd msgpack]``
