@@ -66,7 +66,10 @@ def trainer_service_command(
         ),
     ] = None,
     workers: Annotated[
-        int, typer.Option("--workers", min=1, help="Jobs that train at the same time.")
+        int,
+        typer.Option(
+            "--workers", min=1, envvar="AVSTUDIO_TRAINER_WORKERS", help="Jobs that train at once."
+        ),
     ] = 1,
     max_attempts: Annotated[
         int,
@@ -76,7 +79,13 @@ def trainer_service_command(
         float, typer.Option("--resync-s", min=0.1, help="Seconds between demo catch-up rounds.")
     ] = 10.0,
     torch_threads: Annotated[
-        int, typer.Option("--torch-threads", min=1, help="Torch threads of each worker.")
+        int,
+        typer.Option(
+            "--torch-threads",
+            min=1,
+            envvar="AVSTUDIO_TORCH_THREADS",
+            help="Torch threads of each worker.",
+        ),
     ] = 1,
     log_level: Annotated[str, typer.Option("--log-level", help="Python log level.")] = "INFO",
 ) -> None:
