@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.e2e.pages import open_studio
+from tests.e2e.pages import open_studio, session_of
 
 pytestmark = pytest.mark.e2e
 
@@ -26,11 +26,14 @@ def frames(page: Page, n: int = 3) -> None:
 
 
 def test_emulated_controller_moves_the_tcp_and_records_a_webxr_episode(studio, context):
-    session = studio.post(
-        "/api/sessions", {"mode": "vr", "operator": "xr-e2e", "input_device": "webxr", "seed": 3}
-    )
-    sid = session["id"]
-    page = open_studio(context, studio, f"/xr.html?session={sid}&emulate=1")
+    start = open_studio(context, studio)
+    start.get_by_label("emulated headset").check()
+    with context.expect_page() as opened:
+        start.get_by_role("button", name="Open the WebXR client").click()
+    page = opened.value
+    sid = session_of(page.url)
+    assert "emulate=1" in page.url
+    assert studio.session(sid)["input_device"] == "webxr"
     page.wait_for_function("window.avstudioXR && window.avstudioXR.ready")
     scene = page.evaluate("window.avstudioXR.scene")
     assert scene["parts"] > 0 and scene["targets"] == 1 and scene["boxes"] > 0

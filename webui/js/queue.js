@@ -15,7 +15,8 @@ import {
 const $ = (sel, root = document) => root.querySelector(sel);
 const CLAIMS_KEY = "avstudio.claims"; // {fault_id: {token, session_id, expires_at}}
 const expanded = new Set(); // fault ids whose demo list is open
-const discarding = new Set(); // fault ids whose discard form is open
+const discarding = new Map(); // fault id → the discard reason being typed
+let shown = ""; // the table's last HTML, to leave an unchanged table alone
 let loading = null; // the load in flight
 let again = false; // another load was asked for meanwhile
 
@@ -183,6 +184,8 @@ function discardRow(fault) {
       <button type="submit" class="danger">Discard fault</button>
       <button type="button" data-act="cancel">Cancel</button></form></td>`;
   const form = $("form", tr);
+  form.reason.value = discarding.get(fault.id) || "";
+  form.reason.oninput = () => discarding.set(fault.id, form.reason.value);
   form.onsubmit = (ev) => {
     ev.preventDefault();
     guarded("Discarding the fault", async () => {
@@ -212,7 +215,7 @@ function faultRow(fault) {
   tr.innerHTML = `<td>${thumb}</td>
     <td class="mono">${escapeHtml(fault.id)}</td>
     <td><span class="badge ${escapeHtml(fault.status)}">${escapeHtml(fault.status)}</span></td>
-    <td>${formatAge(fault.age_s)}</td>
+    <td class="age">${formatAge(fault.age_s)}</td>
     <td>${escapeHtml(fault.policy_version || "–")}</td>
     <td class="num accepted">${fault.accepted_demos} / ${fault.required_demos}</td>
     <td class="num pending">${fault.pending_demos}</td>
@@ -233,7 +236,7 @@ function faultRow(fault) {
   };
   if (btn("discard")) {
     btn("discard").onclick = () => {
-      discarding.add(fault.id);
+      if (!discarding.has(fault.id)) discarding.set(fault.id, "");
       load();
     };
   }
@@ -269,15 +272,20 @@ async function render() {
       if (expanded.has(f.id)) rows.push(await detailRow(f));
     }
     const body = $("#faults tbody");
-    // Keep a discard reason being typed across refreshes.
-    const typing = document.activeElement?.closest?.("tr[data-discard-of]");
-    if (typing) {
-      const keep = typing.dataset.discardOf;
-      const i = rows.findIndex((r) => r.dataset.discardOf === keep);
-      if (i >= 0) rows[i] = typing;
+    const html = rows.map((r) => r.outerHTML).join("");
+    if (html !== shown || !faults.length) {
+      // Keep the keyboard focus (a reason being typed) across the refresh.
+      const focusedRow = document.activeElement?.closest?.("tr[data-discard-of]");
+      const focusOf = focusedRow?.dataset.discardOf;
+      body.replaceChildren(...rows);
+      shown = html;
+      if (focusOf) {
+        const input = body.querySelector(`tr[data-discard-of="${CSS.escape(focusOf)}"] input`);
+        input?.focus({ preventScroll: true });
+      }
     }
-    body.replaceChildren(...rows);
     if (!faults.length) {
+      shown = "";
       body.innerHTML = `<tr><td colspan="9" class="muted">No ${escapeHtml(status === "active" ? "open or claimed" : status)} faults.</td></tr>`;
     }
     $("#updated").textContent = `updated ${new Date().toLocaleTimeString()}`;
