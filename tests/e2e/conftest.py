@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.studio import Studio, start_studio, stop_studio
+from tests.e2e.studio import REPO, Studio, start_studio, stop_studio
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -25,6 +25,7 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 TIMEOUT_MS = 30_000
+VENDOR = REPO / "webui" / "node_modules"
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -40,6 +41,9 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 @pytest.fixture(scope="session")
 def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
+    for module in ("three/build/three.module.js", "iwer/build/iwer.module.js"):
+        if not (VENDOR / module).is_file():
+            pytest.fail(f"{VENDOR / module} is missing: run `make install` (npm ci --prefix webui)")
     s = start_studio(tmp_path_factory.mktemp("studio"))
     try:
         yield s
