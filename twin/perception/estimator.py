@@ -210,6 +210,7 @@ class FpfhRansacEstimator(PoseEstimator):
         import open3d as o3d
 
         reg = o3d.pipelines.registration
+        o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)  # RANSAC chatter
         timings: dict[str, float] = {}
         t = time.perf_counter()
         part_pts = _part_points(observation, models)
