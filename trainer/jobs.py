@@ -30,6 +30,9 @@ from trainer.config import ConfigError, DemoSelection, TrainerConfig, load_confi
 JOB_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 METHOD_RE = re.compile(r"^[a-z0-9_]{1,32}$")
 STATUSES = ("queued", "running", "done", "failed")
+# Fields of the studio's own job record (server/jobs.py) that may ride along on a put:
+# `job_id` is the id, the others are the studio's bookkeeping and are ignored here.
+_STUDIO_FIELDS = ("status", "created_at", "progress")
 MAX_STEPS = 1_000_000_000
 
 
@@ -63,6 +66,11 @@ def parse_job(payload: bytes | str | dict[str, Any], job_id: str | None = None) 
         raise JobError(f"a job must be a JSON object: {exc}") from None
     if not isinstance(data, dict):
         raise JobError("a job must be a JSON object")
+    data = {k: v for k, v in data.items() if k not in _STUDIO_FIELDS}
+    if "job_id" in data:
+        if data.get("id", data["job_id"]) != data["job_id"]:
+            raise JobError("job: id and job_id differ")
+        data["id"] = data.pop("job_id")
     try:
         spec = JobSpec.model_validate(data)
     except ValidationError as exc:

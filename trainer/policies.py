@@ -53,7 +53,7 @@ _SEQ_RE = re.compile(r"^v(\d+)-")
 MAX_BUNDLE_BYTES = 512 * 1024 * 1024
 
 
-class PolicyError(Exception):
+class PolicyError(ValueError):
     """Base of every registry problem; the message says what to do."""
 
 

@@ -181,6 +181,20 @@ class TrainingClient:
             self._entities.append(self._policy_sub)
         self._submit(self._fetch_newest)
 
+    def follow_into(self, registry: Any, activate: bool = True) -> None:
+        """Hot reload: add every published policy to `registry` (a `PolicyRegistry`) and, with
+        `activate`, make a version newer than the active one active at once."""
+        from trainer.policies import sort_key
+
+        def add(bundle: bytes, meta: dict[str, Any]) -> None:
+            info = registry.add_bundle(bundle)
+            active = registry.active()
+            if activate and (active is None or sort_key(info.version) > sort_key(active.version)):
+                registry.activate(info.version)
+                log.info("training client: policy %s is active", info.version)
+
+        self.on_policy(add)
+
     def _on_policy_sample(self, sample: zenoh.Sample) -> None:
         bundle, meta = sample.payload.to_bytes(), loads(sample.attachment) or {}
         self._submit(self._deliver, bundle, meta)

@@ -111,6 +111,14 @@ def test_a_job_trains_in_the_service_and_its_policy_reaches_a_late_studio(studio
         client.on_policy(lambda bundle, meta: received.append((bundle, meta)))
 
         job_id = client.submit({"method": "rl", "steps": 1024, "seed": 1, "overrides": SMALL})
+        # a plain put of the studio's job record (server/jobs.py's fields) is taken as well
+        session.put(
+            "avstudio/train/jobs/abc123",
+            json.dumps({"job_id": "abc123", "status": "queued", "method": "nope", "steps": 5,
+                        "seed": None, "created_at": 1.0, "progress": {}}),
+        )  # fmt: skip
+        refused = wait_for(lambda: client.progress("abc123"))
+        assert refused["status"] == "failed" and "unknown method 'nope'" in refused["error"]
         done = wait_for(lambda: (s := client.progress(job_id)) and s["status"] == "done" and s)
         mine = [s for s in statuses if s["job_id"] == job_id]
         assert mine[0]["status"] in ("queued", "running")
@@ -130,9 +138,17 @@ def test_a_job_trains_in_the_service_and_its_policy_reaches_a_late_studio(studio
         late = TrainingClient(late_session)
         late_received: list[dict] = []
         late.on_policy(lambda bundle, meta: late_received.append(meta))
+        hot = PolicyRegistry(tmp_path / "late-studio-policies")
+        late.follow_into(hot)  # hot reload: added and activated without a restart
         assert wait_for(lambda: late_received)[0]["version"] == info.version
+        assert wait_for(lambda: hot.active()).version == info.version
         assert late.progress(job_id)["status"] == "done"  # asked from the service's SQLite
-        assert {j["status"] for j in late.jobs()} == {"failed", "done"}  # refused ones kept
+        assert sorted(j["status"] for j in late.jobs()) == [
+            "done",
+            "failed",
+            "failed",
+            "failed",
+        ]  # refused ones kept
         late.close()
         late_session.close()
     finally:
