@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import httpx
 import pytest
 from playwright.sync_api import expect
 
@@ -57,4 +58,18 @@ def test_claim_record_and_accept_counts_for_the_fault(studio, context):
 
     # Closing the AV session gives the fault back to the queue.
     studio.call("DELETE", f"/api/sessions/{session_id}", expect=204)
+    assert studio.get(f"/api/faults/{fault_id}")["status"] == "open"
+
+
+def test_refusals_show_the_servers_detail_in_a_toast(studio, context):
+    fault_id = studio.get("/api/faults?status=open")[0]["id"]
+    queue = context.new_page()
+    queue.goto(f"{studio.base_url}/queue.html")  # no #token: this browser is not logged in
+    queue.locator(f'tr[data-fault="{fault_id}"]').get_by_role("button", name="Claim").click()
+    toast = queue.locator(".toast.error")
+    expect(toast).to_contain_text("Claiming the fault failed")
+    refused = httpx.post(f"{studio.base_url}/api/faults/{fault_id}/claim", json={"operator": "x"})
+    assert refused.status_code == 401
+    expect(toast).to_contain_text(refused.json()["detail"])  # the server's own words
+    expect(toast).to_contain_text("enter the studio token on the start page")
     assert studio.get(f"/api/faults/{fault_id}")["status"] == "open"
