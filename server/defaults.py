@@ -4,6 +4,8 @@ The example fault is a real failed grasp from the twin, not a mock-up: a naive p
 over the target, then straight down, whatever the gripper's yaw) runs until it collides; the
 scene it started from is stored as a snapshot, its rollout as a ``rollout`` episode, and the
 fault is reported with both, so a newcomer can claim it and record clearance demos at once.
+The fault's snapshot is what the twin's depth camera saw of that scene (point cloud and pose
+estimates from `twin.perception`), so its AV session shows the fused view like a real fault.
 Seeding happens once per data directory (a ``.seeded`` marker), and never into a store that
 already holds anything.
 """
@@ -17,6 +19,7 @@ import numpy as np
 
 from demos_store import LABELS
 from server.recorder import Recorder
+from twin.perception.generate import snapshot_from_env
 
 DEFAULT_SCENE_ID = "default-vr"
 EXAMPLE_POLICY = "example-naive-descent"
@@ -81,6 +84,8 @@ def seed_defaults(studio) -> dict[str, str]:
         found = failed_grasp(env)
         if found is not None:
             start, recorder = found
+            start.restore(env)  # the scene the rollout failed in, now seen by the twin's camera
+            start = snapshot_from_env(env)
             scene_id = store.put_scene(
                 start.to_bytes(),
                 {
@@ -88,6 +93,8 @@ def seed_defaults(studio) -> dict[str, str]:
                     "name": "example fault: naive descent collided",
                     "target": int(start.target),
                     "fill_seed": int(start.fill_seed),
+                    "n_points": len(start.arrays["cloud"]),
+                    "n_estimates": len(start.meta["perception"]["estimates"]),
                 },
             )
             episode = recorder.episode(

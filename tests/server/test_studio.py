@@ -17,6 +17,7 @@ from server.tls import self_signed
 from server.viser_app import ViserFrontend
 from server.viser_protocol import ViserProtocolClient
 from tests.server.conftest import make_studio
+from twin.snapshot import Snapshot
 
 
 def test_first_start_seeds_once_with_a_real_failed_grasp(studio):
@@ -28,6 +29,15 @@ def test_first_start_seeds_once_with_a_real_failed_grasp(studio):
     assert (rollout.labels == 0).all()  # robot steps
     assert studio.store.get_scene(made["scene_id"])[1]["name"] == "default VR scene"
     assert seed_defaults(studio) == {}  # never twice
+    # the fault's AV scene is what the twin's camera saw, and it still fails the same way
+    snapshot = Snapshot.from_bytes(studio.store.get_scene(fault.scene_id)[0])
+    assert len(snapshot.arrays["cloud"]) > 10_000 and snapshot.meta["perception"]["estimates"]
+    env = studio.make_env()
+    snapshot.restore(env)
+    for action in rollout.actions:
+        *_, terminated, _, info = env.step(action)
+    assert terminated and info["collision"] == fault.meta["collision"]
+    env.close()
 
 
 def test_first_start_leaves_a_used_store_alone(tmp_path):
