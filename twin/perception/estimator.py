@@ -26,9 +26,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.perception.models import PartModel
+from twin.perception.models import PartModel, dominant_direction
 from twin.perception.pipeline import Estimate, Observation, PerceptionResult
-from twin.perception.register import DepthGrid, hypotheses, icp, principal_frame, score
+from twin.perception.register import (
+    DepthGrid,
+    hypotheses,
+    icp_batch,
+    plane_hypotheses,
+    principal_frame,
+    score,
+)
 from twin.perception.segment import (
     cluster,
     crop_to_bin,
@@ -65,10 +72,11 @@ class ClassicalEstimator(PoseEstimator):
     link: float = 0.0055  # m: neighbours closer than this belong to one instance
     min_points: int = 40  # smallest instance considered (after downsampling)
     min_confidence: float = 0.35
-    coarse_points: int = 150
+    coarse_points: int = 300
     fine_points: int = 500
     refine_top: int = 2
     max_splits: int = 4
+    max_neighbours: int = 2  # adjacent instances also tried together with an instance
     seed: int = 0
     name: str = "classical"
 
@@ -95,23 +103,32 @@ class ClassicalEstimator(PoseEstimator):
         rng = np.random.default_rng(self.seed)
         found: list[tuple[Estimate, PartModel]] = []
         claimed = np.zeros(len(down), bool)
+        owner = np.full(len(down), -1)
+        for k, idx in enumerate(instances):
+            owner[idx] = k
+        links = _links(down, self.link) if instances else np.zeros((0, 2), int)
         queue = [(idx, 0) for idx in instances]
         while queue:
             idx, depth = queue.pop(0)
             idx = idx[~claimed[idx]]  # an earlier part may have explained some of its points
             if len(idx) < self.min_points:
                 continue
-            fit = self._fit(grid, down[idx], normals[idx], models, rng)
+            sets = [idx] + [
+                np.concatenate([idx, other])
+                for other in _neighbours(idx, owner, claimed, links, self.max_neighbours)
+            ]
+            fit = self._fit(grid, down, normals, sets, models, rng)
             if fit is None:
                 continue
-            estimate, model, explained = fit
+            estimate, model, members, explained = fit
             found.append((estimate, model))
             if estimate.confidence >= self.min_confidence:
                 claimed |= _near_surface(down, estimate.pose, model, 0.004)
-            claimed[idx[explained]] = True
+            claimed[members[explained]] = True
             rest = idx[~claimed[idx]]
             if depth < self.max_splits and len(rest) >= self.min_points:
                 for sub in cluster(down[rest], self.link, self.min_points, normals[rest]):
+                    owner[rest[sub]] = owner.max() + 1
                     queue.append((rest[sub], depth + 1))
         timings["register"] = time.perf_counter() - t
         t = time.perf_counter()
@@ -123,37 +140,62 @@ class ClassicalEstimator(PoseEstimator):
         )
 
     # -- stages -----------------------------------------------------------------------------
-    def _fit(self, grid, points, normals, models, rng):
-        _, _, extents = principal_frame(points)
-        cells = np.unique(grid.cells(points))
-        cells = cells[cells >= 0]
-        coarse = _subsample(len(points), self.coarse_points, rng)
-        candidates = []
-        for model in models:
-            if not _plausible(extents, model):
-                continue
-            for pose in hypotheses(points, model):
-                r = icp(points[coarse], normals[coarse], model, pose, iterations=8)
-                s = score(grid, model, r.pose, cells)
-                candidates.append((s.value, model, r.pose))
+    def _fit(self, grid, down, normals, sets, models, rng):
+        """Best pose over the candidate point sets (the instance, and it with a neighbour).
+
+        Returns (estimate, model, members, explained): the winning set's point indices and
+        which of them the pose explains.
+        """
+        candidates = []  # (score value, set number, model, pose)
+        cells = []
+        for k, members in enumerate(sets):
+            points = down[members]
+            _, _, extents = principal_frame(points)
+            _, flat = dominant_direction(normals[members])
+            planarity = len(flat) / len(points)
+            c = np.unique(grid.cells(points))
+            cells.append(c[c >= 0])
+            coarse = _subsample(len(points), self.coarse_points, rng)
+            for model in models:
+                if not _plausible(extents, planarity, model):
+                    continue
+                poses = hypotheses(points, model)
+                if len(model.faces) >= 2:  # flat faces at an angle: planes give the rotation
+                    poses = poses + plane_hypotheses(points, normals[members], model)
+                poses = np.array(poses)
+                refined = icp_batch(
+                    points[coarse], normals[members[coarse]], model, poses, iterations=8
+                )
+                for pose in refined:
+                    candidates.append((score(grid, model, pose, cells[k]).value, k, model, pose))
         if not candidates:
             return None
         candidates.sort(key=lambda c: -c[0])
-        fine = _subsample(len(points), self.fine_points, rng)
         best = None
-        for _, model, pose in candidates[: self.refine_top]:
-            r = icp(
-                points[fine], normals[fine], model, pose, iterations=10, max_distance=(0.006, 0.003)
-            )
-            s = score(grid, model, r.pose, cells)
-            if best is None or s.value > best[0].value:
-                best = (s, model, r.pose)
-        s, model, pose = best
-        local = (points - pose[:3, 3]) @ pose[:3, :3]
+        # the best few of every point set: a union's coarse fit can look good and refine badly
+        top = [
+            c
+            for k in range(len(sets))
+            for c in [c for c in candidates if c[1] == k][: self.refine_top]
+        ]
+        for _, k, model, pose in top:
+            members = sets[k]
+            fine = _subsample(len(members), self.fine_points, rng)
+            pts, nrm = down[members[fine]], normals[members[fine]]
+            # the pose and its near-symmetric twins (an L-bracket with its legs swapped)
+            starts = np.concatenate([pose[None], pose @ model.near_symmetries])
+            refined = icp_batch(pts, nrm, model, starts, iterations=10, max_distance=(0.006, 0.003))
+            for pose in refined:
+                s = score(grid, model, pose, cells[k])
+                if best is None or s.value > best[0].value:
+                    best = (s, k, model, pose)
+        s, k, model, pose = best
+        members = sets[k]
+        local = (down[members] - pose[:3, 3]) @ pose[:3, :3]
         dist, _ = model.tree.query(local, k=1, distance_upper_bound=0.005)
         explained = np.isfinite(dist)
         estimate = Estimate(model.name, s.confidence, pose, int(explained.sum()), s.value)
-        return estimate, model, explained
+        return estimate, model, members, explained
 
     def _select(self, found: list[tuple[Estimate, PartModel]]) -> list[Estimate]:
         kept: list[tuple[Estimate, PartModel]] = []
@@ -167,14 +209,68 @@ class ClassicalEstimator(PoseEstimator):
         return [e for e, _ in kept]
 
 
-def _subsample(n: int, k: int, rng) -> np.ndarray:
-    return np.arange(n) if n <= k else np.sort(rng.choice(n, k, replace=False))
+def _links(points: np.ndarray, link: float) -> np.ndarray:
+    """(L, 2) index pairs of points closer than ``link`` (before any crease cut)."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(points).query_pairs(link, output_type="ndarray")
 
 
-def _plausible(extents: np.ndarray, model: PartModel) -> bool:
-    """Can an instance of this spread be (part of) this model? Noise and merging allowed."""
+def _neighbours(idx, owner, claimed, links, limit: int, bridge: int = 2) -> list[np.ndarray]:
+    """Unclaimed points of the (at most ``limit``) instances most linked to ``idx``.
+
+    Links may pass through up to ``bridge`` unowned points: the points on a crease between
+    an L-bracket's legs take no links, so its legs touch only through them.
+    """
+    inside = np.zeros(len(owner), bool)
+    inside[idx] = True
+    a, b = links[:, 0], links[:, 1]
+    reached = inside.copy()
+    frontier = inside.copy()
+    found = []
+    for step in range(bridge + 1):
+        cross = frontier[a] != frontier[b]
+        other = np.where(frontier[a[cross]], b[cross], a[cross])
+        other = other[~reached[other]]
+        reached[other] = True
+        owned = other[(owner[other] >= 0) & ~claimed[other]]
+        found.append(owned)
+        frontier = np.zeros(len(owner), bool)
+        frontier[other[owner[other] < 0]] = True  # continue through unowned points only
+        if step == bridge or not frontier.any():
+            break
+    other = np.concatenate(found)
+    if len(other) == 0:
+        return []
+    labels, counts = np.unique(owner[other], return_counts=True)
+    order = np.argsort(-counts)[:limit]
+    out = []
+    for lab in labels[order][counts[order] >= 3]:
+        members = np.flatnonzero((owner == lab) & ~claimed & ~inside)
+        if len(members):
+            out.append(members)
+    return out
+
+
+def _subsample(n: int, k: int, rng=None) -> np.ndarray:
+    """``k`` of ``n`` indices, evenly strided (deterministic: a fit never depends on the order
+    instances came in)."""
+    return np.arange(n) if n <= k else np.linspace(0, n - 1, k).astype(int)
+
+
+def _plausible(extents: np.ndarray, planarity: float, model: PartModel) -> bool:
+    """Can an instance of this spread and flatness be (part of) this model?
+
+    Extents: noise and merged neighbours allowed. Planarity (the share of normals within 15°
+    of the dominant one) tells curved parts from flat ones: on the benchmark's instances a
+    rod's stays under 0.4 in 95 % of cases, while an L-bracket's is 0.42 or more and a flange
+    disc's 0.35 or more in 95 % (its rim seen edge-on is the exception); the margins keep
+    the ambiguous ones trying both.
+    """
     _, m_ext = model.principal
-    return extents[0] <= 1.1 * model.diameter + 0.008 and extents[1] <= 1.25 * m_ext[1] + 0.008
+    if extents[0] > 1.1 * model.diameter + 0.008 or extents[1] > 1.25 * m_ext[1] + 0.008:
+        return False
+    return planarity < 0.55 if not model.faces else planarity >= 0.3
 
 
 def _near_surface(points: np.ndarray, pose: np.ndarray, model: PartModel, tol: float) -> np.ndarray:

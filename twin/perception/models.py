@@ -60,6 +60,46 @@ class Symmetry:
         return ", ".join(parts) or "none"
 
 
+@dataclass(frozen=True)
+class NearestLookup:
+    """The nearest model sample of every cell of a voxel grid around the part.
+
+    A k-d tree query costs about a microsecond a point; ICP asks for tens of thousands of
+    correspondences per instance. The table answers with an index gather instead; its answer
+    is the sample nearest to the cell's centre (at most half a cell diagonal from the true
+    nearest), and the distance returned is the exact one to that sample.
+    """
+
+    origin: np.ndarray  # (3,) corner of cell (0, 0, 0)
+    cell: float
+    shape: tuple[int, int, int]
+    index: np.ndarray  # flat (X*Y*Z,) int32 sample index
+
+    @classmethod
+    def build(
+        cls, points: np.ndarray, tree: cKDTree, *, cell: float = 0.0015, margin: float = 0.016
+    ) -> NearestLookup:
+        lo = points.min(axis=0) - margin
+        shape = tuple(int(np.ceil(e / cell)) + 1 for e in points.max(axis=0) + margin - lo)
+        axes = [lo[k] + cell * (np.arange(shape[k]) + 0.5) for k in range(3)]
+        centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        _, index = tree.query(centres, k=1)
+        return cls(lo, cell, shape, index.astype(np.int32))
+
+    def query(
+        self, points: np.ndarray, samples: np.ndarray, max_distance: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(distance, sample index) per point; distance inf beyond ``max_distance``/the grid."""
+        ijk = np.floor((points - self.origin) / self.cell).astype(np.int64)
+        sx, sy, sz = self.shape
+        inside = np.all((ijk >= 0) & (ijk < (sx, sy, sz)), axis=-1)
+        flat = np.where(inside, (ijk[..., 0] * sy + ijk[..., 1]) * sz + ijk[..., 2], 0)
+        idx = self.index[flat]
+        dist = np.linalg.norm(points - samples[idx], axis=-1)
+        dist = np.where(inside & (dist <= max_distance), dist, np.inf)
+        return dist, idx
+
+
 @dataclass
 class PartModel:
     """A part type as the estimator sees it (all in metres, model frame)."""
@@ -78,6 +118,66 @@ class PartModel:
     @cached_property
     def tree(self) -> cKDTree:
         return cKDTree(self.points)
+
+    @cached_property
+    def lookup(self) -> NearestLookup:
+        """Nearest-sample table on a voxel grid around the part (ICP's correspondences)."""
+        return NearestLookup.build(self.points, self.tree)
+
+    @cached_property
+    def faces(self) -> list[tuple[np.ndarray, float, np.ndarray]]:
+        """Large flat faces: (outward normal, offset n·x of the face, in-plane main axis).
+
+        Faces of at least a fifth of the largest face's samples; a rod has none, an
+        L-bracket four (both sides of both legs). Flat parts get plane hypotheses from them.
+        """
+        out = []
+        left = np.ones(len(self.points), bool)
+        for _ in range(8):
+            normal, members = dominant_direction(self.normals[left])
+            idx = np.flatnonzero(left)[members]
+            if not out and len(idx) < 0.1 * len(self.points):
+                break
+            if out and len(idx) < 0.2 * max(len(m) for *_, m in out):
+                break
+            offsets = self.points[idx] @ normal
+            on = idx[np.abs(offsets - np.median(offsets)) < 0.002]
+            flat = self.points[on] - self.points[on].mean(axis=0)
+            flat -= np.outer(flat @ normal, normal)
+            _, _, vt = np.linalg.svd(flat, full_matrices=False)
+            out.append((normal, float(np.median(offsets)), vt[0], on))
+            left[idx] = False
+        return [(n, d, u) for n, d, u, _ in out]
+
+    @cached_property
+    def near_symmetries(self) -> np.ndarray:
+        """(K, 4, 4) transforms that *almost* map the part onto itself (not its symmetries).
+
+        An L-bracket with legs of 40 and 46 mm, turned about the bisector of its L, occupies
+        nearly the same space; ICP settles in either. Found as half turns about the principal
+        axes, refined by ICP of the samples onto themselves; kept where the samples then lie
+        within 10 % of the diameter of the surface on average (what ADD-S cannot tell apart).
+        The estimator tries ``pose @ g`` for each and lets the visibility score decide.
+        """
+        from twin.perception.register import icp_batch  # register imports this module
+
+        axes, _ = self.principal
+        starts = []
+        for k in range(3):
+            rot = rot_about(axes[:, k], np.pi)
+            g = np.eye(4)
+            g[:3, :3], g[:3, 3] = rot, self.centre - rot @ self.centre
+            starts.append(g)
+        refined = icp_batch(self.points, self.normals, self, np.array(starts), iterations=20)
+        out: list[np.ndarray] = []
+        for g in refined:
+            moved = self.points @ g[:3, :3].T + g[:3, 3]
+            if float(self.tree.query(moved, k=1)[0].mean()) > 0.1 * self.diameter:
+                continue
+            if _is_symmetry(self.symmetry, g) or any(_same_turn(self.symmetry, g, o) for o in out):
+                continue
+            out.append(g)
+        return np.array(out).reshape(-1, 4, 4)
 
     @cached_property
     def centre(self) -> np.ndarray:
@@ -130,6 +230,36 @@ class PartModel:
             except PartError as exc:
                 raise PerceptionError(str(exc)) from None
         return self.spec
+
+
+def dominant_direction(normals: np.ndarray, max_deg: float = 15.0, probes: int = 200):
+    """(mean unit normal, indices) of the largest bundle of ``normals`` within ``max_deg``."""
+    if len(normals) == 0:
+        return np.array([0.0, 0.0, 1.0]), np.zeros(0, int)
+    step = max(1, len(normals) // probes)
+    cos = normals[::step] @ normals.T > np.cos(np.deg2rad(max_deg))
+    members = np.flatnonzero(cos[int(np.argmax(cos.sum(axis=1)))])
+    mean = normals[members].sum(axis=0)
+    mean /= np.linalg.norm(mean) + 1e-12
+    members = np.flatnonzero(normals @ mean > np.cos(np.deg2rad(max_deg)))
+    return mean, members
+
+
+def _same_turn(sym: Symmetry, a: np.ndarray, b: np.ndarray, tol_deg: float = 10.0) -> bool:
+    """Do rotations ``a`` and ``b`` (4×4) agree up to the part's symmetry?"""
+    for d in sym.discrete:
+        ra, rb = a[:3, :3] @ d, b[:3, :3]
+        if sym.axis is not None:
+            cos = float((ra @ sym.axis) @ (rb @ sym.axis))
+        else:
+            cos = (float(np.trace(ra.T @ rb)) - 1.0) / 2.0
+        if cos > np.cos(np.deg2rad(tol_deg)):
+            return True
+    return False
+
+
+def _is_symmetry(sym: Symmetry, g: np.ndarray) -> bool:
+    return _same_turn(sym, g, np.eye(4))
 
 
 _CACHE: dict[tuple, PartModel] = {}

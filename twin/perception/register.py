@@ -22,7 +22,7 @@ import numpy as np
 
 from twin.perception.io import Intrinsics
 from twin.perception.metrics import rotation_error
-from twin.perception.models import PartModel
+from twin.perception.models import PartModel, dominant_direction
 
 MATCH_TOLERANCE = 0.005  # m: linear match weight 1 → 0 over this depth difference
 FREE_SPACE_TOLERANCE = 0.006  # m: seen this far behind the hypothesis = violation
@@ -177,7 +177,6 @@ def hypotheses(points: np.ndarray, model: PartModel, *, dedupe_deg: float = 20.0
     centroid, s_axes, _ = principal_frame(points)
     m_axes, _ = model.principal
     step = np.pi / 2 if model.symmetry.axis is not None else np.pi / 4
-    view = centroid / np.linalg.norm(centroid)
     rotations: list[np.ndarray] = []
     for flip in (np.eye(3), _FLIP):
         for k in range(round(2 * np.pi / step)):
@@ -195,14 +194,78 @@ def hypotheses(points: np.ndarray, model: PartModel, *, dedupe_deg: float = 20.0
             slides = [0.0, -gap, gap]
     poses = []
     for rot in rotations:
-        facing = (model.normals @ rot.T) @ view < 0
-        visible = model.points[facing] if facing.any() else model.points
         for slide in slides:
-            pose = np.eye(4)
-            pose[:3, :3] = rot
-            pose[:3, 3] = centroid - rot @ visible.mean(axis=0) + slide * s_axes[:, 0]
+            poses.append(anchored(rot, model, centroid, slide * s_axes[:, 0]))
+    return poses
+
+
+def _frame_from(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Orthonormal frame (columns) with first axis ``a`` and second in the plane of a, b."""
+    a = a / np.linalg.norm(a)
+    b = b - (b @ a) * a
+    b /= np.linalg.norm(b) + 1e-12
+    return np.column_stack([a, b, np.cross(a, b)])
+
+
+def plane_hypotheses(points: np.ndarray, normals: np.ndarray, model: PartModel) -> list:
+    """Initial poses for a flat-faced part from the instance's one or two dominant planes.
+
+    Two planes at the angle of two model faces (an L-bracket's legs) fix the rotation; each
+    face pair that fits is one hypothesis, its translation set by the two plane offsets and
+    the centroid along the fold. One plane: each large face, its main axis along the patch's
+    main axis or across it, both ways. Observed normals face the camera, like the faces
+    they show.
+    """
+    faces = model.faces
+    if not faces:
+        return []
+    n1, in1 = dominant_direction(normals)
+    if len(in1) < 0.25 * len(points):
+        return []
+    e1 = float(np.median(points[in1] @ n1))
+    rest = np.flatnonzero(normals @ n1 < np.cos(np.deg2rad(35.0)))
+    n2, in2 = dominant_direction(normals[rest])
+    in2 = rest[in2]
+    centroid = points.mean(axis=0)
+    poses = []
+    if len(in2) >= max(0.1 * len(points), 15) and abs(n1 @ n2) < 0.5:
+        e2 = float(np.median(points[in2] @ n2))
+        obs = _frame_from(n1, n2)
+        for i, (f1, d1, _) in enumerate(faces):
+            for j, (f2, d2, _) in enumerate(faces):
+                if i == j or abs(abs(f1 @ f2) - abs(n1 @ n2)) > 0.3:
+                    continue
+                rot = obs @ _frame_from(f1, f2).T
+                pose = anchored(rot, model, centroid)
+                # exact plane offsets along both normals, centroid along the fold
+                a = np.array([n1, n2, obs[:, 2]])
+                b = np.array([e1 - d1, e2 - d2, obs[:, 2] @ pose[:3, 3]])
+                pose[:3, 3] = np.linalg.solve(a, b)
+                poses.append(pose)
+        return poses
+    in_plane = points[in1] - points[in1].mean(axis=0)
+    in_plane -= np.outer(in_plane @ n1, n1)
+    _, _, vt = np.linalg.svd(in_plane, full_matrices=False)
+    u = vt[0]
+    for f1, d1, fu in faces:
+        for angle in (0.0, np.pi / 2, np.pi, 1.5 * np.pi):
+            target = np.cos(angle) * u + np.sin(angle) * np.cross(n1, u)
+            rot = _frame_from(n1, target) @ _frame_from(f1, fu).T
+            pose = anchored(rot, model, centroid)
+            pose[:3, 3] += n1 * ((e1 - d1) - n1 @ pose[:3, 3])
             poses.append(pose)
     return poses
+
+
+def anchored(rot: np.ndarray, model: PartModel, centroid: np.ndarray, shift=0.0) -> np.ndarray:
+    """The pose with rotation ``rot`` whose camera-facing surface is centred on ``centroid``."""
+    view = centroid / np.linalg.norm(centroid)
+    facing = (model.normals @ rot.T) @ view < 0
+    visible = model.points[facing] if facing.any() else model.points
+    pose = np.eye(4)
+    pose[:3, :3] = rot
+    pose[:3, 3] = centroid - rot @ visible.mean(axis=0) + shift
+    return pose
 
 
 def _exp(w: np.ndarray) -> np.ndarray:
@@ -269,3 +332,63 @@ def icp(
     out = np.eye(4)
     out[:3, :3], out[:3, 3] = rot, t
     return IcpResult(out, rms, frac)
+
+
+def _exp_batch(w: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula for (H, 3) rotation vectors → (H, 3, 3)."""
+    theta = np.linalg.norm(w, axis=1)
+    k = np.zeros((len(w), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    small = theta < 1e-9
+    safe = np.where(small, 1.0, theta)
+    kn = k / safe[:, None, None]
+    a = np.where(small, 1.0, np.sin(theta))[:, None, None]
+    b = np.where(small, 0.0, 1.0 - np.cos(theta))[:, None, None]
+    return np.eye(3) + a * kn + b * (kn @ kn)
+
+
+def icp_batch(
+    points: np.ndarray,
+    normals: np.ndarray,
+    model: PartModel,
+    poses: np.ndarray,
+    *,
+    iterations: int = 12,
+    max_distance: tuple[float, float] = (0.015, 0.004),
+    min_normal_cos: float = 0.5,
+) -> np.ndarray:
+    """:func:`icp` for H starting poses at once: (H, 4, 4) refined poses (model → camera).
+
+    Every hypothesis runs the same schedule; one whose correspondences fall under 6 stops
+    where it is. One k-d tree query and one batched 6×6 solve per iteration for all of them.
+    """
+    poses = np.asarray(poses, float)
+    h, n = len(poses), len(points)
+    rot, t = poses[:, :3, :3].copy(), poses[:, :3, 3].copy()
+    lookup, mpts, mnrm = model.lookup, model.points, model.normals
+    active = np.ones(h, bool)
+    for dmax in np.geomspace(max_distance[0], max_distance[1], iterations):
+        q = np.einsum("nj,hji->hni", points, rot) - np.einsum("hj,hji->hi", t, rot)[:, None]
+        qn = np.einsum("nj,hji->hni", normals, rot)
+        dist, idx = lookup.query(q.reshape(-1, 3), mpts, dmax)
+        ok = np.isfinite(dist)
+        m, mn = mpts[idx].reshape(h, n, 3), mnrm[idx].reshape(h, n, 3)
+        ok = ok.reshape(h, n) & (np.einsum("hni,hni->hn", mn, qn) > min_normal_cos)
+        active &= ok.sum(axis=1) >= 6
+        if not active.any():
+            break
+        r = np.einsum("hni,hni->hn", q - m, mn)
+        w = np.where(ok, 1.0 / (1.0 + (r / 0.002) ** 2), 0.0)
+        a = np.concatenate([np.cross(q, mn), mn], axis=2)  # (h, n, 6)
+        aw = a * w[..., None]
+        hess = np.einsum("hni,hnj->hij", aw, a) + 1e-6 * np.eye(6)
+        x = np.linalg.solve(hess, -np.einsum("hni,hn->hi", aw, r)[..., None])[..., 0]
+        x[~active] = 0.0
+        # the instance moves by (d_rot, d_t) in the model frame: the model moves inversely
+        rot = rot @ np.transpose(_exp_batch(x[:, :3]), (0, 2, 1))
+        t = t - np.einsum("hij,hj->hi", rot, x[:, 3:])
+    u, _, vt = np.linalg.svd(rot)
+    out = np.tile(np.eye(4), (h, 1, 1))
+    out[:, :3, :3], out[:, :3, 3] = u @ vt, t
+    return out
