@@ -233,20 +233,51 @@ class DiscardRequest(Strict):
 
 
 # -- training and policies --------------------------------------------------------------------
+class DemoSelectionModel(Strict):
+    """Which stored demos a job trains on (replaces its config's selection)."""
+
+    mode: Literal["vr", "av", "rollout"]
+    status: Literal["pending", "accepted", "rejected"] = "accepted"
+    fault: bool | None = None
+    limit: int | None = Field(default=None, ge=1)
+
+
 class TrainRequest(Strict):
     method: Literal["rl", "rl_il", "ref"]
-    steps: int | None = Field(default=None, ge=1, le=10**10)
+    steps: int | None = Field(default=None, ge=1, le=10**9)
     seed: int | None = Field(default=None, ge=0, le=2**31 - 1)
+    overrides: dict[str, Any] = Field(
+        default_factory=dict, description="dotted config keys, e.g. {'env.n_envs': 4}"
+    )
+    demos: list[DemoSelectionModel] | None = Field(
+        default=None, description="replaces the method config's demo selection"
+    )
+
+
+class TrainProgress(BaseModel):
+    step: int | None = 0
+    total: int | None = None
+    mean_reward: float | None = None
+    success: float | None = None
+    eta_s: float | None = None
+    fps: float | None = None
 
 
 class TrainJob(BaseModel):
     job_id: str
-    status: str
+    status: Literal["submitting", "queued", "running", "done", "failed"]
     method: str | None = None
     steps: int | None = None
     seed: int | None = None
+    overrides: dict[str, Any] = Field(default_factory=dict)
+    demos: list[dict[str, Any]] | None = None
     created_at: float | None = None
-    progress: dict[str, Any] = Field(default_factory=dict)
+    updated_at: float | None = None
+    progress: TrainProgress = Field(default_factory=TrainProgress)
+    policy_version: str | None = None
+    error: str | None = None
+    message: str | None = None
+    attempt: int = 0
 
 
 class PolicyModel(BaseModel):

@@ -40,12 +40,28 @@ def serve_command(
     key: Annotated[Path | None, typer.Option(help="PEM private key for --cert.")] = None,
     max_upload_mb: Annotated[float, typer.Option(help="Largest scene upload.")] = 200.0,
     zenoh_listen: Annotated[
-        str,
+        list[str] | None,
         typer.Option(
-            envvar="AVSTUDIO_ZENOH_LISTEN",
-            help="Zenoh endpoint(s) to listen on, comma-separated; 'off' for no bus.",
+            "--zenoh-listen",
+            help="Zenoh endpoint(s) to listen on (repeat or comma-separate); 'off' for no bus "
+            "(default: AVSTUDIO_ZENOH_LISTEN, else tcp/127.0.0.1:7447 in peer mode).",
         ),
-    ] = "tcp/127.0.0.1:7447",
+    ] = None,
+    zenoh_connect: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--zenoh-connect",
+            help="Zenoh endpoint(s) to connect to, e.g. a router's tcp/zenoh:7447 (repeat or "
+            "comma-separate; default: AVSTUDIO_ZENOH_CONNECT).",
+        ),
+    ] = None,
+    zenoh_mode: Annotated[
+        str | None,
+        typer.Option(
+            "--zenoh-mode",
+            help="peer or client (behind a router); default: AVSTUDIO_ZENOH_MODE, else peer.",
+        ),
+    ] = None,
     defaults: Annotated[
         bool, typer.Option("--defaults/--no-defaults", help="Seed a fresh data dir.")
     ] = True,
@@ -59,6 +75,7 @@ def serve_command(
     from server.viser_app import ViserFrontend
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    bus = bus_config(zenoh_listen, zenoh_connect, zenoh_mode)
     if (cert is None) != (key is None):
         raise typer.BadParameter("give --cert and --key together (or neither for self-signed)")
     if cert is not None and not tls:
@@ -92,8 +109,8 @@ def serve_command(
                     f"first start: default scene {made.get('scene_id')}, example fault "
                     f"{made.get('fault_id', '(none)')}"
                 )
-        if zenoh_listen.strip().lower() != "off":
-            _attach_bus(studio, zenoh_listen)
+        if bus is not None:
+            _attach_bus(studio, bus)
         ViserFrontend(studio, host=host, port=viser_port)
         app = create_app(studio)
         _banner(studio)
@@ -106,12 +123,51 @@ def serve_command(
             studio.bus.close()
 
 
-def _attach_bus(studio, listen: str) -> None:
-    from demos_store.bus import BusConfig, open_session
+def _endpoints(values: list[str] | None) -> list[str] | None:
+    if values is None:
+        return None
+    return [e.strip() for v in values for e in v.split(",") if e.strip()]
 
-    endpoints = [e.strip() for e in listen.split(",") if e.strip()]
+
+def bus_config(listen: list[str] | None, connect: list[str] | None, mode: str | None):
+    """The studio's Zenoh session: flags over ``AVSTUDIO_ZENOH_*`` over the defaults (a peer
+    listening on tcp/127.0.0.1:7447; a client listens on nothing). None: no bus ('off')."""
+    import os
+
+    from demos_store.bus import DEFAULT_ENDPOINT, BusConfig
+
+    env_listen = os.environ.get("AVSTUDIO_ZENOH_LISTEN")
+    listen_values = _endpoints(listen)
+    if listen_values is None and env_listen is not None:
+        listen_values = _endpoints([env_listen])
+    if listen_values is not None and [v.lower() for v in listen_values] == ["off"]:
+        return None
     try:
-        session = open_session(BusConfig.from_env(listen=endpoints))
+        bus = BusConfig.from_env()
+        values = dict(bus.__dict__)
+        if mode is not None:
+            values["mode"] = mode
+        if (endpoints := _endpoints(connect)) is not None:
+            values["connect"] = endpoints
+        if values["mode"] == "router":
+            raise ValueError("the studio is a peer or a client; run `avstudio bus router`")
+        if listen_values is None:
+            listen_values = [] if values["mode"] == "client" else [DEFAULT_ENDPOINT]
+        if values["mode"] == "client" and listen_values:
+            raise ValueError("a Zenoh client does not listen: drop --zenoh-listen or use peer")
+        if values["mode"] == "client" and not values["connect"]:
+            raise ValueError("a Zenoh client needs --zenoh-connect (a router's endpoint)")
+        values["listen"] = listen_values
+        return BusConfig(**values)  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from None
+
+
+def _attach_bus(studio, bus) -> None:
+    from demos_store.bus import open_session
+
+    try:
+        session = open_session(bus)
     except Exception as exc:  # a busy port must not keep the studio from starting
         typer.echo(
             f"warning: no Zenoh bus ({exc}); demos are stored but not streamed. "
@@ -119,7 +175,8 @@ def _attach_bus(studio, listen: str) -> None:
             err=True,
         )
         return
-    studio.attach_bus(session, BusConfig.from_env().prefix)
+    studio.attach_bus(session, bus.prefix)
+    studio.bus_config = bus
 
 
 def _banner(studio) -> None:
@@ -133,8 +190,13 @@ def _banner(studio) -> None:
         f"  REST API docs:     {api}/api/docs",
         f"  data directory:    {studio.data_dir.resolve()}",
     ]
-    if studio.bus is not None:
+    bus = getattr(studio, "bus_config", None)
+    if studio.bus is not None and bus is not None:
+        where = ", ".join(bus.listen) if bus.listen else "-"
+        connect = ", ".join(bus.connect) or "-"
+        lines.append(f"  Zenoh ({bus.mode}):".ljust(21) + f"listen {where}; connect {connect}")
         lines.append(f"  Zenoh demos:       {studio.prefix}/demos/** (accepted demos)")
+        lines.append(f"  trainer service:   {studio.prefix}/train/** (POST /api/train)")
     if studio.token_is_new:
         lines.append(f"  token (new, kept in {studio.data_dir / 'token'}): {studio.token}")
     else:

@@ -3,7 +3,10 @@
 `Studio` is what the REST routes, the viser frontend and the XR socket share. It owns the
 `DemoStore` in the data directory, the token, the policy registry, the training jobs, the live
 sessions (one env and control loop each) and, when started with a bus, the Zenoh publisher
-that puts accepted demos on ``{prefix}/demos/{mode}/{id}``.
+that puts accepted demos on ``{prefix}/demos/{mode}/{id}`` and the trainer service's client
+(`training`): jobs go to the service, their statuses come back into `jobs`, and every policy
+the service publishes is added to `policies` and activated (hot reload), after which the
+policy listeners (the viser tabs' previews) are told.
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ class StudioConfig:
     max_sessions: int = 32
     webui_dir: Path = REPO / "webui"
     public_host: str | None = None  # host name put in URLs (default: host, or this machine)
+    train_timeout_s: float = 10.0  # how long POST /api/train waits for the trainer service
 
 
 def resolve_token(data_dir: Path, given: str | None) -> tuple[str, bool]:
@@ -82,6 +86,10 @@ class Studio:
         self.viser = None  # server.viser_app.ViserFrontend, set by its constructor
         self.viser_port: int | None = config.viser_port
         self._policies = None
+        self.handoff = None  # server.handoff.TcpTargetPublisher: every session step to a robot
+        self._inference = None
+        self.training = None  # trainer.service_client.TrainingClient, set by attach_bus
+        self._policy_listeners: list = []
 
     # -- URLs ----------------------------------------------------------------------------
     @property
@@ -114,9 +122,15 @@ class Studio:
     def attach_bus(self, session, prefix: str = "avstudio") -> None:
         """Publish accepted demos (and serve catch-up queries) on this Zenoh session."""
         from demos_store.stream import EpisodePublisher
+        from trainer.service_client import TrainingClient
 
         self.bus, self.prefix = session, prefix
         self.publisher = EpisodePublisher(session, self.store, prefix=prefix)
+        self.training = TrainingClient(session, prefix, timeout_s=self.config.train_timeout_s)
+        self.jobs.follow(self.training)
+        if self.policies is not None:
+            self.training.follow_into(self.policies)  # hot reload: add + activate newer ones
+            self.training.on_policy(lambda _bundle, _meta: self.policy_changed())
 
     def on_review(self, episode_id: str, status: str) -> None:
         """After an accept/reject in the studio: tell the bus (accepted demos go out whole)."""
@@ -148,6 +162,37 @@ class Studio:
                 return None
             self._policies = PolicyRegistry(self.data_dir / "policies")
         return self._policies
+
+    def add_policy_listener(self, listener) -> None:
+        """``listener(version | None)`` whenever a policy arrives or another one is activated."""
+        self._policy_listeners.append(listener)
+
+    def remove_policy_listener(self, listener) -> None:
+        with contextlib.suppress(ValueError):
+            self._policy_listeners.remove(listener)
+
+    def policy_changed(self) -> None:
+        version = self.active_policy()
+        for listener in list(self._policy_listeners):
+            try:
+                listener(version)
+            except Exception:
+                log.exception("policy listener failed")
+
+    def submit_training(self, request: dict[str, Any]) -> dict[str, Any]:
+        """Queue a job on the trainer service (see `server.jobs.JobStore.submit`)."""
+        return self.jobs.submit(self.training, request)
+
+    @property
+    def inference(self):
+        """The `server.inference.InferenceRunner` (made on first use)."""
+        if self._inference is None:
+            from server.inference import InferenceRunner
+
+            with self._lock:
+                if self._inference is None:
+                    self._inference = InferenceRunner(self)
+        return self._inference
 
     def active_policy(self) -> str | None:
         registry = self.policies
@@ -227,6 +272,7 @@ class Studio:
                 seed=seed,
                 rate_hz=self.config.rate_hz,
                 on_review=self.on_review,
+                handoff=self.handoff,
             )
         except BaseException:
             if claimed_here:
@@ -265,6 +311,17 @@ class Studio:
         if self.viser is not None:
             self.viser.stop()
             self.viser = None
+        if self._inference is not None:
+            self._inference.close()
+            self._inference = None
+        if self.handoff is not None:
+            with contextlib.suppress(Exception):
+                self.handoff.close()
+            self.handoff = None
+        if self.training is not None:
+            self.training.close()
+            self.training = None
+        self.jobs.close()
         if self.publisher is not None:
             self.publisher.close()
             self.publisher = None

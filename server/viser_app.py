@@ -30,7 +30,10 @@ from viser import _messages as viser_messages
 
 from server import geometry
 from server.errors import Conflict, StudioError
+from server.preview import PolicyCache
+from server.takeover import add_viser_controls
 from server.teleop import KEYMAP, RECORD_KEY
+from server.viser_training import TrainingPanel
 
 log = logging.getLogger("avstudio.viser")
 BIND_TIMEOUT_S = 3.0
@@ -58,6 +61,7 @@ class ClientView:
         self._build_gui()
         self._build_scene()
         self._remove_listener = session.add_listener(self._on_event)
+        self.training = TrainingPanel(self)  # training progress and the policy-preview ghost
 
     # -- scene ---------------------------------------------------------------------------
     def _build_scene(self) -> None:
@@ -172,6 +176,7 @@ class ClientView:
             self._accept = gui.add_button("Accept", color="green")
             self._discard = gui.add_button("Discard")
             self._new = gui.add_button("New scene")
+        add_viser_controls(self)  # "Policy drives" / "Hand back" (server.takeover)
         with gui.add_folder("Keyboard teleop", expand_by_default=False):
             gui.add_markdown(keymap_markdown())
         self._start.on_click(lambda _: self._recording("start"))
@@ -312,6 +317,8 @@ class ClientView:
 
     def close(self) -> None:
         self._remove_listener()
+        getattr(self, "_remove_autopilot_listener", lambda: None)()
+        self.training.close()
 
 
 class ViserFrontend:
@@ -323,6 +330,7 @@ class ViserFrontend:
         self.server.gui.configure_theme(titlebar_content=None)
         self.port = self.server.get_port()
         self.views: dict[int, ClientView] = {}
+        self.policy_cache = PolicyCache(studio.policies)  # shared by the tabs' previews
         self._owned: dict[int, str] = {}  # client id -> session made for that tab
         self._lock = threading.Lock()
         studio.viser, studio.viser_port = self, self.port

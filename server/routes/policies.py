@@ -39,4 +39,5 @@ def activate(studio: StudioDep, version: str):
         info = registry.activate(version)
     except ValueError as exc:  # a malformed version name
         raise NotFound(str(exc)) from None
+    studio.policy_changed()  # viser previews switch to it
     return _view(info)

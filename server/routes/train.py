@@ -1,8 +1,12 @@
-"""``/api/train``: queue a retraining job (the trainer service runs it)."""
+"""``/api/train``: retraining jobs, run by the trainer service over Zenoh (docs/closed_loop.md).
+
+``POST`` records the job in the data dir and asks the service to queue it: 202 with the job
+once the service has it, 422 when the service refuses it (the reason in ``detail``), 503 when
+no service is reachable. ``GET`` answers from the studio's records, kept live from the
+service's progress messages (status, step of total, mean reward, success estimate, ETA).
+"""
 
 from __future__ import annotations
-
-import json
 
 from fastapi import APIRouter, Depends
 
@@ -13,11 +17,17 @@ from server.routes import StudioDep
 router = APIRouter(prefix="/train", tags=["train"])
 
 
-@router.post("", status_code=202, response_model=TrainJob, dependencies=[Depends(require_token)])
+@router.post(
+    "",
+    status_code=202,
+    response_model=TrainJob,
+    dependencies=[Depends(require_token)],
+    responses={422: {"description": "refused"}, 503: {"description": "no trainer service"}},
+)
 def train(studio: StudioDep, body: TrainRequest):
-    job = studio.jobs.create(body.method, body.steps, body.seed)
-    studio.publish_json(f"train/jobs/{job['job_id']}", json.dumps(job).encode())
-    return job
+    request = body.model_dump(exclude_none=True)
+    request["source"] = {"studio": studio.api_url}
+    return studio.submit_training(request)
 
 
 @router.get("", response_model=list[TrainJob])

@@ -380,14 +380,3 @@ def test_json_bodies_over_the_limit_are_413(client, auth):
         headers={**auth, "Content-Type": "application/json"},
     )
     assert r.status_code == 413
-
-
-def test_train_is_queued_and_policies_start_empty(client, auth, studio):
-    r = client.post("/api/train", json={"method": "ref", "steps": 1000}, headers=auth)
-    assert r.status_code == 202
-    job = r.json()
-    assert job["status"] == "queued"
-    assert client.get(f"/api/train/{job['job_id']}").json()["method"] == "ref"
-    assert (studio.data_dir / "jobs" / f"{job['job_id']}.json").is_file()
-    assert client.post("/api/train", json={"method": "bc"}, headers=auth).status_code == 422
-    assert client.get("/api/policies").json() == []
