@@ -1,0 +1,92 @@
+"""The closed loop end to end across OS processes, on real Zenoh over loopback.
+
+`avstudio serve` and `avstudio trainer-service` run as subprocesses (fixture `closed_loop`,
+tests/conftest.py); the test talks to the studio's REST API only and looks into the service's
+own store. Each stage is a function taking the `Loop` state, so later stages (the inference
+runner's faults in the queue, ...) append to `test_demos_train_hot_reload` as one more call.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from tests.closed_loop_support import SMALL_JOB, wait_for
+
+DOWN, LEFT = [0.0, 0.0, -1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+
+@dataclass
+class Loop:
+    studio: object
+    trainer: object
+    demo_ids: list[str] = field(default_factory=list)
+    job: dict | None = None
+    policy: str | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def record_demos(loop: Loop) -> None:
+    """Two VR demos recorded through the teleop API and accepted reach the service's store."""
+    loop.demo_ids = [
+        loop.studio.record_demo([DOWN] * 6 + [LEFT] * 4),
+        loop.studio.record_demo([LEFT] * 5 + [DOWN] * 5),
+    ]
+    t0 = time.monotonic()
+    wait_for(
+        lambda: set(loop.demo_ids) <= loop.trainer.demo_ids(), timeout=20, what="demos streamed"
+    )
+    loop.timings["demo_streamed_s"] = time.monotonic() - t0
+
+
+def train_and_hot_reload(loop: Loop) -> None:
+    """POST /api/train (REF on those demos) → live progress → the policy is active here."""
+    studio = loop.studio
+    body = {
+        "method": "ref",
+        "steps": 2048,
+        "seed": 0,
+        "overrides": SMALL_JOB,
+        "demos": [{"mode": "vr", "status": "accepted"}],
+    }
+    t0 = time.monotonic()
+    job = studio.post("/api/train", 202, json=body).json()
+    assert job["status"] in ("queued", "running") and job["method"] == "ref", job
+    job_id = job["job_id"]
+
+    def running():
+        j = studio.get(f"/api/train/{job_id}")
+        assert j["status"] != "failed", (j, loop.trainer.log_tail())
+        return j if j["status"] in ("running", "done") and j["progress"]["step"] else None
+
+    progress = wait_for(running, timeout=40, what="training progress")
+    assert progress["progress"]["total"] == 2048
+    loop.timings["submit_to_progress_s"] = time.monotonic() - t0
+
+    def finished():
+        j = studio.get(f"/api/train/{job_id}")
+        assert j["status"] != "failed", (j, loop.trainer.log_tail())
+        return j if j["status"] == "done" else None
+
+    loop.job = wait_for(finished, timeout=60, what="the job to finish")
+    loop.timings["submit_to_done_s"] = time.monotonic() - t0
+    assert loop.job["progress"]["step"] == 2048 and loop.job["policy_version"]
+    assert loop.job["progress"]["eta_s"] == 0.0
+    loop.policy = loop.job["policy_version"]
+
+    def active():
+        return [p for p in studio.get("/api/policies") if p["active"]]
+
+    (policy,) = wait_for(active, timeout=20, what="the policy hot-loaded")
+    loop.timings["submit_to_active_s"] = time.monotonic() - t0
+    assert policy["version"] == loop.policy and policy["method"] == "ref"
+    assert studio.get("/api/health")["active_policy"] == loop.policy
+    assert [j["job_id"] for j in studio.get("/api/train")] == [job_id]
+
+
+def test_demos_train_hot_reload(closed_loop):
+    studio, trainer = closed_loop
+    loop = Loop(studio, trainer)
+    record_demos(loop)
+    train_and_hot_reload(loop)
+    print("closed loop timings:", {k: round(v, 2) for k, v in loop.timings.items()})
