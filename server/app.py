@@ -13,7 +13,7 @@ from fastapi.staticfiles import StaticFiles
 
 from server import errors, xr
 from server.limits import BodyLimit
-from server.routes import demos, faults, health, policies, scenes, sessions, train
+from server.routes import demos, faults, health, inference, policies, scenes, sessions, train
 from server.studio import VERSION, Studio
 
 DESCRIPTION = """\
@@ -50,7 +50,7 @@ def create_app(studio: Studio) -> FastAPI:
         )
 
     app.add_exception_handler(RequestValidationError, validation)
-    for module in (health, sessions, demos, scenes, faults, train, policies):
+    for module in (health, sessions, demos, scenes, faults, train, policies, inference):
         app.include_router(module.router, prefix="/api")
     app.include_router(xr.router, prefix="/api")
     app.add_middleware(BodyLimit, upload_limit=int(studio.config.max_upload_mb * 2**20))

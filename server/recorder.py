@@ -31,6 +31,7 @@ class Recorder:
         self._latency: list[float] = []
         self._labels: list[int] = []
         self._sources: list[str] = []
+        self._takeovers: list[dict[str, int]] = []
         self._terminated = self._truncated = False
         self.success = False
         self.collision: str | None = None
@@ -66,6 +67,22 @@ class Recorder:
         self._terminated, self._truncated = bool(terminated), bool(truncated)
         self.success = bool(info.get("is_success", False))
         self.collision = info.get("collision")
+
+    def relabel_tail(self, n: int, old: int, new: int) -> int:
+        """A takeover: the last ≤ `n` steps labelled `old` (contiguous, newest first) become
+        `new`; returns how many. Stops at the first step with another label."""
+        count = 0
+        for i in range(len(self._labels) - 1, max(-1, len(self._labels) - 1 - n), -1):
+            if self._labels[i] != old:
+                break
+            self._labels[i] = new
+            count += 1
+        self._takeovers.append({"step": len(self._labels), "relabelled": count})
+        return count
+
+    def takeover_extra(self) -> dict[str, Any]:
+        """What a recording with takeovers adds to its episode's `extra`."""
+        return {"takeovers": list(self._takeovers)} if self._takeovers else {}
 
     def sources(self) -> Counter:
         return Counter(self._sources)

@@ -11,6 +11,13 @@ so an operator who thinks does not eat the episode's 200 steps. After a finished
 Hooks for other parts of the studio: :meth:`Session.submit_action` takes an action from any
 source with a provenance label (a policy's steps are label 0, a human takeover 1), every step
 is tagged with its source, and :meth:`Session.add_listener` sees every step and state change.
+
+**Autopilot and takeover** (`server.takeover`): with :meth:`Session.engage_autopilot` the
+policy drives whenever the operator does not, one step per tick; the first operator input
+takes over (intervention 1, the last ``PRE_WINDOW`` policy steps become pre-intervention
+−10), :meth:`Session.hand_back` gives the wheel back. **Hand-off**: with a
+`server.handoff.TcpTargetPublisher`, every step puts the TCP pose it reached on the robot key
+(source ``policy`` for the policy's steps, ``operator`` for the rest).
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ import numpy as np
 from demos_store import LABELS, ClaimError, DemoStore
 from server.errors import Conflict
 from server.recorder import Recorder
+from server.takeover import INTERVENTION, OFF, POLICY_SOURCE, PRE_INTERVENTION, ROBOT, Autopilot
 from server.teleop import key_action, servo_action
 from twin.rotations import mat_to_quat
 
@@ -70,6 +78,7 @@ class Session:
         seed: int | None = None,
         rate_hz: float | None = None,
         on_review: Callable[[str, str], None] | None = None,
+        handoff=None,
     ) -> None:
         self.id, self.mode, self.operator = session_id, mode, operator
         self.input_device = input_device
@@ -94,6 +103,9 @@ class Session:
         self._episode = 0
         self._last_step = 0.0
         self._lease_renewed = time.monotonic()
+        self._autopilot: Autopilot | None = None
+        self._handoff = handoff  # server.handoff.TcpTargetPublisher or None
+        self._recorded_policy: str | None = None
         self._new_episode(seed)
         self._thread = threading.Thread(target=self._run, name=f"session-{session_id}", daemon=True)
         self._thread.start()
@@ -118,6 +130,8 @@ class Session:
         self._done = False
         self._queue.clear()
         self._drop_target()
+        if self._autopilot is not None:
+            self._autopilot.driver = "policy"  # a new episode: the policy drives again
 
     def _restart(self) -> None:
         """The same scene from its start (what a recording starts from)."""
@@ -155,6 +169,7 @@ class Session:
                     else 0
                 ),
                 "last_episode_id": self._last_episode_id,
+                "autopilot": self.autopilot_state(),
                 "tcp": {"position": position.tolist(), "wxyz": mat_to_quat(rotation).tolist()},
             }
 
@@ -205,6 +220,7 @@ class Session:
         a = np.asarray(action, dtype=np.float32)
         if a.shape != (6,) or not np.isfinite(a).all():
             raise ValueError("an action is 6 finite numbers")
+        label = self._input_label(source, label)
         inp = _Input(source, label, time.perf_counter(), action=np.clip(a, -1, 1))
         inp.t_client = t_client
         return self._enqueue(inp)
@@ -223,6 +239,7 @@ class Session:
         t_client: float | None = None,
     ) -> Future:
         """Servo the TCP toward a pose (world frame, rotation matrix); replaces any target."""
+        label = self._input_label(source, label)
         inp = _Input(source, label, time.perf_counter(), t_client=t_client)
         inp.target = (np.asarray(position, float), np.asarray(rotation, float))
         future: Future = Future()
@@ -235,6 +252,77 @@ class Session:
             self._target = inp
             self._cv.notify()
         return future
+
+    # -- autopilot and takeover (server.takeover) ------------------------------------------
+    @property
+    def autopilot(self) -> Autopilot | None:
+        return self._autopilot
+
+    def autopilot_state(self) -> dict[str, Any]:
+        pilot = self._autopilot
+        return pilot.view() if pilot is not None else dict(OFF)
+
+    def engage_autopilot(self, policy, window: int | None = None) -> dict[str, Any]:
+        """Let `policy` (``act(obs)``) drive whenever the operator does not."""
+        with self._cv:
+            if self._closed:
+                raise Conflict(f"session {self.id} is closed")
+            policy.act(self._obs)  # a policy of another env fails here, not on the loop
+            self._autopilot = Autopilot(policy) if window is None else Autopilot(policy, window)
+            self._queue.clear()
+            self._drop_target()
+            self._cv.notify()
+            state = self.autopilot_state()
+        self._notify_autopilot(f"policy {self._autopilot.version} drives")
+        return state
+
+    def disengage_autopilot(self) -> dict[str, Any]:
+        with self._cv:
+            self._autopilot = None
+            state = self.autopilot_state()
+        self._notify_autopilot("autopilot off: the operator drives")
+        return state
+
+    def hand_back(self) -> dict[str, Any]:
+        """Give the wheel back to the policy after a takeover (drops pending operator input)."""
+        with self._cv:
+            pilot = self._autopilot
+            if pilot is None:
+                raise Conflict("no policy drives this session: switch the autopilot on first")
+            if pilot.driver != "policy":
+                pilot.driver = "policy"
+                pilot.handbacks += 1
+                self._queue.clear()
+                self._drop_target()
+                self._cv.notify()
+            state = self.autopilot_state()
+        self._notify_autopilot("handed back: the policy drives")
+        return state
+
+    def _notify_autopilot(self, detail: str) -> None:
+        self._notify("autopilot", self.state(), autopilot=self.autopilot_state(), detail=detail)
+
+    def _input_label(self, source: str, label: int) -> int:
+        """An operator input while a policy drives takes over (see server.takeover)."""
+        pilot = self._autopilot
+        if pilot is None or source == POLICY_SOURCE:
+            return label
+        took_over = False
+        with self._lock:
+            if pilot.driver == "policy":
+                pilot.driver = "operator"
+                relabelled = 0
+                if self._recorder is not None:
+                    relabelled = self._recorder.relabel_tail(pilot.window, ROBOT, PRE_INTERVENTION)
+                pilot.takeovers.append({"step": self._step, "pre_intervention": relabelled})
+                took_over = True
+        if took_over:
+            self._notify_autopilot(f"operator took over ({source})")
+        return INTERVENTION
+
+    def _policy_turn(self) -> bool:
+        pilot = self._autopilot
+        return pilot is not None and pilot.driver == "policy" and not self._done
 
     def clear_target(self) -> None:
         with self._lock:
@@ -266,7 +354,12 @@ class Session:
         period = 1.0 / self.rate_hz
         while True:
             with self._cv:
-                while not self._closed and not self._queue and self._target is None:
+                while (
+                    not self._closed
+                    and not self._queue
+                    and self._target is None
+                    and not self._policy_turn()
+                ):
                     self._cv.wait(timeout=5.0)
                     self._heartbeat()
                 if self._closed:
@@ -296,6 +389,8 @@ class Session:
     def _tick(self) -> None:
         with self._lock:
             inp = self._queue.popleft() if self._queue else self._target
+            if inp is None and self._policy_turn():
+                inp = self._policy_input()
             if inp is None:
                 return
             if self._done:
@@ -320,6 +415,7 @@ class Session:
             self._last_step = time.perf_counter()
             latency = self._last_step - inp.t_in
             obs, reward, terminated, truncated, info = self.env.step(action)
+            self._hand_off(inp.source)
             self._step += 1
             self._reward = float(reward)
             self._return += float(reward)
@@ -339,6 +435,8 @@ class Session:
                     label=inp.label,
                     source=inp.source,
                 )
+                if inp.source == POLICY_SOURCE and self._autopilot is not None:
+                    self._recorded_policy = self._autopilot.version
             self._obs = obs
             stored = None
             if self._done and self._recording == "recording":
@@ -350,6 +448,29 @@ class Session:
         self._notify("step", state, source=inp.source, t=inp.t_client)
         if stored:
             self._notify("stored", state, detail=stored)
+
+    def _policy_input(self) -> _Input | None:
+        """The autopilot's action for the current observation as an input (robot label)."""
+        t_in = time.perf_counter()
+        try:
+            action = np.asarray(self._autopilot.act(self._obs), dtype=np.float32).reshape(6)
+        except Exception as exc:
+            log.exception("session %s: the policy failed to act", self.id)
+            self._autopilot = None
+            self._notify_autopilot(f"autopilot off: the policy failed ({exc})")
+            return None
+        return _Input(POLICY_SOURCE, ROBOT, t_in, action=np.clip(action, -1, 1))
+
+    def _hand_off(self, source: str) -> None:
+        """Put the TCP pose this step reached on the robot key (when hand-off is on)."""
+        if self._handoff is None:
+            return
+        try:
+            position, rotation = self.env.tcp_pose()
+            who = "policy" if source == POLICY_SOURCE else "operator"
+            self._handoff.publish_pose_matrix(position, rotation, source=who)
+        except Exception:  # the robot link must never stop the control loop
+            log.exception("session %s: hand-off publish failed", self.id)
 
     def _resolve(self, inp: _Input, state: dict[str, Any]) -> None:
         for future in inp.futures:
@@ -371,6 +492,7 @@ class Session:
                     raise Conflict("already recording: stop first")
                 self._restart()
                 self._recorder = Recorder(self._obs, self.env.replay_state())
+                self._recorded_policy = None
                 self._recording_device = device
                 self._recording = "recording"
                 detail = "recording started"
@@ -425,7 +547,8 @@ class Session:
             return None
         self._last_recorded = recorder.steps
         counts = recorder.sources()
-        device = self._recording_device or counts.most_common(1)[0][0]
+        operator_counts = [(k, n) for k, n in counts.most_common() if k != POLICY_SOURCE]
+        device = self._recording_device or (operator_counts or counts.most_common(1))[0][0]
         scene_id = self.scene_id
         if scene_id is None:  # a random VR scene: keep it, so the demo can be replayed
             blob = self._start.to_bytes()
@@ -442,7 +565,8 @@ class Session:
             scene_id=scene_id,
             fault_id=self.fault_id,
             control_dt=self.env.control_dt,
-            extra={"session_id": self.id},
+            policy_version=self._recorded_policy,
+            extra={"session_id": self.id, **recorder.takeover_extra()},
         )
         self.store.put(episode)
         self._last_episode_id = episode.id

@@ -1,0 +1,144 @@
+"""``/api/inference``: the active policy in the twin, failures → faults; session autopilot.
+
+``POST /api/inference {"episodes": n, "seed": s?}`` or ``{"continuous": true}`` → 202 with a
+run; ``GET /api/inference/{id}`` its progress; ``POST /api/inference/{id}/stop``;
+``GET /api/inference/stats`` (JSON) and ``/stats.png`` (success per policy version).
+``POST /api/sessions/{id}/autopilot {"on": bool}``: the policy drives a session (``on`` again
+after a takeover hands back). See `server.inference` and `server.takeover`.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import APIRouter, Depends, Response
+from fastapi.concurrency import run_in_threadpool
+from pydantic import BaseModel, Field, model_validator
+
+from server.auth import require_token
+from server.inference import stats_png
+from server.models import Strict
+from server.routes import StudioDep
+from server.takeover import engage
+
+router = APIRouter(tags=["inference"])
+auth = [Depends(require_token)]
+
+
+class InferenceRequest(Strict):
+    """Exactly one of ``episodes`` (on demand) or ``continuous: true``."""
+
+    episodes: int | None = Field(default=None, ge=1, le=10_000)
+    seed: int | None = Field(default=None, ge=0, le=2**31 - 1)
+    continuous: bool = False
+    perception: bool = True  # fault scenes as the twin camera sees them (cloud + estimates)
+    required_demos: int = Field(default=10, ge=1, le=1000)
+
+    @model_validator(mode="after")
+    def _one_kind(self):
+        if self.continuous == (self.episodes is not None):
+            raise ValueError('give either "episodes": n or "continuous": true')
+        if self.continuous and self.seed is not None:
+            raise ValueError("a continuous run draws its own seeds: drop seed")
+        return self
+
+
+class InferenceRunModel(BaseModel):
+    id: str
+    continuous: bool
+    episodes: int | None
+    seed: int | None
+    perception: bool
+    required_demos: int
+    policy_version: str | None
+    status: Literal["queued", "running", "done", "stopped", "failed"]
+    done: int
+    successes: int
+    success_rate: float | None
+    wilson_95: list[float]
+    mean_length: float | None
+    faults: list[str]
+    versions: dict[str, int]
+    error: str | None
+    created_at: float
+    started_at: float | None
+    finished_at: float | None
+
+
+class VersionStats(BaseModel):
+    policy_version: str
+    episodes: int
+    successes: int
+    success_rate: float
+    wilson_95: list[float]
+    mean_length: float
+    mean_return: float
+    faults: int
+    first_at: float
+    last_at: float
+
+
+class AutopilotRequest(Strict):
+    on: bool
+
+
+class AutopilotModel(BaseModel):
+    on: bool
+    driver: Literal["policy", "operator"]
+    policy_version: str | None
+    pre_window: int
+    takeovers: int
+    handbacks: int
+
+
+@router.post("/inference", status_code=202, response_model=InferenceRunModel, dependencies=auth)
+def start_run(studio: StudioDep, body: InferenceRequest):
+    """409 without an active policy, or while another continuous run is going."""
+    run = studio.inference.submit(**body.model_dump())
+    return run.view()
+
+
+@router.get("/inference", response_model=list[InferenceRunModel])
+def list_runs(studio: StudioDep):
+    return [r.view() for r in studio.inference.list()]
+
+
+@router.get("/inference/stats", response_model=list[VersionStats])
+def stats(studio: StudioDep):
+    """Per policy version, oldest first: every inference episode this studio ran."""
+    return studio.inference.stats.per_version()
+
+
+@router.get(
+    "/inference/stats.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+async def stats_image(studio: StudioDep):
+    png = await run_in_threadpool(stats_png, studio.inference.stats.per_version())
+    return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
+
+
+@router.get("/inference/{run_id}", response_model=InferenceRunModel)
+def get_run(studio: StudioDep, run_id: str):
+    return studio.inference.get(run_id).view()
+
+
+@router.post("/inference/{run_id}/stop", response_model=InferenceRunModel, dependencies=auth)
+def stop_run(studio: StudioDep, run_id: str):
+    """Stops after the episode under way (a queued run at once); 409 if it has finished."""
+    return studio.inference.stop(run_id).view()
+
+
+@router.get("/sessions/{session_id}/autopilot", response_model=AutopilotModel)
+def get_autopilot(studio: StudioDep, session_id: str):
+    return studio.get_session(session_id).autopilot_state()
+
+
+@router.post("/sessions/{session_id}/autopilot", response_model=AutopilotModel, dependencies=auth)
+def set_autopilot(studio: StudioDep, session_id: str, body: AutopilotRequest):
+    """``on``: the active policy drives (again, after a takeover: hand back); ``off``: stop."""
+    session = studio.get_session(session_id)
+    if body.on:
+        return engage(studio, session)
+    return session.disengage_autopilot()
