@@ -84,9 +84,33 @@ def train_and_hot_reload(loop: Loop) -> None:
     assert [j["job_id"] for j in studio.get("/api/train")] == [job_id]
 
 
+def inference_faults(loop: Loop) -> None:
+    """POST /api/inference with the hot-loaded policy → its failed grasps are in the queue."""
+    studio = loop.studio
+    body = {"episodes": 3, "seed": 2_000_000, "perception": False}
+    t0 = time.monotonic()
+    run = studio.post("/api/inference", 202, json=body).json()
+    assert run["policy_version"] == loop.policy, run
+
+    def finished():
+        r = studio.get(f"/api/inference/{run['id']}")
+        assert r["status"] != "failed", (r, studio.log_tail(20))
+        return r if r["status"] == "done" else None
+
+    run = wait_for(finished, timeout=60, what="the inference run")
+    loop.timings["inference_3_episodes_s"] = time.monotonic() - t0
+    assert run["done"] == 3 and run["faults"], run  # 2048 steps of training: it fails
+    queued = {f["id"]: f for f in studio.get("/api/faults", params={"status": "open"})}
+    assert set(run["faults"]) <= set(queued)
+    assert {queued[f]["policy_version"] for f in run["faults"]} == {loop.policy}
+    (stats,) = studio.get("/api/inference/stats")
+    assert stats["policy_version"] == loop.policy and stats["episodes"] == 3
+
+
 def test_demos_train_hot_reload(closed_loop):
     studio, trainer = closed_loop
     loop = Loop(studio, trainer)
     record_demos(loop)
     train_and_hot_reload(loop)
+    inference_faults(loop)
     print("closed loop timings:", {k: round(v, 2) for k, v in loop.timings.items()})
