@@ -65,6 +65,18 @@ def serve_command(
     defaults: Annotated[
         bool, typer.Option("--defaults/--no-defaults", help="Seed a fresh data dir.")
     ] = True,
+    handoff_key: Annotated[
+        str | None,
+        typer.Option(
+            envvar="AVSTUDIO_HANDOFF_KEY",
+            help="Real-robot hand-off: put every session step's TCP pose on this Zenoh key as "
+            "ROS 2 PoseStamped CDR (e.g. avstudio/robot/tcp_target; needs the bus).",
+        ),
+    ] = None,
+    handoff_frame: Annotated[
+        str,
+        typer.Option(envvar="AVSTUDIO_HANDOFF_FRAME", help="frame_id of the hand-off poses."),
+    ] = "world",
 ) -> None:
     """Start the operator studio: REST API + web pages, viser scenes, Zenoh, the store."""
     import uvicorn
@@ -111,6 +123,8 @@ def serve_command(
                 )
         if bus is not None:
             _attach_bus(studio, bus)
+        if handoff_key:
+            _attach_handoff(studio, handoff_key, handoff_frame)
         ViserFrontend(studio, host=host, port=viser_port)
         app = create_app(studio)
         _banner(studio)
@@ -161,6 +175,20 @@ def bus_config(listen: list[str] | None, connect: list[str] | None, mode: str | 
         return BusConfig(**values)  # type: ignore[arg-type]
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None
+
+
+def _attach_handoff(studio, key: str, frame_id: str) -> None:
+    """Every session step's TCP pose to a robot (server.handoff; docs/closed_loop.md)."""
+    from server.handoff import TcpTargetPublisher
+
+    if studio.bus is None:
+        typer.echo("warning: --handoff-key needs the Zenoh bus; no hand-off", err=True)
+        return
+    try:
+        studio.handoff = TcpTargetPublisher(studio.bus, key, frame_id=frame_id)
+    except Exception as exc:  # zenoh refuses a malformed key
+        raise typer.BadParameter(f"--handoff-key {key!r}: {exc}") from None
+    typer.echo(f"robot hand-off: session TCP poses on {key} (PoseStamped, frame {frame_id})")
 
 
 def _attach_bus(studio, bus) -> None:

@@ -183,3 +183,23 @@ def test_every_session_step_is_handed_off_as_pose_stamped(tmp_path):
         studio.close()
         robot.close()
         bus.close()
+
+
+def test_serve_wires_the_hand_off_key_only_with_a_bus(tmp_path):
+    from server.serve import _attach_handoff
+
+    studio = make_studio(tmp_path / "data")
+    bus = open_session(BusConfig(listen=[free_endpoint()]))
+    try:
+        _attach_handoff(studio, "cell/robot/tcp_target", "base_link")
+        assert studio.handoff is None  # no bus: a warning, no hand-off
+        studio.attach_bus(bus, "avstudio")
+        _attach_handoff(studio, "cell/robot/tcp_target", "base_link")
+        assert studio.handoff.key == "cell/robot/tcp_target"
+        assert studio.handoff.frame_id == "base_link"
+        session = studio.create_session(mode="vr", operator="o")
+        session.submit_key("I").result(5)
+        assert studio.handoff.published == 1
+    finally:
+        studio.close()
+        bus.close()
