@@ -64,6 +64,14 @@ def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+def publish_fault(studio, fault) -> None:
+    """Put a new fault's JSON record (``Fault`` of docs/api.md + ``meta``) on the bus."""
+    from server.views import fault_view
+
+    record = {**fault_view(studio.store, fault), "meta": fault.meta}
+    studio.publish_json(f"faults/{fault.id}", json.dumps(record).encode())
+
+
 class InferenceStats:
     """One row per inference episode in ``<data>/inference.sqlite``; aggregates per version."""
 
@@ -449,8 +457,6 @@ class InferenceRunner:
 
     def _report(self, run, version: str, seed: int, env, start, recorder: Recorder) -> str:
         """Scene + rollout episode + fault for one failed grasp, and the fault on the bus."""
-        from server.views import fault_view
-
         store, base = self.studio.store, env.unwrapped
         key = f"{run.id}-{run.done:04d}"
         snapshot = start
@@ -499,9 +505,7 @@ class InferenceRunner:
                 "length": recorder.steps,
             },
         )
-        record = fault_view(store, fault)
-        record["meta"] = fault.meta
-        self.studio.publish_json(f"faults/{fault.id}", json.dumps(record).encode())
+        publish_fault(self.studio, fault)
         return fault.id
 
     def _forget_old(self) -> None:

@@ -24,8 +24,10 @@ auth = [Depends(require_token)]
 
 @router.post("", status_code=201, response_model=FaultModel, dependencies=auth)
 def report(studio: StudioDep, body: FaultReport):
+    from server.inference import publish_fault
+
     fault = studio.store.faults.report(**body.model_dump())
-    studio.publish_json(f"faults/{fault.id}", fault.id.encode())
+    publish_fault(studio, fault)  # the same JSON record as the inference runner's faults
     return fault_view(studio.store, fault)
 
 
