@@ -203,3 +203,40 @@ def test_serve_wires_the_hand_off_key_only_with_a_bus(tmp_path):
     finally:
         studio.close()
         bus.close()
+
+
+def test_the_viser_tab_lets_the_policy_drive_takes_over_on_a_key_and_hands_back(tmp_path):
+    from viser import _messages as m
+
+    from server.viser_app import ViserFrontend
+    from server.viser_protocol import ViserProtocolClient
+
+    studio = make_studio(tmp_path / "data", rate_hz=RATE_HZ)
+    front = ViserFrontend(studio, host="127.0.0.1", port=0)
+    client = None
+    try:
+        add_policy(studio)
+        session = studio.create_session(mode="vr", operator="o", seed=SEED)
+        steps = Steps(session)
+        client = ViserProtocolClient(front.port, search=f"?session={session.id}")
+        box = client.wait_for(
+            lambda x: x["type"] == "GuiCheckboxMessage" and x["props"]["label"] == "Policy drives"
+        )
+        client.send(m.GuiUpdateMessage(uuid=box["uuid"], updates={"value": True}))
+        steps.wait(3, "policy")
+        assert session.autopilot_state()["driver"] == "policy"
+        client.press("I")  # a key takes over
+        steps.wait(1, "keyboard")
+        assert session.autopilot_state()["driver"] == "operator"
+        client.click("Hand back")
+        steps.wait(3, "policy")
+        assert session.autopilot_state()["handbacks"] == 1
+        client.send(m.GuiUpdateMessage(uuid=box["uuid"], updates={"value": False}))
+        with steps.cv:
+            assert steps.cv.wait_for(lambda: session.autopilot is None, 10)
+    finally:
+        if client is not None:
+            client.close()
+        studio.viser = None
+        front.stop()
+        studio.close()
