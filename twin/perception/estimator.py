@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.perception.linalg import apply, to_local
 from twin.perception.models import PartModel, dominant_direction
 from twin.perception.pipeline import Estimate, Observation, PerceptionResult
 from twin.perception.register import (
@@ -37,11 +38,13 @@ from twin.perception.register import (
     score,
 )
 from twin.perception.segment import (
+    BinPrior,
     cluster,
     crop_to_bin,
     downsample,
     normals_towards_camera,
     remove_support_planes,
+    split_evenly,
 )
 
 
@@ -57,7 +60,9 @@ class PoseEstimator(ABC):
 
 def _part_points(observation: Observation, models: list[PartModel]) -> np.ndarray:
     if observation.bin is not None:
-        mask = crop_to_bin(observation.world_points(), observation.bin)
+        # the bin in the camera frame: one transform of the cloud instead of two
+        in_camera = np.linalg.inv(observation.extrinsics) @ observation.bin.pose
+        mask = crop_to_bin(observation.points, BinPrior(observation.bin.carrier, in_camera))
     else:
         largest = max(m.diameter for m in models)
         mask = remove_support_planes(observation.points, 1.2 * largest)
@@ -74,6 +79,7 @@ class ClassicalEstimator(PoseEstimator):
     min_confidence: float = 0.35
     coarse_points: int = 300
     fine_points: int = 500
+    score_top: int = 8  # per point set and model, by ICP inliers
     refine_top: int = 2
     max_splits: int = 4
     max_neighbours: int = 2  # adjacent instances also tried together with an instance
@@ -118,7 +124,11 @@ class ClassicalEstimator(PoseEstimator):
                 for other in _neighbours(idx, owner, claimed, links, self.max_neighbours)
             ]
             fit = self._fit(grid, down, normals, sets, models, rng)
-            if fit is None:
+            if fit is None:  # fits no model: several parts that segmentation left joined
+                if depth < self.max_splits:
+                    for sub in self._split(down[idx], normals[idx], models):
+                        owner[idx[sub]] = owner.max() + 1
+                        queue.append((idx[sub], depth + 1))
                 continue
             estimate, model, members, explained = fit
             found.append((estimate, model))
@@ -163,11 +173,20 @@ class ClassicalEstimator(PoseEstimator):
                 if len(model.faces) >= 2:  # flat faces at an angle: planes give the rotation
                     poses = poses + plane_hypotheses(points, normals[members], model)
                 poses = np.array(poses)
-                refined = icp_batch(
-                    points[coarse], normals[members[coarse]], model, poses, iterations=8
+                refined, inliers = icp_batch(
+                    points[coarse],
+                    normals[members[coarse]],
+                    model,
+                    poses,
+                    iterations=8,
+                    return_inliers=True,
                 )
-                for pose in refined:
-                    candidates.append((score(grid, model, pose, cells[k]).value, k, model, pose))
+                # only the hypotheses ICP could lock onto are rendered and scored
+                keep = np.argsort(-inliers)[: self.score_top]
+                keep = keep[inliers[keep] >= 0.6 * inliers.max()]
+                for pose in refined[keep]:
+                    s = score(grid, model, pose, cells[k], coarse=False)
+                    candidates.append((_rank(s), k, model, pose))
         if not candidates:
             return None
         candidates.sort(key=lambda c: -c[0])
@@ -187,22 +206,39 @@ class ClassicalEstimator(PoseEstimator):
             refined = icp_batch(pts, nrm, model, starts, iterations=10, max_distance=(0.006, 0.003))
             for pose in refined:
                 s = score(grid, model, pose, cells[k])
-                if best is None or s.value > best[0].value:
+                if best is None or _rank(s) > _rank(best[0]):
                     best = (s, k, model, pose)
         s, k, model, pose = best
         members = sets[k]
-        local = (down[members] - pose[:3, 3]) @ pose[:3, :3]
+        local = to_local(pose, down[members])
         dist, _ = model.tree.query(local, k=1, distance_upper_bound=0.005)
         explained = np.isfinite(dist)
         estimate = Estimate(model.name, s.confidence, pose, int(explained.sum()), s.value)
         return estimate, model, members, explained
+
+    def _split(self, points, normals, models) -> list[np.ndarray]:
+        """Pieces of an instance too large for any model: at sharper creases, else evenly."""
+        pieces = cluster(
+            points, self.link, self.min_points, normals, max_concave_deg=20.0, max_convex_deg=40.0
+        )
+        if len(pieces) > 1:
+            return pieces
+        _, _, extents = principal_frame(points)
+        size = max(m.principal[1][0] for m in models)
+        parts = int(np.clip(np.ceil(extents[0] / size), 2, 4))
+        labels = split_evenly(points, parts)
+        return [
+            np.flatnonzero(labels == j)
+            for j in range(parts)
+            if (labels == j).sum() >= self.min_points
+        ]
 
     def _select(self, found: list[tuple[Estimate, PartModel]]) -> list[Estimate]:
         kept: list[tuple[Estimate, PartModel]] = []
         for est, model in sorted(found, key=lambda f: -f[0].score):
             if est.confidence < self.min_confidence:
                 continue
-            pts = model.points @ est.pose[:3, :3].T + est.pose[:3, 3]
+            pts = apply(est.pose, model.points)
             if any(_overlap(pts, other, om) > 0.3 for other, om in kept):
                 continue
             kept.append((est, model))
@@ -280,7 +316,7 @@ def _near_surface(points: np.ndarray, pose: np.ndarray, model: PartModel, tol: f
     near = np.flatnonzero(np.sum((points - centre) ** 2, axis=1) < radius**2)
     out = np.zeros(len(points), bool)
     if len(near):
-        local = (points[near] - pose[:3, 3]) @ pose[:3, :3]
+        local = to_local(pose, points[near])
         dist, _ = model.tree.query(local, k=1, distance_upper_bound=tol)
         out[near[np.isfinite(dist)]] = True
     return out
@@ -288,7 +324,7 @@ def _near_surface(points: np.ndarray, pose: np.ndarray, model: PartModel, tol: f
 
 def _overlap(points: np.ndarray, other: Estimate, model: PartModel) -> float:
     """Fraction of ``points`` (camera frame) inside or on ``other``'s model surface (±3 mm)."""
-    local = (points - other.pose[:3, 3]) @ other.pose[:3, :3]
+    local = to_local(other.pose, points)
     dist, _ = model.tree.query(local, k=1, distance_upper_bound=0.003)
     return float(np.isfinite(dist).mean())
 
@@ -370,3 +406,17 @@ class FpfhRansacEstimator(PoseEstimator):
         return PerceptionResult(
             estimates, timings, len(observation.points), len(part_pts), len(clusters), self.name
         )
+
+
+def _rank(s) -> float:
+    import os
+
+    mode = os.environ.get("RANK", "value")
+    if mode == "value":
+        return s.value
+    if mode == "conf":
+        return s.value * s.confidence
+    if mode == "fit":
+        return s.value * s.fit
+    if mode == "cov":
+        return s.value * s.coverage

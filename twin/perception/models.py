@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 from twin.parts import BUILTIN_PARTS, PartError, PartSpec, load_part_file
 from twin.perception.errors import PerceptionError
 from twin.perception.io import unit_scale
+from twin.perception.linalg import dot
 from twin.rotations import rot_about
 
 MODEL_SUFFIXES = (".stl", ".obj", ".ply")
@@ -74,17 +75,24 @@ class NearestLookup:
     cell: float
     shape: tuple[int, int, int]
     index: np.ndarray  # flat (X*Y*Z,) int32 sample index
+    samples: np.ndarray  # (M, 6) the model's sample points and normals, side by side
 
     @classmethod
     def build(
-        cls, points: np.ndarray, tree: cKDTree, *, cell: float = 0.0015, margin: float = 0.016
+        cls,
+        points: np.ndarray,
+        normals: np.ndarray,
+        tree: cKDTree,
+        *,
+        cell: float = 0.0015,
+        margin: float = 0.018,  # > the largest ICP distance plus a cell
     ) -> NearestLookup:
         lo = points.min(axis=0) - margin
         shape = tuple(int(np.ceil(e / cell)) + 1 for e in points.max(axis=0) + margin - lo)
         axes = [lo[k] + cell * (np.arange(shape[k]) + 0.5) for k in range(3)]
         centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
         _, index = tree.query(centres, k=1)
-        return cls(lo, cell, shape, index.astype(np.int32))
+        return cls(lo, cell, shape, index.astype(np.int32), np.hstack([points, normals]))
 
     def query(
         self, points: np.ndarray, samples: np.ndarray, max_distance: float
@@ -122,7 +130,7 @@ class PartModel:
     @cached_property
     def lookup(self) -> NearestLookup:
         """Nearest-sample table on a voxel grid around the part (ICP's correspondences)."""
-        return NearestLookup.build(self.points, self.tree)
+        return NearestLookup.build(self.points, self.normals, self.tree)
 
     @cached_property
     def faces(self) -> list[tuple[np.ndarray, float, np.ndarray]]:
@@ -237,11 +245,12 @@ def dominant_direction(normals: np.ndarray, max_deg: float = 15.0, probes: int =
     if len(normals) == 0:
         return np.array([0.0, 0.0, 1.0]), np.zeros(0, int)
     step = max(1, len(normals) // probes)
-    cos = normals[::step] @ normals.T > np.cos(np.deg2rad(max_deg))
+    probe = normals[::step]
+    cos = sum(np.outer(probe[:, k], normals[:, k]) for k in range(3)) > np.cos(np.deg2rad(max_deg))
     members = np.flatnonzero(cos[int(np.argmax(cos.sum(axis=1)))])
     mean = normals[members].sum(axis=0)
     mean /= np.linalg.norm(mean) + 1e-12
-    members = np.flatnonzero(normals @ mean > np.cos(np.deg2rad(max_deg)))
+    members = np.flatnonzero(dot(normals, mean) > np.cos(np.deg2rad(max_deg)))
     return mean, members
 
 

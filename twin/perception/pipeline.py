@@ -15,6 +15,7 @@ import numpy as np
 
 from twin.perception.errors import PerceptionError
 from twin.perception.io import Intrinsics
+from twin.perception.linalg import transform
 from twin.perception.models import PartModel, get_model
 from twin.perception.segment import BinPrior
 
@@ -59,11 +60,11 @@ class Observation:
         """From a world-frame cloud and the camera → world transform that saw it."""
         ext = np.asarray(extrinsics, dtype=float)
         inv = np.linalg.inv(ext)
-        pts = np.asarray(points_world, float) @ inv[:3, :3].T + inv[:3, 3]
+        pts = transform(np.asarray(points_world, float), inv[:3, :3], inv[:3, 3])
         return cls(pts, extrinsics=ext, **kwargs)
 
     def world_points(self) -> np.ndarray:
-        return self.points @ self.extrinsics[:3, :3].T + self.extrinsics[:3, 3]
+        return transform(self.points, self.extrinsics[:3, :3], self.extrinsics[:3, 3])
 
 
 @dataclass

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.perception.io import Intrinsics
+from twin.perception.linalg import covariance_frame, dot, transform
 from twin.perception.metrics import rotation_error
 from twin.perception.models import PartModel, dominant_direction
 
@@ -78,6 +79,14 @@ class DepthGrid:
         z[~np.isfinite(z)] = 0.0
         return cls(intr, width, height, z.reshape(height, width))
 
+    @property
+    def buffer(self) -> np.ndarray:
+        """A flat scratch z-buffer of the grid's size, all inf (render restores it)."""
+        buf = self.__dict__.get("_buffer")
+        if buf is None:
+            buf = self.__dict__["_buffer"] = np.full(self.width * self.height, np.inf)
+        return buf
+
     def cells(self, points: np.ndarray) -> np.ndarray:
         """Flat cell index of each camera-frame point (-1 outside the grid)."""
         u, v = _project(self.intrinsics, points)
@@ -92,11 +101,18 @@ def _project(intr: Intrinsics, points: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return u, v
 
 
-def render(grid: DepthGrid, model: PartModel, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(flat cells, depths) of the model's visible surface under ``pose`` (model → camera)."""
+def render(
+    grid: DepthGrid, model: PartModel, pose: np.ndarray, *, coarse: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """(flat cells, depths) of the model's visible surface under ``pose`` (model → camera).
+
+    Back faces are culled, then a z-buffer keeps the nearest sample per cell (no sort).
+    """
     rot, t = pose[:3, :3], pose[:3, 3]
-    pts = model.render_points @ rot.T + t
-    nrm = model.render_normals @ rot.T
+    if coarse:
+        nrm, pts = transform(model.normals, rot), transform(model.points, rot, t)
+    else:
+        nrm, pts = transform(model.render_normals, rot), transform(model.render_points, rot, t)
     facing = np.einsum("ij,ij->i", nrm, pts) < 0
     pts = pts[facing]
     cells = grid.cells(pts)
@@ -104,11 +120,12 @@ def render(grid: DepthGrid, model: PartModel, pose: np.ndarray) -> tuple[np.ndar
     cells, depth = cells[ok], pts[ok, 2]
     if len(cells) == 0:
         return cells, depth
-    order = np.lexsort((depth, cells))
-    cells, depth = cells[order], depth[order]
-    first = np.ones(len(cells), bool)
-    first[1:] = cells[1:] != cells[:-1]
-    return cells[first], depth[first]
+    zbuf = grid.buffer
+    np.minimum.at(zbuf, cells, depth)
+    used = np.unique(cells)  # cells is small; the buffer is reset where it was touched
+    out = zbuf[used].copy()
+    zbuf[used] = np.inf
+    return used, out
 
 
 @dataclass(frozen=True)
@@ -130,9 +147,19 @@ class Score:
         return float(np.clip(self.fit * self.coverage, 0.0, 1.0))
 
 
-def score(grid: DepthGrid, model: PartModel, pose: np.ndarray, instance_cells: np.ndarray) -> Score:
-    """Score ``pose`` against the grid; ``instance_cells`` are the instance's unique cells."""
-    cells, pred = render(grid, model, pose)
+def score(
+    grid: DepthGrid,
+    model: PartModel,
+    pose: np.ndarray,
+    instance_cells: np.ndarray,
+    *,
+    coarse: bool = False,
+) -> Score:
+    """Score ``pose`` against the grid; ``instance_cells`` are the instance's unique cells.
+
+    ``coarse``: render the sparser ICP samples (to rank hypotheses; the counts run lower).
+    """
+    cells, pred = render(grid, model, pose, coarse=coarse)
     if len(cells) == 0:
         return Score(-np.inf, 0.0, 0, 0, 0.0)
     obs = grid.z.ravel()[cells]
@@ -155,13 +182,8 @@ def score(grid: DepthGrid, model: PartModel, pose: np.ndarray, instance_cells: n
 
 def principal_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(centroid, 3×3 right-handed axes as columns by decreasing spread, extents)."""
-    centroid = points.mean(axis=0)
-    centred = points - centroid
-    _, _, vt = np.linalg.svd(centred, full_matrices=False)
-    axes = vt.T.copy()
-    if np.linalg.det(axes) < 0:
-        axes[:, 2] *= -1
-    return centroid, axes, np.ptp(centred @ axes, axis=0)
+    centroid, axes = covariance_frame(points)
+    return centroid, axes, np.ptp(transform(points - centroid, axes.T), axis=0)
 
 
 def _rx(angle: float) -> np.ndarray:
@@ -222,14 +244,14 @@ def plane_hypotheses(points: np.ndarray, normals: np.ndarray, model: PartModel) 
     n1, in1 = dominant_direction(normals)
     if len(in1) < 0.25 * len(points):
         return []
-    e1 = float(np.median(points[in1] @ n1))
-    rest = np.flatnonzero(normals @ n1 < np.cos(np.deg2rad(35.0)))
+    e1 = float(np.median(dot(points[in1], n1)))
+    rest = np.flatnonzero(dot(normals, n1) < np.cos(np.deg2rad(35.0)))
     n2, in2 = dominant_direction(normals[rest])
     in2 = rest[in2]
     centroid = points.mean(axis=0)
     poses = []
     if len(in2) >= max(0.1 * len(points), 15) and abs(n1 @ n2) < 0.5:
-        e2 = float(np.median(points[in2] @ n2))
+        e2 = float(np.median(dot(points[in2], n2)))
         obs = _frame_from(n1, n2)
         for i, (f1, d1, _) in enumerate(faces):
             for j, (f2, d2, _) in enumerate(faces):
@@ -244,7 +266,7 @@ def plane_hypotheses(points: np.ndarray, normals: np.ndarray, model: PartModel) 
                 poses.append(pose)
         return poses
     in_plane = points[in1] - points[in1].mean(axis=0)
-    in_plane -= np.outer(in_plane @ n1, n1)
+    in_plane -= np.outer(dot(in_plane, n1), n1)
     _, _, vt = np.linalg.svd(in_plane, full_matrices=False)
     u = vt[0]
     for f1, d1, fu in faces:
@@ -260,7 +282,7 @@ def plane_hypotheses(points: np.ndarray, normals: np.ndarray, model: PartModel) 
 def anchored(rot: np.ndarray, model: PartModel, centroid: np.ndarray, shift=0.0) -> np.ndarray:
     """The pose with rotation ``rot`` whose camera-facing surface is centred on ``centroid``."""
     view = centroid / np.linalg.norm(centroid)
-    facing = (model.normals @ rot.T) @ view < 0
+    facing = dot(transform(model.normals, rot), view) < 0
     visible = model.points[facing] if facing.any() else model.points
     pose = np.eye(4)
     pose[:3, :3] = rot
@@ -357,33 +379,53 @@ def icp_batch(
     iterations: int = 12,
     max_distance: tuple[float, float] = (0.015, 0.004),
     min_normal_cos: float = 0.5,
-) -> np.ndarray:
+    return_inliers: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """:func:`icp` for H starting poses at once: (H, 4, 4) refined poses (model → camera).
 
     Every hypothesis runs the same schedule; one whose correspondences fall under 6 stops
-    where it is. One k-d tree query and one batched 6×6 solve per iteration for all of them.
+    where it is. One table lookup and one batched 6×6 solve per iteration for all of them.
+    With ``return_inliers``, also each one's share of points with a compatible match within
+    the last distance.
     """
     poses = np.asarray(poses, float)
     h, n = len(poses), len(points)
     rot, t = poses[:, :3, :3].copy(), poses[:, :3, 3].copy()
-    lookup, mpts, mnrm = model.lookup, model.points, model.normals
+    lookup = model.lookup
+    table = lookup.samples  # (M, 6): point, normal
+    sx, sy, sz = lookup.shape
+    both = np.concatenate([points, normals])  # one product moves points and normals
     active = np.ones(h, bool)
+    inliers = np.zeros(h)
     for dmax in np.geomspace(max_distance[0], max_distance[1], iterations):
-        q = np.einsum("nj,hji->hni", points, rot) - np.einsum("hj,hji->hi", t, rot)[:, None]
-        qn = np.einsum("nj,hji->hni", normals, rot)
-        dist, idx = lookup.query(q.reshape(-1, 3), mpts, dmax)
-        ok = np.isfinite(dist)
-        m, mn = mpts[idx].reshape(h, n, 3), mnrm[idx].reshape(h, n, 3)
-        ok = ok.reshape(h, n) & (np.einsum("hni,hni->hn", mn, qn) > min_normal_cos)
-        active &= ok.sum(axis=1) >= 6
+        moved = np.matmul(both, rot)
+        q = moved[:, :n] - np.matmul(t[:, None], rot)  # (h, n, 3) in the model frame
+        qn = moved[:, n:]
+        # nearest sample from the table; outside the grid clips to its border, whose samples
+        # are farther than the grid margin (> any dmax), so the distance test rejects them
+        ijk = ((q - lookup.origin) * (1.0 / lookup.cell)).astype(np.int64)
+        np.clip(ijk, 0, (sx - 1, sy - 1, sz - 1), out=ijk)
+        found = table[lookup.index[(ijk[..., 0] * sy + ijk[..., 1]) * sz + ijk[..., 2]]]
+        m, mn = found[..., :3], found[..., 3:]
+        diff = q - m
+        ok = (np.einsum("hni,hni->hn", diff, diff) <= dmax * dmax) & (
+            np.einsum("hni,hni->hn", mn, qn) > min_normal_cos
+        )
+        count = ok.sum(axis=1)
+        active &= count >= 6
+        inliers = np.where(active, count / n, inliers)
         if not active.any():
             break
-        r = np.einsum("hni,hni->hn", q - m, mn)
-        w = np.where(ok, 1.0 / (1.0 + (r / 0.002) ** 2), 0.0)
-        a = np.concatenate([np.cross(q, mn), mn], axis=2)  # (h, n, 6)
-        aw = a * w[..., None]
-        hess = np.einsum("hni,hnj->hij", aw, a) + 1e-6 * np.eye(6)
-        x = np.linalg.solve(hess, -np.einsum("hni,hn->hi", aw, r)[..., None])[..., 0]
+        r = np.einsum("hni,hni->hn", diff, mn)
+        w = np.where(ok, 1.0 / (1.0 + (r * 500.0) ** 2), 0.0)  # Cauchy weights, scale 2 mm
+        a = np.empty((h, n, 6))
+        a[..., 0] = q[..., 1] * mn[..., 2] - q[..., 2] * mn[..., 1]  # q × n
+        a[..., 1] = q[..., 2] * mn[..., 0] - q[..., 0] * mn[..., 2]
+        a[..., 2] = q[..., 0] * mn[..., 1] - q[..., 1] * mn[..., 0]
+        a[..., 3:] = mn
+        awt = np.transpose(a * w[..., None], (0, 2, 1))  # (h, 6, n)
+        hess = np.matmul(awt, a) + 1e-6 * np.eye(6)
+        x = np.linalg.solve(hess, -np.matmul(awt, r[..., None]))[..., 0]
         x[~active] = 0.0
         # the instance moves by (d_rot, d_t) in the model frame: the model moves inversely
         rot = rot @ np.transpose(_exp_batch(x[:, :3]), (0, 2, 1))
@@ -391,4 +433,4 @@ def icp_batch(
     u, _, vt = np.linalg.svd(rot)
     out = np.tile(np.eye(4), (h, 1, 1))
     out[:, :3, :3], out[:, :3, 3] = u @ vt, t
-    return out
+    return (out, inliers) if return_inliers else out

@@ -23,6 +23,7 @@ from scipy.spatial import cKDTree
 
 from twin.klt import Klt
 from twin.perception.errors import PerceptionError
+from twin.perception.linalg import transform
 
 
 @dataclass(frozen=True)
@@ -43,7 +44,7 @@ def crop_to_bin(
 ) -> np.ndarray:
     """Mask of points inside the bin, off its floor and walls (bin pose known)."""
     inv = np.linalg.inv(prior.pose)
-    local = points_world @ inv[:3, :3].T + inv[:3, 3]
+    local = transform(points_world, inv[:3, :3], inv[:3, 3])
     hx, hy = prior.carrier.half_inner
     return (
         (np.abs(local[:, 0]) < hx - wall_margin)
@@ -197,19 +198,50 @@ def downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 
 
 def cluster(
-    points: np.ndarray, link: float, min_points: int, normals: np.ndarray | None = None
+    points: np.ndarray,
+    link: float,
+    min_points: int,
+    normals: np.ndarray | None = None,
+    *,
+    max_concave_deg: float = 35.0,
+    max_convex_deg: float = 60.0,
 ) -> list[np.ndarray]:
     """Index arrays of connected components with at least ``min_points`` points, largest first.
 
     With ``normals``, concave creases between touching parts separate them (see
-    :func:`_components`).
+    :func:`_components`; smaller angles cut more).
     """
     if len(points) == 0:
         return []
-    labels = _components(points, link, normals)
+    labels = _components(points, link, normals, max_concave_deg, max_convex_deg)
     counts = np.bincount(labels)
     order = np.argsort(-counts)
     return [np.flatnonzero(labels == lab) for lab in order if counts[lab] >= min_points]
+
+
+def split_evenly(points: np.ndarray, parts: int, iterations: int = 8) -> np.ndarray:
+    """Labels of ``parts`` compact pieces (k-means seeded along the main axis).
+
+    The last resort for an instance larger than any part that no crease separates (two
+    flange discs side by side, rim to rim): each piece then holds most of one part, and the
+    registration explains the parts one at a time.
+    """
+    centred = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    along = centred @ vt[0]
+    seeds = np.quantile(along, (np.arange(parts) + 0.5) / parts)
+    centres = points[[int(np.argmin(np.abs(along - s))) for s in seeds]]
+    labels = np.zeros(len(points), int)
+    for _ in range(iterations):
+        d = ((points[:, None, :] - centres[None]) ** 2).sum(axis=2)
+        labels = np.argmin(d, axis=1)
+        centres = np.array(
+            [
+                points[labels == j].mean(axis=0) if (labels == j).any() else centres[j]
+                for j in range(parts)
+            ]
+        )
+    return labels
 
 
 def surface_features(points: np.ndarray, k: int = 16) -> tuple[np.ndarray, np.ndarray]:
