@@ -435,8 +435,10 @@ class InferenceRunner:
                 source="policy",
             )
             returns += float(reward)
-            if terminated or truncated or (run.stop_requested and self._closed):
+            if terminated or truncated:
                 break
+            if self._closed:  # shutting down: an unfinished episode is neither fault nor stat
+                return
         success = bool(info.get("is_success", False))
         result = {
             "success": success,
