@@ -132,3 +132,27 @@ def test_the_ghost_is_the_pose_the_policy_action_steps_to(studio, tmp_path):
         assert preview.last_act_ms is not None and preview.last_act_ms < 50
     finally:
         preview.close()
+
+
+def test_a_viser_tab_shows_the_ghost_once_a_policy_is_active(studio, tmp_path):
+    from server.viser_app import ViserFrontend
+    from server.viser_protocol import ViserProtocolClient
+
+    frontend = ViserFrontend(studio, host="127.0.0.1", port=0)
+    session = studio.create_session(mode="vr", operator="ann", seed=1)
+    client = ViserProtocolClient(frontend.port, search=f"?session={session.id}")
+    try:
+        client.wait_for(lambda x: x.get("name") == "/scene/ghost/gripper")
+        mark = client.mark()
+        info = untrained_policy(studio.policies, tmp_path)
+        studio.policies.activate(info.version)
+        studio.policy_changed()  # what the hot reload and POST .../activate do
+        shown = client.wait_for(
+            lambda x: x.get("name") == "/scene/ghost" and x.get("visible") is True, start=mark
+        )
+        assert shown["type"] == "SetSceneNodeVisibilityMessage"
+        client.wait_for(lambda x: "New policy" in str(x.get("props", x)), start=mark)
+    finally:
+        client.close()
+        studio.viser = None
+        frontend.stop()
