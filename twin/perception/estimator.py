@@ -79,7 +79,7 @@ class ClassicalEstimator(PoseEstimator):
     min_confidence: float = 0.35
     coarse_points: int = 300
     fine_points: int = 500
-    score_top: int = 8  # per point set and model, by ICP inliers
+    score_top: int = 100  # per point set and model, by ICP inliers
     refine_top: int = 2
     max_splits: int = 4
     max_neighbours: int = 2  # adjacent instances also tried together with an instance
@@ -185,28 +185,43 @@ class ClassicalEstimator(PoseEstimator):
                 keep = np.argsort(-inliers)[: self.score_top]
                 keep = keep[inliers[keep] >= 0.6 * inliers.max()]
                 for pose in refined[keep]:
-                    s = score(grid, model, pose, cells[k], coarse=False)
-                    candidates.append((_rank(s), k, model, pose))
+                    s = score(grid, model, pose, cells[k], coarse=True)
+                    candidates.append((s.value, k, model, pose))
         if not candidates:
             return None
         candidates.sort(key=lambda c: -c[0])
         best = None
         # the best few of every point set: a union's coarse fit can look good and refine badly
-        top = [
-            c
-            for k in range(len(sets))
-            for c in [c for c in candidates if c[1] == k][: self.refine_top]
-        ]
+        # of every point set, the best few and the best of every other model: the class is
+        # decided on refined poses (a coarse disc can outscore a coarse bracket on its leg)
+        top = []
+        for k in range(len(sets)):
+            mine = [c for c in candidates if c[1] == k]
+            top += mine[: self.refine_top]
+            for model in {id(c[2]): c[2] for c in mine[self.refine_top :]}.values():
+                if all(c[2] is not model for c in mine[: self.refine_top]):
+                    top.append(next(c for c in mine if c[2] is model))
         for _, k, model, pose in top:
             members = sets[k]
             fine = _subsample(len(members), self.fine_points, rng)
             pts, nrm = down[members[fine]], normals[members[fine]]
             # the pose and its near-symmetric twins (an L-bracket with its legs swapped)
-            starts = np.concatenate([pose[None], pose @ model.near_symmetries])
-            refined = icp_batch(pts, nrm, model, starts, iterations=10, max_distance=(0.006, 0.003))
+            refined = icp_batch(
+                pts, nrm, model, pose[None], iterations=10, max_distance=(0.006, 0.003)
+            )
+            if len(model.near_symmetries):  # the twins start up to a centimetre off
+                twins = icp_batch(
+                    pts,
+                    nrm,
+                    model,
+                    pose @ model.near_symmetries,
+                    iterations=12,
+                    max_distance=(0.012, 0.003),
+                )
+                refined = np.concatenate([refined, twins])
             for pose in refined:
                 s = score(grid, model, pose, cells[k])
-                if best is None or _rank(s) > _rank(best[0]):
+                if best is None or _final(s) > _final(best[0]):
                     best = (s, k, model, pose)
         s, k, model, pose = best
         members = sets[k]
@@ -408,15 +423,8 @@ class FpfhRansacEstimator(PoseEstimator):
         )
 
 
-def _rank(s) -> float:
-    import os
-
-    mode = os.environ.get("RANK", "value")
-    if mode == "value":
-        return s.value
-    if mode == "conf":
-        return s.value * s.confidence
-    if mode == "fit":
-        return s.value * s.fit
-    if mode == "cov":
-        return s.value * s.coverage
+def _final(s) -> float:
+    """The refined hypotheses' ranking: evidence, discounted when much of the predicted
+    surface is unconfirmed or much of the instance unexplained (a flange disc laid on an
+    L-bracket's leg collects as many cells as the bracket, at half its confidence)."""
+    return s.value * s.confidence

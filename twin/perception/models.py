@@ -146,15 +146,17 @@ class PartModel:
             idx = np.flatnonzero(left)[members]
             if not out and len(idx) < 0.1 * len(self.points):
                 break
-            if out and len(idx) < 0.2 * max(len(m) for *_, m in out):
+            if out and len(idx) < 0.075 * max(len(m) for *_, m in out):
                 break
+            left[idx] = False
+            if float(np.mean(dot(self.normals[idx], normal))) < 0.995:
+                continue  # a curved band (a disc's rim), not a face
             offsets = self.points[idx] @ normal
             on = idx[np.abs(offsets - np.median(offsets)) < 0.002]
             flat = self.points[on] - self.points[on].mean(axis=0)
             flat -= np.outer(flat @ normal, normal)
             _, _, vt = np.linalg.svd(flat, full_matrices=False)
             out.append((normal, float(np.median(offsets)), vt[0], on))
-            left[idx] = False
         return [(n, d, u) for n, d, u, _ in out]
 
     @cached_property

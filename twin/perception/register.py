@@ -234,8 +234,9 @@ def plane_hypotheses(points: np.ndarray, normals: np.ndarray, model: PartModel) 
 
     Two planes at the angle of two model faces (an L-bracket's legs) fix the rotation; each
     face pair that fits is one hypothesis, its translation set by the two plane offsets and
-    the centroid along the fold. One plane: each large face, its main axis along the patch's
-    main axis or across it, both ways. Observed normals face the camera, like the faces
+    the centroid along the fold. The dominant plane alone (the second may be a sliver or
+    noise) adds: each large face on it, its main axis along the patch's main axis or across
+    it, both ways. Observed normals face the camera, like the faces
     they show.
     """
     faces = model.faces
@@ -264,7 +265,6 @@ def plane_hypotheses(points: np.ndarray, normals: np.ndarray, model: PartModel) 
                 b = np.array([e1 - d1, e2 - d2, obs[:, 2] @ pose[:3, 3]])
                 pose[:3, 3] = np.linalg.solve(a, b)
                 poses.append(pose)
-        return poses
     in_plane = points[in1] - points[in1].mean(axis=0)
     in_plane -= np.outer(dot(in_plane, n1), n1)
     _, _, vt = np.linalg.svd(in_plane, full_matrices=False)
