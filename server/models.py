@@ -93,6 +93,7 @@ class SessionStateModel(BaseModel):
     recording: Literal["idle", "recording", "review"]
     recorded_steps: int
     last_episode_id: str | None
+    autopilot: dict[str, Any] | None = None  # `Autopilot` (routes/inference.py): who drives
     tcp: Pose
 
     model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)

@@ -95,8 +95,8 @@ def test_takeover_and_hand_back_label_the_recorded_episode(rig):
     steps.wait(25, "policy")  # the policy drives at the control rate, nobody touching anything
 
     # any teleop input takes over at once: the key is applied, the policy stops
-    assert client.post(f"/api/sessions/{sid}/teleop", json={"key": "I"}, headers=auth).is_success
-    assert client.get(f"/api/sessions/{sid}/autopilot").json()["driver"] == "operator"
+    state = client.post(f"/api/sessions/{sid}/teleop", json={"key": "I"}, headers=auth).json()
+    assert state["state"]["autopilot"]["driver"] == "operator"  # the answer says who drives
     policy_before = steps.count("policy")
     for key in ("J", "K"):
         client.post(f"/api/sessions/{sid}/teleop", json={"key": key}, headers=auth)
