@@ -77,6 +77,7 @@ class ClassicalEstimator(PoseEstimator):
     link: float = 0.0055  # m: neighbours closer than this belong to one instance
     min_points: int = 40  # smallest instance considered (after downsampling)
     min_confidence: float = 0.35
+    min_score: float = 30.0  # cells (2 mm): evidence net of violations; junk scores below
     coarse_points: int = 300
     fine_points: int = 500
     score_top: int = 100  # per point set and model, by ICP inliers
@@ -184,41 +185,39 @@ class ClassicalEstimator(PoseEstimator):
                 # only the hypotheses ICP could lock onto are rendered and scored
                 keep = np.argsort(-inliers)[: self.score_top]
                 keep = keep[inliers[keep] >= 0.6 * inliers.max()]
+                keep = keep[_distinct(refined[keep])]  # many starts converge to one pose
                 for pose in refined[keep]:
                     s = score(grid, model, pose, cells[k], coarse=True)
                     candidates.append((s.value, k, model, pose))
         if not candidates:
             return None
         candidates.sort(key=lambda c: -c[0])
-        best = None
-        # the best few of every point set: a union's coarse fit can look good and refine badly
         # of every point set, the best few and the best of every other model: the class is
-        # decided on refined poses (a coarse disc can outscore a coarse bracket on its leg)
-        top = []
+        # decided on refined poses (a coarse disc can outscore a coarse bracket on its leg,
+        # and a union's coarse fit can look good and refine badly)
+        groups: dict[tuple[int, int], list] = {}
         for k in range(len(sets)):
             mine = [c for c in candidates if c[1] == k]
-            top += mine[: self.refine_top]
-            for model in {id(c[2]): c[2] for c in mine[self.refine_top :]}.values():
-                if all(c[2] is not model for c in mine[: self.refine_top]):
+            top = mine[: self.refine_top]
+            for model in {id(c[2]): c[2] for c in mine}.values():
+                if all(c[2] is not model for c in top):
                     top.append(next(c for c in mine if c[2] is model))
-        for _, k, model, pose in top:
+            for _, _, model, pose in top:
+                # the pose and its near-symmetric twins (an L-bracket with its legs swapped)
+                starts = np.concatenate([pose[None], pose @ model.near_symmetries])
+                groups.setdefault((k, id(model)), [model, []])[1].append(starts)
+        best = None
+        for (k, _), (model, starts) in groups.items():
             members = sets[k]
-            fine = _subsample(len(members), self.fine_points, rng)
-            pts, nrm = down[members[fine]], normals[members[fine]]
-            # the pose and its near-symmetric twins (an L-bracket with its legs swapped)
+            fine = members[_subsample(len(members), self.fine_points, rng)]
             refined = icp_batch(
-                pts, nrm, model, pose[None], iterations=10, max_distance=(0.006, 0.003)
+                down[fine],
+                normals[fine],
+                model,
+                np.concatenate(starts),
+                iterations=10,
+                max_distance=(0.008, 0.003),
             )
-            if len(model.near_symmetries):  # the twins start up to a centimetre off
-                twins = icp_batch(
-                    pts,
-                    nrm,
-                    model,
-                    pose @ model.near_symmetries,
-                    iterations=12,
-                    max_distance=(0.012, 0.003),
-                )
-                refined = np.concatenate([refined, twins])
             for pose in refined:
                 s = score(grid, model, pose, cells[k])
                 if best is None or _final(s) > _final(best[0]):
@@ -251,13 +250,27 @@ class ClassicalEstimator(PoseEstimator):
     def _select(self, found: list[tuple[Estimate, PartModel]]) -> list[Estimate]:
         kept: list[tuple[Estimate, PartModel]] = []
         for est, model in sorted(found, key=lambda f: -f[0].score):
-            if est.confidence < self.min_confidence:
+            if est.confidence < self.min_confidence or est.score < self.min_score:
                 continue
             pts = apply(est.pose, model.points)
             if any(_overlap(pts, other, om) > 0.3 for other, om in kept):
                 continue
             kept.append((est, model))
         return [e for e, _ in kept]
+
+
+def _distinct(poses: np.ndarray, move: float = 0.002, turn_deg: float = 4.0) -> np.ndarray:
+    """Indices of the poses that differ from every earlier one (by ``move`` m or a turn)."""
+    kept: list[int] = []
+    cos = np.cos(np.deg2rad(turn_deg))
+    for i, pose in enumerate(poses):
+        if not any(
+            np.linalg.norm(pose[:3, 3] - poses[j][:3, 3]) < move
+            and (np.trace(pose[:3, :3].T @ poses[j][:3, :3]) - 1.0) / 2.0 > cos
+            for j in kept
+        ):
+            kept.append(i)
+    return np.array(kept, int)
 
 
 def _links(points: np.ndarray, link: float) -> np.ndarray:

@@ -242,7 +242,7 @@ class PartModel:
         return self.spec
 
 
-def dominant_direction(normals: np.ndarray, max_deg: float = 15.0, probes: int = 200):
+def dominant_direction(normals: np.ndarray, max_deg: float = 15.0, probes: int = 64):
     """(mean unit normal, indices) of the largest bundle of ``normals`` within ``max_deg``."""
     if len(normals) == 0:
         return np.array([0.0, 0.0, 1.0]), np.zeros(0, int)

@@ -282,8 +282,8 @@ def plane_hypotheses(points: np.ndarray, normals: np.ndarray, model: PartModel) 
 def anchored(rot: np.ndarray, model: PartModel, centroid: np.ndarray, shift=0.0) -> np.ndarray:
     """The pose with rotation ``rot`` whose camera-facing surface is centred on ``centroid``."""
     view = centroid / np.linalg.norm(centroid)
-    facing = dot(transform(model.normals, rot), view) < 0
-    visible = model.points[facing] if facing.any() else model.points
+    facing = dot(model.normals[::4], rot.T @ view) < 0  # every 4th sample is plenty here
+    visible = model.points[::4][facing] if facing.any() else model.points
     pose = np.eye(4)
     pose[:3, :3] = rot
     pose[:3, 3] = centroid - rot @ visible.mean(axis=0) + shift
