@@ -33,6 +33,11 @@ from twin.sensor import VirtualSensor
 SCENES = {"rods": "shifting_rod:10", "mixed": "shifting_rod:4,flange_disc:3,l_bracket:3"}
 
 
+def _centre(frame, k, model) -> np.ndarray:
+    pose = frame.part_poses[k]
+    return pose[:3, :3] @ model.centre + pose[:3, 3]
+
+
 def evaluate(frame, extrinsics, estimates, models) -> dict:
     """Greedy ADD-S matching of estimates to the true parts of one frame."""
     by_name = {m.name: m for m in models}
@@ -40,10 +45,17 @@ def evaluate(frame, extrinsics, estimates, models) -> dict:
     for k, name in enumerate(frame.part_names):
         if not frame.in_bin[k]:
             continue
+        model = by_name[name]
         for j, est in enumerate(estimates):
             if est.name == name:
                 pose = extrinsics @ est.pose
-                pairs.append((add_s(by_name[name], pose, frame.part_poses[k]), k, j))
+                # ADD-S >= centre distance - diameter: far pairs cannot match (and cost most)
+                apart = np.linalg.norm(
+                    pose[:3, :3] @ model.centre + pose[:3, 3] - _centre(frame, k, model)
+                )
+                if apart > 1.1 * model.diameter:
+                    continue
+                pairs.append((add_s(model, pose, frame.part_poses[k]), k, j))
     pairs.sort()
     used_gt, used_est, match = set(), set(), {}
     for dist, k, j in pairs:

@@ -174,6 +174,7 @@ class ClassicalEstimator(PoseEstimator):
                 if len(model.faces) >= 2:  # flat faces at an angle: planes give the rotation
                     poses = poses + plane_hypotheses(points, normals[members], model)
                 poses = np.array(poses)
+                poses = poses[_distinct(poses, 0.003, 10.0)]  # plane and axis starts overlap
                 refined, inliers = icp_batch(
                     points[coarse],
                     normals[members[coarse]],
