@@ -17,8 +17,7 @@ import time
 
 import numpy as np
 
-from demos_store import LABELS
-from server.recorder import Recorder
+from server.recorder import record_policy_episode
 from twin.perception.generate import snapshot_from_env
 
 DEFAULT_SCENE_ID = "default-vr"
@@ -41,26 +40,7 @@ def naive_descent(env, obs: np.ndarray) -> np.ndarray:
 def failed_grasp(env, seeds=range(40)):
     """(start snapshot, recorder) of the first naive rollout that ends in a collision."""
     for seed in seeds:
-        obs, _ = env.reset(seed=int(seed))
-        start = env.snapshot()
-        recorder = Recorder(obs, env.replay_state())
-        for _ in range(env.config.max_steps):
-            action = naive_descent(env, obs)
-            obs, reward, terminated, truncated, info = env.step(action)
-            recorder.add(
-                action,
-                obs,
-                reward,
-                terminated,
-                truncated,
-                info,
-                env.replay_state(),
-                latency=0.0,
-                label=LABELS["robot"],
-                source="policy",
-            )
-            if terminated or truncated:
-                break
+        start, recorder = record_policy_episode(env, lambda obs: naive_descent(env, obs), seed=seed)
         if recorder.collision is not None:
             return start, recorder
     return None

@@ -42,12 +42,10 @@ from typing import Any
 
 import numpy as np
 
-from demos_store import LABELS
 from server.errors import Conflict, NotFound
-from server.recorder import Recorder
+from server.recorder import Recorder, record_policy_episode
 
 log = logging.getLogger("avstudio.inference")
-ROBOT = LABELS["robot"]
 Z95 = 1.959963984540054
 MAX_RUNS_KEPT = 200
 NO_POLICY = "no active policy: activate a policy first: POST /api/policies/{version}/activate"
@@ -410,36 +408,15 @@ class InferenceRunner:
         else:
             policy = self._policy(run.policy_version)
         env = self._env_for(policy)
-        base = env.unwrapped
         seed = self._seed(run)
-        obs, _ = env.reset(seed=seed, options={"fresh_fill": True})
-        start = base.snapshot()
-        recorder = Recorder(obs, base.replay_state())
-        info: dict[str, Any] = {}
-        returns = 0.0
-        while True:
-            t0 = time.perf_counter()
-            action = policy.act(obs)
-            latency = time.perf_counter() - t0
-            obs, reward, terminated, truncated, info = env.step(action)
-            recorder.add(
-                action,
-                obs,
-                reward,
-                terminated,
-                truncated,
-                info,
-                base.replay_state(),
-                latency=latency,
-                label=ROBOT,
-                source="policy",
-            )
-            returns += float(reward)
-            if terminated or truncated:
-                break
-            if self._closed:  # shutting down: an unfinished episode is neither fault nor stat
-                return
-        success = bool(info.get("is_success", False))
+        recorded = record_policy_episode(
+            env, policy.act, seed=seed, options={"fresh_fill": True}, stop=lambda: self._closed
+        )
+        if recorded is None:  # shutting down: an unfinished episode is neither fault nor stat
+            return
+        start, recorder = recorded
+        returns = recorder.returns
+        success = recorder.success
         result = {
             "success": success,
             "length": recorder.steps,

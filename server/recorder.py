@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from demos_store import Episode
+from demos_store import LABELS, Episode
 
 
 class Recorder:
@@ -39,6 +40,10 @@ class Recorder:
     @property
     def steps(self) -> int:
         return len(self._actions)
+
+    @property
+    def returns(self) -> float:
+        return float(sum(self._rewards))
 
     def add(
         self,
@@ -130,3 +135,30 @@ class Recorder:
             status="pending",
             extra={**info, **(extra or {})},
         )
+
+
+def record_policy_episode(
+    env, act: Callable[[np.ndarray], np.ndarray], *, seed: int, options=None, stop=None
+) -> tuple[Any, Recorder] | None:
+    """Reset `env` with `seed`, let `act` drive until the episode ends, record robot steps.
+
+    Returns the start-of-episode snapshot (what a fault keeps) and the recorder, or None when
+    `stop()` turned true first (an unfinished episode is neither a fault nor a statistic).
+    """
+    base = env.unwrapped
+    obs, _ = env.reset(seed=int(seed), options=options)
+    start = base.snapshot()
+    recorder = Recorder(obs, base.replay_state())
+    while True:
+        t0 = time.perf_counter()
+        action = act(obs)
+        latency = time.perf_counter() - t0
+        obs, reward, terminated, truncated, info = env.step(action)
+        recorder.add(
+            action, obs, reward, terminated, truncated, info, base.replay_state(),
+            latency=latency, label=LABELS["robot"], source="policy",
+        )  # fmt: skip
+        if terminated or truncated:
+            return start, recorder
+        if stop is not None and stop():
+            return None
