@@ -10,12 +10,15 @@ the rebuilt twin, the CLI) only sees the result.
    remove every planar patch larger than the largest part (RANSAC planes).
 2. ``downsample``: voxel grid (2.5 mm); a coarse depth grid of *all* points for scoring.
 3. ``segment``: normals, connected components.
-4. ``register``: per instance and plausible model (its extents must fit), a few principal-axis
-   hypotheses (deduplicated by symmetry), a short ICP each, visibility-aware scores, the best
-   two refined; the winner explains its points, and what it leaves unexplained is clustered
-   again (merged touching parts come apart one at a time).
-5. ``select``: estimates under ``min_confidence`` go; of two that occupy the same space the
-   lower-scoring one goes.
+4. ``register``: per instance (alone and joined with its most linked neighbours: an
+   L-bracket's legs arrive cut apart), the models its extents and flatness admit; for
+   each, principal-axis and plane hypotheses, one batched ICP, visibility-aware scores;
+   the best of every point set and model refined with their near-symmetric twins; the
+   winner (score × confidence) explains its points, and what it leaves unexplained is
+   clustered again (merged touching parts come apart one at a time); an instance no model
+   fits is cut at sharper creases or split evenly.
+5. ``select``: estimates under ``min_confidence`` or ``min_score`` go; of two that occupy
+   the same space the lower-scoring one goes.
 """
 
 from __future__ import annotations

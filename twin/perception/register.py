@@ -4,9 +4,12 @@
   model's, turned about the main axis and flipped end for end, deduplicated under the model's
   symmetry (a rod needs 2, a disc 4, an unsymmetric bracket 16). The translation puts the
   centroid of the model's camera-facing surface on the instance's centroid.
+- :func:`plane_hypotheses`: for parts with flat faces at an angle (an L-bracket), poses
+  from the instance's one or two dominant planes matched to the model's faces.
 - :func:`icp`: point-to-plane ICP of the instance onto the cached model samples, with
   correspondences only between compatible normals (a partial view never locks onto the back
-  of the model) and robust weights.
+  of the model) and robust weights; :func:`icp_batch` runs many starting poses at once,
+  with correspondences from the model's nearest-sample voxel table.
 - :class:`DepthGrid` + :func:`score`: the hypothesis is rendered into a coarse depth grid
   (z-buffered model samples, back faces culled) and compared with what the camera saw there:
   confirmed cells count for it, cells where the camera saw *through* the hypothesised surface

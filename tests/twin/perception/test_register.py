@@ -1,0 +1,82 @@
+"""Registration pieces: BLAS-free transforms, batched ICP, plane hypotheses, near-symmetries."""
+
+import numpy as np
+
+from twin.perception.linalg import apply, covariance_frame, to_local, transform
+from twin.perception.metrics import add_s
+from twin.perception.models import get_model
+from twin.perception.register import icp_batch, plane_hypotheses
+from twin.perception.segment import split_evenly
+from twin.rotations import rot_about
+
+
+def _pose(rot, t):
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = rot, t
+    return out
+
+
+TRUTH = _pose(
+    rot_about(np.array([0.2, -0.4, 0.9]) / np.linalg.norm([0.2, -0.4, 0.9]), 0.6),
+    (0.02, -0.01, 0.7),
+)
+
+
+def _view(model, pose, seed=0):
+    """The camera-facing samples of ``model`` at ``pose`` (camera at the origin), noisy."""
+    pts = apply(pose, model.points)
+    nrm = transform(model.normals, pose[:3, :3])
+    facing = np.einsum("ij,ij->i", nrm, pts) < 0
+    rng = np.random.default_rng(seed)
+    return pts[facing] + rng.normal(0.0, 0.0003, (int(facing.sum()), 3)), nrm[facing]
+
+
+def test_transforms_match_matrix_products():
+    rng = np.random.default_rng(1)
+    pts = rng.normal(size=(50, 3))
+    assert np.allclose(
+        transform(pts, TRUTH[:3, :3], TRUTH[:3, 3]), pts @ TRUTH[:3, :3].T + TRUTH[:3, 3]
+    )
+    assert np.allclose(to_local(TRUTH, apply(TRUTH, pts)), pts)
+    _, axes = covariance_frame(pts * [5.0, 2.0, 0.5])
+    assert abs(axes[0, 0]) > 0.95 and np.linalg.det(axes) > 0
+
+
+def test_batched_icp_recovers_a_perturbed_pose():
+    model = get_model("l_bracket")
+    pts, nrm = _view(model, TRUTH)
+    starts = np.stack(
+        [
+            TRUTH @ _pose(rot_about(np.array([0.0, 0.0, 1.0]), a), (0.003, -0.002, 0.0))
+            for a in (0.05, -0.08)
+        ]
+    )
+    refined, inliers = icp_batch(pts, nrm, model, starts, iterations=15, return_inliers=True)
+    assert all(add_s(model, p, TRUTH) < 0.001 for p in refined)
+    assert (inliers > 0.8).all()
+
+
+def test_bracket_planes_give_a_hypothesis_near_the_truth():
+    model = get_model("l_bracket")
+    assert len(model.faces) >= 4  # both sides of both legs
+    pts, nrm = _view(model, TRUTH)
+    poses = plane_hypotheses(pts, nrm, model)
+    assert poses and min(add_s(model, p, TRUTH) for p in poses) < 0.004
+
+
+def test_near_symmetries_are_not_symmetries():
+    bracket, rod = get_model("l_bracket"), get_model("shifting_rod")
+    assert len(bracket.near_symmetries) >= 1  # legs of 40 and 46 mm swapped
+    for g in bracket.near_symmetries:
+        assert 0.0 < add_s(bracket, g, np.eye(4)) < 0.1 * bracket.diameter
+        assert not np.allclose(g, np.eye(4), atol=1e-3)
+    assert len(rod.near_symmetries) <= 1  # end for end, up to its axis
+
+
+def test_split_evenly_separates_two_blobs():
+    rng = np.random.default_rng(0)
+    pts = np.concatenate(
+        [rng.normal(0, 0.01, (200, 3)), rng.normal(0, 0.01, (200, 3)) + np.array([0.1, 0, 0])]
+    )
+    labels = split_evenly(pts, 2)
+    assert len(set(labels[:200])) == 1 and len(set(labels[200:])) == 1 and labels[0] != labels[-1]
