@@ -56,3 +56,21 @@ def test_an_uploaded_scan_becomes_an_av_session_with_estimates_and_cloud(client,
     assert after["state"]["step"] == before["step"] + 1
     assert after["state"]["tcp"]["position"][2] > before["tcp"]["position"][2]
     assert client.delete(f"/api/sessions/{sid}", headers=auth).status_code == 204
+
+
+def test_a_world_frame_scan_is_refused_with_what_to_fix(client, auth, tmp_path):
+    env = twin.BinPickingEnv(fill_cache_dir=None, pool_size=1, parts="shifting_rod:4")
+    env.reset(seed=2)
+    frame = VirtualSensor(env.scene).capture(env.data, seed=2)
+    points = frame.points("world", region=slc_region(env.scene))  # forgot the camera frame
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points.astype(np.float64)))
+    path = tmp_path / "world.ply"
+    assert o3d.io.write_point_cloud(str(path), cloud)
+    r = client.post(
+        "/api/scenes",
+        files={"file": ("world.ply", path.read_bytes())},
+        data={"model": ["shifting_rod=builtin"]},
+        headers=auth,
+    )
+    assert r.status_code == 422, r.text
+    assert "camera frame" in r.text and "world-frame" in r.text

@@ -19,6 +19,9 @@ from twin.perception.linalg import transform
 from twin.perception.models import PartModel, get_model
 from twin.perception.segment import BinPrior
 
+# No depth camera sees closer than this; a cloud with many such points is in another frame.
+MIN_DEPTH_M = 0.02
+
 
 @dataclass
 class Observation:
@@ -49,6 +52,13 @@ class Observation:
             raise PerceptionError(
                 "most points are behind the camera (z <= 0): points must be in the camera frame "
                 "(z forward); give extrinsics to bring a world-frame cloud into it"
+            )
+        if (pts[:, 2] < MIN_DEPTH_M).mean() > 0.01:
+            raise PerceptionError(
+                f"{(pts[:, 2] < MIN_DEPTH_M).mean():.0%} of the points are closer than "
+                f"{MIN_DEPTH_M * 100:.0f} cm to the camera (z < {MIN_DEPTH_M} m), nearer than "
+                "any depth camera sees: points must be in the camera frame (z forward, metres); is "
+                "this a world-frame cloud? transform it into the camera frame first"
             )
         ext = np.asarray(self.extrinsics, dtype=float)
         if ext.shape != (4, 4) or not np.allclose(ext[:3, :3] @ ext[:3, :3].T, np.eye(3), 1e-5):

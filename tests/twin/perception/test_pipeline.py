@@ -79,5 +79,10 @@ def test_bad_observations_are_refused():
         Observation(np.array([[0.0, np.nan, 0.7]]))
     with pytest.raises(PerceptionError, match="behind the camera"):
         Observation(np.array([[0.0, 0.0, -0.7]]))
+    # a world-frame bin (floor at z = 0) passed as if it were in the camera frame
+    floor = np.stack(np.meshgrid(np.linspace(-0.2, 0.2, 20), np.linspace(-0.15, 0.15, 20)), -1)
+    world = np.column_stack([floor.reshape(-1, 2), np.full(400, 0.001)])
+    with pytest.raises(PerceptionError, match="world-frame"):
+        Observation(world)
     with pytest.raises(PerceptionError, match="unknown model"):
         perceive(Observation(np.array([[0.0, 0.0, 0.7]])), ["sprocket"])
