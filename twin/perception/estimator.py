@@ -265,14 +265,16 @@ class ClassicalEstimator(PoseEstimator):
 
 def _distinct(poses: np.ndarray, move: float = 0.002, turn_deg: float = 4.0) -> np.ndarray:
     """Indices of the poses that differ from every earlier one (by ``move`` m or a turn)."""
+    if len(poses) == 0:
+        return np.zeros(0, int)
+    t, rot = poses[:, :3, 3], poses[:, :3, :3]
+    near = np.sum((t[:, None] - t[None]) ** 2, axis=-1) < move * move
+    # cos of the angle between two rotations: (trace(Ra^T Rb) - 1) / 2
+    turn = (np.einsum("aij,bij->ab", rot, rot) - 1.0) / 2.0 > np.cos(np.deg2rad(turn_deg))
+    same = near & turn
     kept: list[int] = []
-    cos = np.cos(np.deg2rad(turn_deg))
-    for i, pose in enumerate(poses):
-        if not any(
-            np.linalg.norm(pose[:3, 3] - poses[j][:3, 3]) < move
-            and (np.trace(pose[:3, :3].T @ poses[j][:3, :3]) - 1.0) / 2.0 > cos
-            for j in kept
-        ):
+    for i in range(len(poses)):
+        if not same[i, kept].any():
             kept.append(i)
     return np.array(kept, int)
 

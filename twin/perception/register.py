@@ -6,10 +6,10 @@
   centroid of the model's camera-facing surface on the instance's centroid.
 - :func:`plane_hypotheses`: for parts with flat faces at an angle (an L-bracket), poses
   from the instance's one or two dominant planes matched to the model's faces.
-- :func:`icp`: point-to-plane ICP of the instance onto the cached model samples, with
-  correspondences only between compatible normals (a partial view never locks onto the back
-  of the model) and robust weights; :func:`icp_batch` runs many starting poses at once,
-  with correspondences from the model's nearest-sample voxel table.
+- :func:`icp_batch`: point-to-plane ICP of the instance onto the cached model samples from
+  many starting poses at once, with correspondences from the model's nearest-sample voxel
+  table, only between compatible normals (a partial view never locks onto the back of the
+  model), and robust weights.
 - :class:`DepthGrid` + :func:`score`: the hypothesis is rendered into a coarse depth grid
   (z-buffered model samples, back faces culled) and compared with what the camera saw there:
   confirmed cells count for it, cells where the camera saw *through* the hypothesised surface
@@ -90,6 +90,22 @@ class DepthGrid:
             buf = self.__dict__["_buffer"] = np.full(self.width * self.height, np.inf)
         return buf
 
+    @property
+    def tags(self) -> np.ndarray:
+        """A flat scratch int array of the grid's size (contents undefined between uses)."""
+        tag = self.__dict__.get("_tags")
+        if tag is None:
+            tag = self.__dict__["_tags"] = np.zeros(self.width * self.height, np.int64)
+        return tag
+
+    @property
+    def marks(self) -> np.ndarray:
+        """A flat scratch bool array of the grid's size, all False (users restore it)."""
+        mark = self.__dict__.get("_marks")
+        if mark is None:
+            mark = self.__dict__["_marks"] = np.zeros(self.width * self.height, bool)
+        return mark
+
     def cells(self, points: np.ndarray) -> np.ndarray:
         """Flat cell index of each camera-frame point (-1 outside the grid)."""
         u, v = _project(self.intrinsics, points)
@@ -104,20 +120,30 @@ def _project(intr: Intrinsics, points: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return u, v
 
 
+def _samples(model: PartModel, coarse: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points, normals, n·p per sample) that a hypothesis is rendered from (cached)."""
+    key = "_render_coarse" if coarse else "_render_fine"
+    cached = model.__dict__.get(key)
+    if cached is None:
+        pts, nrm = (
+            (model.points, model.normals) if coarse else (model.render_points, model.render_normals)
+        )
+        cached = model.__dict__[key] = (pts, nrm, np.einsum("ij,ij->i", nrm, pts))
+    return cached
+
+
 def render(
     grid: DepthGrid, model: PartModel, pose: np.ndarray, *, coarse: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """(flat cells, depths) of the model's visible surface under ``pose`` (model → camera).
 
-    Back faces are culled, then a z-buffer keeps the nearest sample per cell (no sort).
+    Back faces are culled before anything moves (a sample faces the camera where
+    n·(R p + t) = n·p + n·(Rᵀ t) < 0 in the model frame), then a z-buffer keeps the nearest
+    sample per cell; the cells it touched are found and reset without a sort.
     """
     rot, t = pose[:3, :3], pose[:3, 3]
-    if coarse:
-        nrm, pts = transform(model.normals, rot), transform(model.points, rot, t)
-    else:
-        nrm, pts = transform(model.render_normals, rot), transform(model.render_points, rot, t)
-    facing = np.einsum("ij,ij->i", nrm, pts) < 0
-    pts = pts[facing]
+    pts, nrm, offsets = _samples(model, coarse)
+    pts = transform(pts[dot(nrm, rot.T @ t) < -offsets], rot, t)
     cells = grid.cells(pts)
     ok = cells >= 0
     cells, depth = cells[ok], pts[ok, 2]
@@ -125,10 +151,13 @@ def render(
         return cells, depth
     zbuf = grid.buffer
     np.minimum.at(zbuf, cells, depth)
-    used = np.unique(cells)  # cells is small; the buffer is reset where it was touched
-    out = zbuf[used].copy()
+    won = np.flatnonzero(zbuf[cells] == depth)  # each touched cell's nearest sample(s)
+    tag = grid.tags
+    tag[cells[won]] = won  # of tied samples, one writes last: one winner per cell
+    won = won[tag[cells[won]] == won]
+    used = cells[won]
     zbuf[used] = np.inf
-    return used, out
+    return used, depth[won]
 
 
 @dataclass(frozen=True)
@@ -174,12 +203,13 @@ def score(
     observable = int((seen & ~occluded).sum())
     matched = float(weight.sum())
     n_violations = int(violation.sum())
-    explained = cells[weight > 0.3]
-    coverage = (
-        float(np.isin(instance_cells, explained, assume_unique=True).mean())
-        if len(instance_cells)
-        else 0.0
-    )
+    coverage = 0.0
+    if len(instance_cells):
+        explained = cells[weight > 0.3]
+        mark = grid.marks
+        mark[explained] = True
+        coverage = float(mark[instance_cells].mean())
+        mark[explained] = False
     return Score(matched - 1.5 * n_violations, matched, n_violations, observable, coverage)
 
 
@@ -197,31 +227,41 @@ def _rx(angle: float) -> np.ndarray:
 _FLIP = np.diag([-1.0, -1.0, 1.0])  # end for end: 180° about the third axis
 
 
-def hypotheses(points: np.ndarray, model: PartModel, *, dedupe_deg: float = 20.0) -> list:
-    """Initial poses (model → camera) for one instance's camera-frame ``points``."""
-    centroid, s_axes, _ = principal_frame(points)
+def _turns(model: PartModel, dedupe_deg: float) -> np.ndarray:
+    """(K, 3, 3) rotations L: the hypotheses are ``instance axes @ L``, turned about the main
+    axis and flipped, distinct under the model's symmetry (which a common left factor does not
+    change, so the choice is made once per model)."""
+    key = ("_turns", dedupe_deg)
+    cached = model.__dict__.get(key)
+    if cached is not None:
+        return cached
     m_axes, _ = model.principal
     step = np.pi / 2 if model.symmetry.axis is not None else np.pi / 4
     rotations: list[np.ndarray] = []
     for flip in (np.eye(3), _FLIP):
         for k in range(round(2 * np.pi / step)):
-            rot = s_axes @ _rx(k * step) @ flip @ m_axes.T
+            rot = _rx(k * step) @ flip @ m_axes.T
             if all(
                 rotation_error(model, rot, other) > np.deg2rad(dedupe_deg) for other in rotations
             ):
                 rotations.append(rot)
+    model.__dict__[key] = out = np.array(rotations)
+    return out
+
+
+def hypotheses(points: np.ndarray, model: PartModel, *, dedupe_deg: float = 20.0) -> list:
+    """Initial poses (model → camera) for one instance's camera-frame ``points``."""
+    centroid, s_axes, s_ext = principal_frame(points)
+    rots = s_axes @ _turns(model, dedupe_deg)
     _, m_ext = model.principal
     slides = [0.0]
     if m_ext[0] > 2.5 * m_ext[1]:  # elongated: the instance may be any stretch of the part
-        _, _, s_ext = principal_frame(points)
         gap = max(m_ext[0] - s_ext[0], 0.0) / 2
         if gap > 0.01:
             slides = [0.0, -gap, gap]
-    poses = []
-    for rot in rotations:
-        for slide in slides:
-            poses.append(anchored(rot, model, centroid, slide * s_axes[:, 0]))
-    return poses
+    rots = np.repeat(rots, len(slides), axis=0)
+    shifts = np.tile(np.outer(slides, s_axes[:, 0]), (len(rots) // len(slides), 1))
+    return list(anchored(rots, model, centroid, shifts))
 
 
 def _frame_from(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -230,6 +270,23 @@ def _frame_from(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     b = b - (b @ a) * a
     b /= np.linalg.norm(b) + 1e-12
     return np.column_stack([a, b, np.cross(a, b)])
+
+
+def _face_frames(model: PartModel) -> tuple[np.ndarray, np.ndarray, list]:
+    """The model's face frames, cached: (|cos| between faces (F, F), (F, 3, 3) frames of
+    (normal, main axis), {(i, j): frame of normals i, j})."""
+    cached = model.__dict__.get("_face_frames")
+    if cached is None:
+        normals = np.array([f for f, _, _ in model.faces])
+        pairs = {
+            (i, j): _frame_from(normals[i], normals[j])
+            for i in range(len(normals))
+            for j in range(len(normals))
+            if i != j
+        }
+        singles = np.array([_frame_from(f, fu) for f, _, fu in model.faces])
+        cached = model.__dict__["_face_frames"] = (np.abs(normals @ normals.T), singles, pairs)
+    return cached
 
 
 def plane_hypotheses(points: np.ndarray, normals: np.ndarray, model: PartModel) -> list:
@@ -253,110 +310,52 @@ def plane_hypotheses(points: np.ndarray, normals: np.ndarray, model: PartModel) 
     n2, in2 = dominant_direction(normals[rest])
     in2 = rest[in2]
     centroid = points.mean(axis=0)
+    cosines, singles, pairs = _face_frames(model)
+    offsets = np.array([d for _, d, _ in faces])
     poses = []
     if len(in2) >= max(0.1 * len(points), 15) and abs(n1 @ n2) < 0.5:
         e2 = float(np.median(dot(points[in2], n2)))
         obs = _frame_from(n1, n2)
-        for i, (f1, d1, _) in enumerate(faces):
-            for j, (f2, d2, _) in enumerate(faces):
-                if i == j or abs(abs(f1 @ f2) - abs(n1 @ n2)) > 0.3:
-                    continue
-                rot = obs @ _frame_from(f1, f2).T
-                pose = anchored(rot, model, centroid)
-                # exact plane offsets along both normals, centroid along the fold
-                a = np.array([n1, n2, obs[:, 2]])
-                b = np.array([e1 - d1, e2 - d2, obs[:, 2] @ pose[:3, 3]])
-                pose[:3, 3] = np.linalg.solve(a, b)
-                poses.append(pose)
+        fits = [ij for ij in pairs if abs(cosines[ij] - abs(n1 @ n2)) <= 0.3]
+        if fits:
+            rots = obs @ np.array([pairs[ij] for ij in fits]).transpose(0, 2, 1)
+            paired = anchored(rots, model, centroid)
+            # exact plane offsets along both normals, centroid along the fold
+            a = np.array([n1, n2, obs[:, 2]])
+            b = np.zeros((len(fits), 3))
+            b[:, 0] = e1 - offsets[[i for i, _ in fits]]
+            b[:, 1] = e2 - offsets[[j for _, j in fits]]
+            b[:, 2] = paired[:, :3, 3] @ obs[:, 2]
+            paired[:, :3, 3] = np.linalg.solve(a, b.T).T
+            poses.append(paired)
     in_plane = points[in1] - points[in1].mean(axis=0)
     in_plane -= np.outer(dot(in_plane, n1), n1)
     _, _, vt = np.linalg.svd(in_plane, full_matrices=False)
     u = vt[0]
-    for f1, d1, fu in faces:
-        for angle in (0.0, np.pi / 2, np.pi, 1.5 * np.pi):
-            target = np.cos(angle) * u + np.sin(angle) * np.cross(n1, u)
-            rot = _frame_from(n1, target) @ _frame_from(f1, fu).T
-            pose = anchored(rot, model, centroid)
-            pose[:3, 3] += n1 * ((e1 - d1) - n1 @ pose[:3, 3])
-            poses.append(pose)
-    return poses
+    angles = np.array([0.0, np.pi / 2, np.pi, 1.5 * np.pi])
+    targets = np.outer(np.cos(angles), u) + np.outer(np.sin(angles), np.cross(n1, u))
+    observed = np.array([_frame_from(n1, target) for target in targets])  # (4, 3, 3)
+    rots = (observed[None] @ singles.transpose(0, 2, 1)[:, None]).reshape(-1, 3, 3)
+    single = anchored(rots, model, centroid)
+    lift = (e1 - np.repeat(offsets, len(angles))) - single[:, :3, 3] @ n1
+    single[:, :3, 3] += lift[:, None] * n1
+    poses.append(single)
+    return list(np.concatenate(poses))
 
 
-def anchored(rot: np.ndarray, model: PartModel, centroid: np.ndarray, shift=0.0) -> np.ndarray:
-    """The pose with rotation ``rot`` whose camera-facing surface is centred on ``centroid``."""
+def anchored(rots: np.ndarray, model: PartModel, centroid: np.ndarray, shifts=0.0) -> np.ndarray:
+    """(H, 4, 4) poses with rotations ``rots`` (H, 3, 3) whose camera-facing surface is
+    centred on ``centroid`` (then moved by ``shifts``, (H, 3) or 0)."""
     view = centroid / np.linalg.norm(centroid)
-    facing = dot(model.normals[::4], rot.T @ view) < 0  # every 4th sample is plenty here
-    visible = model.points[::4][facing] if facing.any() else model.points
-    pose = np.eye(4)
-    pose[:3, :3] = rot
-    pose[:3, 3] = centroid - rot @ visible.mean(axis=0) + shift
-    return pose
-
-
-def _exp(w: np.ndarray) -> np.ndarray:
-    theta = float(np.linalg.norm(w))
-    k = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if theta < 1e-9:
-        return np.eye(3) + k
-    k /= theta
-    return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
-
-
-@dataclass(frozen=True)
-class IcpResult:
-    pose: np.ndarray
-    rms: float  # m, point-to-plane residual of the inliers
-    inliers: float  # fraction of instance points with a compatible correspondence
-
-
-def icp(
-    points: np.ndarray,
-    normals: np.ndarray,
-    model: PartModel,
-    pose: np.ndarray,
-    *,
-    iterations: int = 12,
-    max_distance: tuple[float, float] = (0.015, 0.004),
-    min_normal_cos: float = 0.5,
-) -> IcpResult:
-    """Refine ``pose`` (model → camera) by normal-compatible point-to-plane ICP."""
-    rot, t = pose[:3, :3].copy(), pose[:3, 3].copy()
-    tree, mpts, mnrm = model.tree, model.points, model.normals
-    rms, frac = np.inf, 0.0
-    schedule = np.geomspace(max_distance[0], max_distance[1], iterations)
-    for dmax in schedule:
-        q = (points - t) @ rot  # instance in the model frame
-        qn = normals @ rot
-        dist, idx = tree.query(q, k=1, distance_upper_bound=dmax)
-        ok = np.isfinite(dist)
-        if ok.sum() < 6:
-            break
-        idx_ok = idx[ok]
-        ok_idx = np.flatnonzero(ok)
-        compatible = np.einsum("ij,ij->i", mnrm[idx_ok], qn[ok_idx]) > min_normal_cos
-        ok_idx, idx_ok = ok_idx[compatible], idx_ok[compatible]
-        if len(ok_idx) < 6:
-            break
-        qs, m, n = q[ok_idx], mpts[idx_ok], mnrm[idx_ok]
-        r = np.einsum("ij,ij->i", qs - m, n)
-        w = 1.0 / (1.0 + (r / 0.002) ** 2)
-        a = np.hstack([np.cross(qs, n), n])
-        aw = a * w[:, None]
-        h = aw.T @ a + 1e-6 * np.eye(6)
-        x = np.linalg.solve(h, -aw.T @ r)
-        d_rot, d_t = _exp(x[:3]), x[3:]
-        # the instance moves by (d_rot, d_t) in the model frame: the model moves inversely
-        rot = rot @ d_rot.T
-        t = t - rot @ d_t
-        rms = float(np.sqrt(np.average(r**2, weights=w)))
-        frac = len(ok_idx) / len(points)
-        if np.linalg.norm(x) < 1e-5:
-            break
-    u, _, vt = np.linalg.svd(rot)
-    rot = u @ vt
-    out = np.eye(4)
-    out[:3, :3], out[:3, 3] = rot, t
-    return IcpResult(out, rms, frac)
+    pts, nrm = model.points[::4], model.normals[::4]  # every 4th sample is plenty here
+    facing = (nrm @ (np.transpose(rots, (0, 2, 1)) @ view).T < 0).astype(float)  # (M, H)
+    count = facing.sum(axis=0)
+    visible = (facing.T @ pts) / np.maximum(count, 1.0)[:, None]
+    visible[count == 0] = model.points.mean(axis=0)
+    poses = np.tile(np.eye(4), (len(rots), 1, 1))
+    poses[:, :3, :3] = rots
+    poses[:, :3, 3] = centroid - np.einsum("hij,hj->hi", rots, visible) + shifts
+    return poses
 
 
 def _exp_batch(w: np.ndarray) -> np.ndarray:
@@ -395,40 +394,42 @@ def icp_batch(
     h, n = len(poses), len(points)
     rot, t = poses[:, :3, :3].copy(), poses[:, :3, 3].copy()
     lookup = model.lookup
-    table = lookup.samples  # (M, 6): point, normal
+    cols = _columns(model)  # (6, M): sample x, y, z, normal x, y, z
     sx, sy, sz = lookup.shape
-    both = np.concatenate([points, normals])  # one product moves points and normals
+    lo, inv = lookup.origin / lookup.cell, 1.0 / lookup.cell
+    both = np.concatenate([points, normals]).T  # (3, 2n): one product moves both
     active = np.ones(h, bool)
     inliers = np.zeros(h)
+    a = np.empty((h, 6, n))
     for dmax in np.geomspace(max_distance[0], max_distance[1], iterations):
-        moved = np.matmul(both, rot)
-        q = moved[:, :n] - np.matmul(t[:, None], rot)  # (h, n, 3) in the model frame
-        qn = moved[:, n:]
+        rt = np.transpose(rot, (0, 2, 1))
+        moved = rt @ both  # (h, 3, 2n) in the model frame, coordinates as rows
+        q = moved[:, :, :n] - rt @ t[:, :, None]
+        qn = moved[:, :, n:]
         # nearest sample from the table; outside the grid clips to its border, whose samples
         # are farther than the grid margin (> any dmax), so the distance test rejects them
-        ijk = ((q - lookup.origin) * (1.0 / lookup.cell)).astype(np.int64)
-        np.clip(ijk, 0, (sx - 1, sy - 1, sz - 1), out=ijk)
-        found = table[lookup.index[(ijk[..., 0] * sy + ijk[..., 1]) * sz + ijk[..., 2]]]
-        m, mn = found[..., :3], found[..., 3:]
-        diff = q - m
-        ok = (np.einsum("hni,hni->hn", diff, diff) <= dmax * dmax) & (
-            np.einsum("hni,hni->hn", mn, qn) > min_normal_cos
+        i = np.clip((q[:, 0] * inv - lo[0]).astype(np.int64), 0, sx - 1)
+        j = np.clip((q[:, 1] * inv - lo[1]).astype(np.int64), 0, sy - 1)
+        k = np.clip((q[:, 2] * inv - lo[2]).astype(np.int64), 0, sz - 1)
+        m = cols[:, lookup.index[(i * sy + j) * sz + k]]  # (6, h, n)
+        dx, dy, dz = q[:, 0] - m[0], q[:, 1] - m[1], q[:, 2] - m[2]
+        ok = (dx * dx + dy * dy + dz * dz <= dmax * dmax) & (
+            m[3] * qn[:, 0] + m[4] * qn[:, 1] + m[5] * qn[:, 2] > min_normal_cos
         )
         count = ok.sum(axis=1)
         active &= count >= 6
         inliers = np.where(active, count / n, inliers)
         if not active.any():
             break
-        r = np.einsum("hni,hni->hn", diff, mn)
+        r = dx * m[3] + dy * m[4] + dz * m[5]
         w = np.where(ok, 1.0 / (1.0 + (r * 500.0) ** 2), 0.0)  # Cauchy weights, scale 2 mm
-        a = np.empty((h, n, 6))
-        a[..., 0] = q[..., 1] * mn[..., 2] - q[..., 2] * mn[..., 1]  # q × n
-        a[..., 1] = q[..., 2] * mn[..., 0] - q[..., 0] * mn[..., 2]
-        a[..., 2] = q[..., 0] * mn[..., 1] - q[..., 1] * mn[..., 0]
-        a[..., 3:] = mn
-        awt = np.transpose(a * w[..., None], (0, 2, 1))  # (h, 6, n)
-        hess = np.matmul(awt, a) + 1e-6 * np.eye(6)
-        x = np.linalg.solve(hess, -np.matmul(awt, r[..., None]))[..., 0]
+        a[:, 0] = q[:, 1] * m[5] - q[:, 2] * m[4]  # q × n
+        a[:, 1] = q[:, 2] * m[3] - q[:, 0] * m[5]
+        a[:, 2] = q[:, 0] * m[4] - q[:, 1] * m[3]
+        a[:, 3:] = np.transpose(m[3:], (1, 0, 2))
+        aw = a * w[:, None]
+        hess = aw @ np.transpose(a, (0, 2, 1)) + 1e-6 * np.eye(6)
+        x = np.linalg.solve(hess, -(aw @ r[..., None]))[..., 0]
         x[~active] = 0.0
         # the instance moves by (d_rot, d_t) in the model frame: the model moves inversely
         rot = rot @ np.transpose(_exp_batch(x[:, :3]), (0, 2, 1))
@@ -437,3 +438,11 @@ def icp_batch(
     out = np.tile(np.eye(4), (h, 1, 1))
     out[:, :3, :3], out[:, :3, 3] = u @ vt, t
     return (out, inliers) if return_inliers else out
+
+
+def _columns(model: PartModel) -> np.ndarray:
+    """The lookup table's samples as (6, M) rows (cached): gathers stay contiguous."""
+    cols = model.__dict__.get("_lookup_columns")
+    if cols is None:
+        cols = model.__dict__["_lookup_columns"] = np.ascontiguousarray(model.lookup.samples.T)
+    return cols
