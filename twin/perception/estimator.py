@@ -85,6 +85,7 @@ class ClassicalEstimator(PoseEstimator):
     fine_points: int = 500
     score_top: int = 100  # per point set and model, by ICP inliers
     refine_top: int = 2
+    coarse_prune: tuple | None = (3, 0.5)  # after 3 ICP steps, drop those under 0.5 × best
     max_splits: int = 4
     max_neighbours: int = 2  # adjacent instances also tried together with an instance
     seed: int = 0
@@ -185,6 +186,7 @@ class ClassicalEstimator(PoseEstimator):
                     poses,
                     iterations=8,
                     return_inliers=True,
+                    prune=self.coarse_prune,
                 )
                 # only the hypotheses ICP could lock onto are rendered and scored
                 keep = np.argsort(-inliers)[: self.score_top]

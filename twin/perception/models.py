@@ -164,17 +164,21 @@ class PartModel:
         """(K, 4, 4) transforms that *almost* map the part onto itself (not its symmetries).
 
         An L-bracket with legs of 40 and 46 mm, turned about the bisector of its L, occupies
-        nearly the same space; ICP settles in either. Found as half turns about the principal
-        axes, refined by ICP of the samples onto themselves; kept where the samples then lie
+        nearly the same space; ICP settles in either. Found as quarter and half turns about the
+        principal axes and half turns about their diagonals, refined by ICP of the samples onto
+        themselves; kept where the samples then lie
         within 10 % of the diameter of the surface on average (what ADD-S cannot tell apart).
         The estimator tries ``pose @ g`` for each and lets the visibility score decide.
         """
         from twin.perception.register import icp_batch  # register imports this module
 
         axes, _ = self.principal
+        turns = [(axes[:, k], a) for k in range(3) for a in (0.5 * np.pi, np.pi, 1.5 * np.pi)]
+        for i, j, sign in ((0, 1, 1), (0, 1, -1), (0, 2, 1), (0, 2, -1), (1, 2, 1), (1, 2, -1)):
+            turns.append(((axes[:, i] + sign * axes[:, j]) / np.sqrt(2.0), np.pi))  # diagonals
         starts = []
-        for k in range(3):
-            rot = rot_about(axes[:, k], np.pi)
+        for axis, angle in turns:
+            rot = rot_about(axis, angle)
             g = np.eye(4)
             g[:3, :3], g[:3, 3] = rot, self.centre - rot @ self.centre
             starts.append(g)

@@ -199,6 +199,8 @@ def score(
     delta = obs - pred
     weight = np.where(seen, np.clip(1.0 - np.abs(delta) / MATCH_TOLERANCE, 0.0, 1.0), 0.0)
     violation = seen & (delta > FREE_SPACE_TOLERANCE)
+    if violation.any():  # not on the outline: edge pixels drop out, cells mix both sides
+        violation &= _interior(grid, cells)
     occluded = seen & (delta < -MATCH_TOLERANCE)
     observable = int((seen & ~occluded).sum())
     matched = float(weight.sum())
@@ -211,6 +213,18 @@ def score(
         coverage = float(mark[instance_cells].mean())
         mark[explained] = False
     return Score(matched - 1.5 * n_violations, matched, n_violations, observable, coverage)
+
+
+def _interior(grid: DepthGrid, cells: np.ndarray) -> np.ndarray:
+    """Which rendered ``cells`` have all four neighbours rendered too (not on the outline)."""
+    mark = grid.marks
+    mark[cells] = True
+    w, size = grid.width, len(mark)
+    inside = np.ones(len(cells), bool)
+    for step in (1, -1, w, -w):
+        inside &= mark[np.clip(cells + step, 0, size - 1)]
+    mark[cells] = False
+    return inside
 
 
 def principal_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -382,16 +396,21 @@ def icp_batch(
     max_distance: tuple[float, float] = (0.015, 0.004),
     min_normal_cos: float = 0.5,
     return_inliers: bool = False,
+    prune: tuple[int, float] | None = None,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-    """:func:`icp` for H starting poses at once: (H, 4, 4) refined poses (model → camera).
+    """Point-to-plane ICP for H starting poses at once: (H, 4, 4) refined poses (model →
+    camera).
 
     Every hypothesis runs the same schedule; one whose correspondences fall under 6 stops
     where it is. One table lookup and one batched 6×6 solve per iteration for all of them.
     With ``return_inliers``, also each one's share of points with a compatible match within
-    the last distance.
+    the last distance. ``prune`` = (iteration, ratio): after that many iterations the
+    hypotheses under ratio × the best share stop where they are, with a share of -1.
     """
     poses = np.asarray(poses, float)
     h, n = len(poses), len(points)
+    final = poses.copy()
+    alive = np.arange(h)  # which hypotheses the arrays below hold
     rot, t = poses[:, :3, :3].copy(), poses[:, :3, 3].copy()
     lookup = model.lookup
     cols = _columns(model)  # (6, M): sample x, y, z, normal x, y, z
@@ -400,8 +419,13 @@ def icp_batch(
     both = np.concatenate([points, normals]).T  # (3, 2n): one product moves both
     active = np.ones(h, bool)
     inliers = np.zeros(h)
-    a = np.empty((h, 6, n))
-    for dmax in np.geomspace(max_distance[0], max_distance[1], iterations):
+    for step, dmax in enumerate(np.geomspace(max_distance[0], max_distance[1], iterations)):
+        if prune is not None and step == prune[0] and len(alive) > 1:
+            keep = inliers >= prune[1] * inliers.max()
+            gone = alive[~keep]
+            final[gone, :3, :3], final[gone, :3, 3] = rot[~keep], t[~keep]
+            sel = np.flatnonzero(keep)
+            alive, rot, t, active, inliers = alive[sel], rot[sel], t[sel], active[sel], inliers[sel]
         rt = np.transpose(rot, (0, 2, 1))
         moved = rt @ both  # (h, 3, 2n) in the model frame, coordinates as rows
         q = moved[:, :, :n] - rt @ t[:, :, None]
@@ -423,6 +447,7 @@ def icp_batch(
             break
         r = dx * m[3] + dy * m[4] + dz * m[5]
         w = np.where(ok, 1.0 / (1.0 + (r * 500.0) ** 2), 0.0)  # Cauchy weights, scale 2 mm
+        a = np.empty((len(alive), 6, n))
         a[:, 0] = q[:, 1] * m[5] - q[:, 2] * m[4]  # q × n
         a[:, 1] = q[:, 2] * m[3] - q[:, 0] * m[5]
         a[:, 2] = q[:, 0] * m[4] - q[:, 1] * m[3]
@@ -435,9 +460,10 @@ def icp_batch(
         rot = rot @ np.transpose(_exp_batch(x[:, :3]), (0, 2, 1))
         t = t - np.einsum("hij,hj->hi", rot, x[:, 3:])
     u, _, vt = np.linalg.svd(rot)
-    out = np.tile(np.eye(4), (h, 1, 1))
-    out[:, :3, :3], out[:, :3, 3] = u @ vt, t
-    return (out, inliers) if return_inliers else out
+    final[alive, :3, :3], final[alive, :3, 3] = u @ vt, t
+    shares = np.full(h, -1.0)  # -1: pruned
+    shares[alive] = inliers
+    return (final, shares) if return_inliers else final
 
 
 def _columns(model: PartModel) -> np.ndarray:

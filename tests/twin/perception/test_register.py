@@ -2,10 +2,18 @@
 
 import numpy as np
 
+from twin.perception.io import Intrinsics
 from twin.perception.linalg import apply, covariance_frame, to_local, transform
 from twin.perception.metrics import add_s
 from twin.perception.models import get_model
-from twin.perception.register import icp_batch, plane_hypotheses
+from twin.perception.register import (
+    DepthGrid,
+    _interior,
+    icp_batch,
+    plane_hypotheses,
+    render,
+    score,
+)
 from twin.perception.segment import split_evenly
 from twin.rotations import rot_about
 
@@ -56,6 +64,41 @@ def test_batched_icp_recovers_a_perturbed_pose():
     assert (inliers > 0.8).all()
 
 
+def test_pruned_icp_drops_the_poor_starts_and_leaves_the_others_unchanged():
+    model = get_model("l_bracket")
+    pts, nrm = _view(model, TRUTH)
+    near = TRUTH @ _pose(rot_about(np.array([0.0, 0.0, 1.0]), 0.05), (0.003, -0.002, 0.0))
+    far = TRUTH @ _pose(rot_about(np.array([1.0, 0.0, 0.0]), 2.0), (0.0, 0.03, 0.02))
+    starts = np.stack([near, far])
+    plain, shares = icp_batch(pts, nrm, model, starts, iterations=8, return_inliers=True)
+    pruned, kept = icp_batch(
+        pts, nrm, model, starts, iterations=8, return_inliers=True, prune=(3, 0.5)
+    )
+    assert kept[1] == -1.0 and shares[1] < 0.5 * shares[0]
+    assert np.allclose(pruned[0], plain[0]) and kept[0] == shares[0]
+
+
+def _grid_seeing(model, pose):
+    """A 200 × 200 grid that sees ``model`` at ``pose`` over a floor at 0.9 m."""
+    grid = DepthGrid(Intrinsics(300.0, 300.0, 99.5, 99.5), 200, 200, np.full((200, 200), 0.9))
+    cells, depth = render(grid, model, pose)
+    grid.z.ravel()[cells] = depth
+    return grid, cells
+
+
+def test_outline_cells_are_not_counted_as_seen_through():
+    model = get_model("l_bracket")
+    grid, cells = _grid_seeing(model, TRUTH)
+    assert score(grid, model, TRUTH, cells).violations == 0
+    outline = cells[~_interior(grid, cells)]
+    assert 0 < len(outline) < len(cells)
+    grid.z.ravel()[outline] = 0.9  # edge pixels lost to the floor behind
+    s = score(grid, model, TRUTH, cells)
+    assert s.violations == 0 and s.coverage < 1.0
+    grid.z.ravel()[cells] = 0.9  # nothing there: seen through everywhere inside
+    assert score(grid, model, TRUTH, cells).violations > 0.5 * (len(cells) - len(outline))
+
+
 def test_bracket_planes_give_a_hypothesis_near_the_truth():
     model = get_model("l_bracket")
     assert len(model.faces) >= 4  # both sides of both legs
@@ -66,7 +109,8 @@ def test_bracket_planes_give_a_hypothesis_near_the_truth():
 
 def test_near_symmetries_are_not_symmetries():
     bracket, rod = get_model("l_bracket"), get_model("shifting_rod")
-    assert len(bracket.near_symmetries) >= 1  # legs of 40 and 46 mm swapped
+    # legs of 40 and 46 mm swapped, the L's profile turned by quarter and half turns
+    assert len(bracket.near_symmetries) >= 6
     for g in bracket.near_symmetries:
         assert 0.0 < add_s(bracket, g, np.eye(4)) < 0.1 * bracket.diameter
         assert not np.allclose(g, np.eye(4), atol=1e-3)
