@@ -212,22 +212,25 @@ class ClassicalEstimator(PoseEstimator):
                 # the pose and its near-symmetric twins (an L-bracket with its legs swapped)
                 starts = np.concatenate([pose[None], pose @ model.near_symmetries])
                 groups.setdefault((k, id(model)), [model, []])[1].append(starts)
-        best = None
+        per_model: dict[int, tuple] = {}  # the best pose of every model
         for (k, _), (model, starts) in groups.items():
             members = sets[k]
             fine = members[_subsample(len(members), self.fine_points, rng)]
+            starts = np.concatenate(starts)
             refined = icp_batch(
                 down[fine],
                 normals[fine],
                 model,
-                np.concatenate(starts),
+                starts[_distinct(starts)],  # one candidate's twin can be another candidate
                 iterations=10,
                 max_distance=(0.008, 0.003),
             )
-            for pose in refined:
+            for pose in refined[_distinct(refined)]:
                 s = score(grid, model, pose, cells[k])
-                if best is None or _final(s) > _final(best[0]):
-                    best = (s, k, model, pose)
+                mine = per_model.get(id(model))
+                if mine is None or _pose_rank(s) > _pose_rank(mine[0]):
+                    per_model[id(model)] = (s, k, model, pose)
+        best = max(per_model.values(), key=lambda b: _final(b[0]))
         s, k, model, pose = best
         members = sets[k]
         local = to_local(pose, down[members])
@@ -444,8 +447,15 @@ class FpfhRansacEstimator(PoseEstimator):
         )
 
 
+def _pose_rank(s) -> float:
+    """Which of one model's refined poses wins: evidence, discounted when much of the
+    instance is unexplained. Not by fit: a pose a few mm short of the part's true outline (an
+    L-bracket with its profile turned) predicts fewer cells and so confirms more of them."""
+    return s.value * s.coverage
+
+
 def _final(s) -> float:
-    """The refined hypotheses' ranking: evidence, discounted when much of the predicted
-    surface is unconfirmed or much of the instance unexplained (a flange disc laid on an
-    L-bracket's leg collects as many cells as the bracket, at half its confidence)."""
+    """Which model wins (of the best poses of each): evidence, discounted when much of the
+    predicted surface is unconfirmed or much of the instance unexplained (a flange disc laid
+    on an L-bracket's leg collects as many cells as the bracket, at half its confidence)."""
     return s.value * s.confidence

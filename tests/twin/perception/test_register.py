@@ -124,3 +124,16 @@ def test_split_evenly_separates_two_blobs():
     )
     labels = split_evenly(pts, 2)
     assert len(set(labels[:200])) == 1 and len(set(labels[200:])) == 1 and labels[0] != labels[-1]
+
+
+def test_the_true_bracket_pose_outranks_its_refined_near_symmetric_twins():
+    from twin.perception.estimator import _pose_rank
+
+    model = get_model("l_bracket")
+    grid, cells = _grid_seeing(model, TRUTH)
+    pts, nrm = _view(model, TRUTH)
+    twins = icp_batch(pts, nrm, model, TRUTH @ model.near_symmetries, iterations=10)
+    truth = _pose_rank(score(grid, model, TRUTH, cells))
+    for pose in twins:
+        if add_s(model, pose, TRUTH) > 0.002:  # settled as a twin, not back on the truth
+            assert _pose_rank(score(grid, model, pose, cells)) < truth
