@@ -24,7 +24,8 @@ from collections import defaultdict
 import numpy as np
 
 import twin
-from twin.perception.estimator import ClassicalEstimator, FpfhRansacEstimator
+from twin.perception.baseline import FpfhRansacEstimator
+from twin.perception.estimator import ClassicalEstimator
 from twin.perception.generate import observation_from_frame
 from twin.perception.metrics import add_s, add_sym, pose_errors
 from twin.perception.pipeline import resolve_models

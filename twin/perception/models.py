@@ -170,7 +170,7 @@ class PartModel:
         within 10 % of the diameter of the surface on average (what ADD-S cannot tell apart).
         The estimator tries ``pose @ g`` for each and lets the visibility score decide.
         """
-        from twin.perception.register import icp_batch  # register imports this module
+        from twin.perception.icp import icp_batch  # icp imports this module
 
         axes, _ = self.principal
         turns = [(axes[:, k], a) for k in range(3) for a in (0.5 * np.pi, np.pi, 1.5 * np.pi)]

@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from twin.perception.icp import icp_batch
 from twin.perception.io import Intrinsics
 from twin.perception.linalg import apply, covariance_frame, to_local, transform
 from twin.perception.metrics import add_s
@@ -9,7 +10,6 @@ from twin.perception.models import get_model
 from twin.perception.register import (
     DepthGrid,
     _interior,
-    icp_batch,
     plane_hypotheses,
     render,
     score,
