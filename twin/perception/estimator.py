@@ -364,6 +364,11 @@ def _near_surface(points: np.ndarray, pose: np.ndarray, model: PartModel, tol: f
 
 def _overlap(points: np.ndarray, other: Estimate, model: PartModel) -> float:
     """Fraction of ``points`` (camera frame) inside or on ``other``'s model surface (±3 mm)."""
+    centre = other.pose[:3, :3] @ model.centre + other.pose[:3, 3]
+    reach = np.linalg.norm(model.points - model.centre, axis=1).max() + 0.003
+    box_lo, box_hi = points.min(axis=0), points.max(axis=0)
+    if np.any(centre < box_lo - reach) or np.any(centre > box_hi + reach):
+        return 0.0  # no point can come within 3 mm of the other's surface
     local = to_local(other.pose, points)
     dist, _ = model.tree.query(local, k=1, distance_upper_bound=0.003)
     return float(np.isfinite(dist).mean())

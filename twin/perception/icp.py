@@ -72,9 +72,9 @@ def icp_batch(
         qn = moved[:, :, n:]
         # nearest sample from the table; outside the grid clips to its border, whose samples
         # are farther than the grid margin (> any dmax), so the distance test rejects them
-        i = np.clip((q[:, 0] * inv - lo[0]).astype(np.int64), 0, sx - 1)
-        j = np.clip((q[:, 1] * inv - lo[1]).astype(np.int64), 0, sy - 1)
-        k = np.clip((q[:, 2] * inv - lo[2]).astype(np.int64), 0, sz - 1)
+        i = np.minimum(np.maximum((q[:, 0] * inv - lo[0]).astype(np.int64), 0), sx - 1)
+        j = np.minimum(np.maximum((q[:, 1] * inv - lo[1]).astype(np.int64), 0), sy - 1)
+        k = np.minimum(np.maximum((q[:, 2] * inv - lo[2]).astype(np.int64), 0), sz - 1)
         m = cols[:, lookup.index[(i * sy + j) * sz + k]]  # (6, h, n)
         dx, dy, dz = q[:, 0] - m[0], q[:, 1] - m[1], q[:, 2] - m[2]
         ok = (dx * dx + dy * dy + dz * dz <= dmax * dmax) & (

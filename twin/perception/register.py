@@ -194,7 +194,7 @@ def score(
     obs = grid.z.ravel()[cells]
     seen = obs > 0
     delta = obs - pred
-    weight = np.where(seen, np.clip(1.0 - np.abs(delta) / MATCH_TOLERANCE, 0.0, 1.0), 0.0)
+    weight = np.where(seen, np.maximum(1.0 - np.abs(delta) / MATCH_TOLERANCE, 0.0), 0.0)
     violation = seen & (delta > FREE_SPACE_TOLERANCE)
     if violation.any():  # not on the outline: edge pixels drop out, cells mix both sides
         violation &= _interior(grid, cells)
@@ -216,10 +216,10 @@ def _interior(grid: DepthGrid, cells: np.ndarray) -> np.ndarray:
     """Which rendered ``cells`` have all four neighbours rendered too (not on the outline)."""
     mark = grid.marks
     mark[cells] = True
-    w, size = grid.width, len(mark)
+    w = grid.width
     inside = np.ones(len(cells), bool)
     for step in (1, -1, w, -w):
-        inside &= mark[np.clip(cells + step, 0, size - 1)]
+        inside &= mark.take(cells + step, mode="clip")
     mark[cells] = False
     return inside
 
