@@ -86,7 +86,7 @@ class ClassicalEstimator(PoseEstimator):
     coarse_points: int = 300
     fine_points: int = 500
     score_top: int = 100  # per point set and model, by ICP inliers
-    refine_top: int = 2
+    refine_top: int = 3
     coarse_prune: tuple | None = (3, 0.5)  # after 3 ICP steps, drop those under 0.5 × best
     max_splits: int = 4
     max_neighbours: int = 2  # adjacent instances also tried together with an instance
