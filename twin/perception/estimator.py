@@ -259,15 +259,17 @@ class ClassicalEstimator(PoseEstimator):
         ]
 
     def _select(self, found: list[tuple[Estimate, PartModel]]) -> list[Estimate]:
-        kept: list[tuple[Estimate, PartModel]] = []
+        kept: list[tuple[Estimate, PartModel, float]] = []
         for est, model in sorted(found, key=lambda f: -f[0].score):
             if est.confidence < self.min_confidence or est.score < self.min_score:
                 continue
             pts = apply(est.pose, model.points)
-            if any(_overlap(pts, other, om) > 0.3 for other, om in kept):
+            box = pts.min(axis=0), pts.max(axis=0)
+            if any(_overlap(pts, box, other, om, reach) > 0.3 for other, om, reach in kept):
                 continue
-            kept.append((est, model))
-        return [e for e, _ in kept]
+            reach = np.linalg.norm(model.points - model.centre, axis=1).max() + 0.003
+            kept.append((est, model, reach))
+        return [e for e, _, _ in kept]
 
 
 def _distinct(poses: np.ndarray, move: float = 0.002, turn_deg: float = 4.0) -> np.ndarray:
@@ -363,12 +365,11 @@ def _near_surface(points: np.ndarray, pose: np.ndarray, model: PartModel, tol: f
     return out
 
 
-def _overlap(points: np.ndarray, other: Estimate, model: PartModel) -> float:
-    """Fraction of ``points`` (camera frame) inside or on ``other``'s model surface (±3 mm)."""
+def _overlap(points, box, other: Estimate, model: PartModel, reach: float) -> float:
+    """Fraction of ``points`` (camera frame; ``box`` their (min, max)) inside or on
+    ``other``'s model surface (±3 mm); ``reach``: the model's radius about its centre + 3 mm."""
     centre = other.pose[:3, :3] @ model.centre + other.pose[:3, 3]
-    reach = np.linalg.norm(model.points - model.centre, axis=1).max() + 0.003
-    box_lo, box_hi = points.min(axis=0), points.max(axis=0)
-    if np.any(centre < box_lo - reach) or np.any(centre > box_hi + reach):
+    if np.any(centre < box[0] - reach) or np.any(centre > box[1] + reach):
         return 0.0  # no point can come within 3 mm of the other's surface
     local = to_local(other.pose, points)
     dist, _ = model.tree.query(local, k=1, distance_upper_bound=0.003)
