@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import math
 import sys
@@ -276,7 +277,9 @@ def main() -> None:
         port, token, secs, *ids = args.xr_clients
         print(json.dumps(asyncio.run(_clients(int(port), ids, token, float(secs)))))
         return
-    result = {"teleop": bench_teleop(args.seconds), "cloud": bench_cloud(3.0)}
+    # viser prints its banner to stdout whatever `verbose` says: keep stdout for the result
+    with contextlib.redirect_stdout(sys.stderr):
+        result = {"teleop": bench_teleop(args.seconds), "cloud": bench_cloud(3.0)}
     if args.json:
         print(json.dumps(result, indent=2))
         return
