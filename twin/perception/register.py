@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -79,29 +80,20 @@ class DepthGrid:
         z[~np.isfinite(z)] = 0.0
         return cls(intr, width, height, z.reshape(height, width))
 
-    @property
+    @cached_property
     def buffer(self) -> np.ndarray:
         """A flat scratch z-buffer of the grid's size, all inf (render restores it)."""
-        buf = self.__dict__.get("_buffer")
-        if buf is None:
-            buf = self.__dict__["_buffer"] = np.full(self.width * self.height, np.inf)
-        return buf
+        return np.full(self.width * self.height, np.inf)
 
-    @property
+    @cached_property
     def tags(self) -> np.ndarray:
         """A flat scratch int array of the grid's size (contents undefined between uses)."""
-        tag = self.__dict__.get("_tags")
-        if tag is None:
-            tag = self.__dict__["_tags"] = np.zeros(self.width * self.height, np.int64)
-        return tag
+        return np.zeros(self.width * self.height, np.int64)
 
-    @property
+    @cached_property
     def marks(self) -> np.ndarray:
         """A flat scratch bool array of the grid's size, all False (users restore it)."""
-        mark = self.__dict__.get("_marks")
-        if mark is None:
-            mark = self.__dict__["_marks"] = np.zeros(self.width * self.height, bool)
-        return mark
+        return np.zeros(self.width * self.height, bool)
 
     def cells(self, points: np.ndarray) -> np.ndarray:
         """Flat cell index of each camera-frame point (-1 outside the grid)."""
