@@ -321,6 +321,10 @@ class ClientView:
         self.training.close()
 
 
+INITIAL_CAMERA_POSITION = (0.32, -0.5, 0.5)  # m, in front of and above the bin
+INITIAL_CAMERA_LOOK_AT = (0.0, 0.0, 0.03)  # the bin's centre, just above its floor
+
+
 class ViserFrontend:
     """The viser server of a studio; binds tabs to sessions (see the module docstring)."""
 
@@ -328,6 +332,9 @@ class ViserFrontend:
         self.studio = studio
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(titlebar_content=None)
+        # viser's default camera stands 5 m off: frame the bin (world = bin frame, z up, metres)
+        self.server.initial_camera.position = INITIAL_CAMERA_POSITION
+        self.server.initial_camera.look_at = INITIAL_CAMERA_LOOK_AT
         self.port = self.server.get_port()
         self.views: dict[int, ClientView] = {}
         self.policy_cache = PolicyCache(studio.policies)  # shared by the tabs' previews

@@ -80,6 +80,11 @@ def test_tab_without_a_session_gets_its_own_vr_session(studio, frontend):
         (session,) = studio.sessions.values()
         assert session.mode == "vr" and session.operator.startswith("viser-")
         client.wait_for(lambda x: x["type"] == "RegisterCommandMessage")
+        # the tab opens framed on the bin (about half a metre away), not viser's 5 m default
+        eye = client.wait_for(lambda x: x["type"] == "SetCameraPositionMessage")["position"]
+        target = client.wait_for(lambda x: x["type"] == "SetCameraLookAtMessage")["look_at"]
+        assert 0.3 < sum((a - b) ** 2 for a, b in zip(eye, target)) ** 0.5 < 1.0
+        assert max(abs(v) for v in target) < 0.1
     finally:
         client.close()
     _wait(lambda: len(studio.sessions) == 0)  # closed with its tab
