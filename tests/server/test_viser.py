@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import pytest
@@ -83,7 +84,7 @@ def test_tab_without_a_session_gets_its_own_vr_session(studio, frontend):
         # the tab opens framed on the bin (about half a metre away), not viser's 5 m default
         eye = client.wait_for(lambda x: x["type"] == "SetCameraPositionMessage")["position"]
         target = client.wait_for(lambda x: x["type"] == "SetCameraLookAtMessage")["look_at"]
-        assert 0.3 < sum((a - b) ** 2 for a, b in zip(eye, target)) ** 0.5 < 1.0
+        assert 0.3 < math.dist(eye, target) < 1.0
         assert max(abs(v) for v in target) < 0.1
     finally:
         client.close()
