@@ -9,6 +9,8 @@ exact `TrainerConfig` the worker will run, so a bad job is refused before it is 
 its status is published, so a crash can leave a job `running` but never lose it. Statuses:
 
     queued → running → done | failed        (running → queued again when resumed after a crash)
+    queued | running → cancelled            (asked on {prefix}/train/cancel/{id}; final, never
+                                             resumed)
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from trainer.config import ConfigError, DemoSelection, TrainerConfig, load_confi
 
 JOB_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 METHOD_RE = re.compile(r"^[a-z0-9_]{1,32}$")
-STATUSES = ("queued", "running", "done", "failed")
+STATUSES = ("queued", "running", "done", "failed", "cancelled")
 # Fields of the studio's own job record (server/jobs.py) that may ride along on a put:
 # `job_id` is the id, the others are the studio's bookkeeping and are ignored here.
 _STUDIO_FIELDS = ("status", "created_at", "progress")

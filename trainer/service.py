@@ -16,7 +16,8 @@ service keeps answering while it trains. Each status change is written to SQLite
 put on `{prefix}/train/progress/{id}`; a finished job's policy is added to the registry and put
 on `{prefix}/policy/{version}`. Puts to nobody are lost, so the same keys are also queryables
 served from disk: a client that starts late (or after a restart of either side) asks for the
-newest policy and the latest status of its jobs.
+newest policy and the latest status of its jobs. A get on `{prefix}/train/cancel/{id}` cancels a
+queued or running job: its worker is ended, the job is `cancelled` for good, no policy.
 
 On start, a job left `running` by a crash is resumed from its newest checkpoint (or from the
 start without one) up to `max_attempts` times in all, then marked failed; a finished run whose
@@ -44,6 +45,8 @@ from demos_store.stream import EpisodeSubscriber
 from trainer.jobs import JOB_ID_RE, JobError, JobSpec, JobStore, parse_job, resolve_config
 from trainer.policies import PolicyError, PolicyRegistry
 from trainer.service_wire import (
+    CANCEL_ENDED,
+    CANCEL_UNKNOWN,
     JSON,
     POLICY_ENCODING,
     dumps,
@@ -64,6 +67,14 @@ class _Running:
     done: dict[str, Any] | None = None
     failed: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+class CancelRefused(Exception):
+    """A cancel that cannot be done: `code` is CANCEL_UNKNOWN or CANCEL_ENDED (`row`: the job)."""
+
+    def __init__(self, code: str, message: str, row: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.code, self.row = code, row
 
 
 class TrainerService:
@@ -95,6 +106,7 @@ class TrainerService:
         self._reports = self._ctx.Queue()
         self._running: dict[str, _Running] = {}
         self._stop = threading.Event()
+        self._lock = threading.RLock()  # the scheduler's tick and cancels, one at a time
         self._inbox = ThreadPoolExecutor(max_workers=1, thread_name_prefix="train-jobs")
         self.recovered = self._recover()
         self.demos = EpisodeSubscriber(session, self.store, prefix=prefix, resync_s=resync_s)
@@ -102,6 +114,7 @@ class TrainerService:
         self._entities: list[Any] = [
             session.declare_subscriber(f"{p}/train/jobs/*", self._on_job_put),
             session.declare_queryable(f"{p}/train/jobs/*", self._on_job_query, complete=True),
+            session.declare_queryable(f"{p}/train/cancel/*", self._on_cancel_query, complete=True),
             session.declare_queryable(f"{p}/train/progress/*", self._on_progress_query),
             session.declare_queryable(f"{p}/policy/*", self._on_policy_query),
         ]
@@ -149,6 +162,42 @@ class TrainerService:
             status = self._inbox.submit(self.submit, payload, job_id).result(30)
             query.reply(query.key_expr, dumps(status), encoding=JSON)
         except Exception as exc:  # a bad query must never kill the Zenoh thread
+            query.reply_err(dumps({"error": str(exc)}))
+
+    def cancel(self, job_id: str) -> dict[str, Any]:
+        """Cancel a queued or running job (its worker is ended); returns its `cancelled` status.
+
+        The row is written first, so a crash right after never resumes the job; no policy is
+        registered or published for it. `CancelRefused` for an unknown or ended job.
+        """
+        with self._lock:
+            row = self.jobs.get(job_id) if JOB_ID_RE.match(job_id) else None
+            if row is None:
+                raise CancelRefused(CANCEL_UNKNOWN, f"no training job {job_id!r}")
+            if row["status"] not in ("queued", "running"):
+                raise CancelRefused(CANCEL_ENDED, f"job {job_id} is {row['status']} already", row)
+            running = self._running.pop(job_id, None)
+            note = "cancelled while running" if running else "cancelled before it started"
+            row = self.jobs.update(job_id, status="cancelled", message=note)
+            if running is not None:
+                running.process.terminate()
+                running.process.join(timeout=5)
+                if running.process.is_alive():
+                    running.process.kill()
+                    running.process.join(timeout=5)
+            log.info("job %s %s", job_id, note)
+        self._publish_status(row)
+        return status_message(row)  # type: ignore[arg-type]
+
+    def _on_cancel_query(self, query: zenoh.Query) -> None:
+        job_id = str(query.key_expr).rsplit("/", 1)[-1]
+        try:  # through the inbox: a cancel right after a submit finds the job
+            status = self._inbox.submit(self.cancel, job_id).result(30)
+            query.reply(query.key_expr, dumps(status), encoding=JSON)
+        except CancelRefused as exc:
+            row = status_message(exc.row) if exc.row is not None else None
+            query.reply_err(dumps({"error": str(exc), "code": exc.code, "status": row}))
+        except Exception as exc:
             query.reply_err(dumps({"error": str(exc)}))
 
     def _guard(self, fn: Any, *args: Any) -> Any:
@@ -304,6 +353,10 @@ class TrainerService:
                 log.warning("job %s failed: %s", job_id, error)
 
     def _tick(self) -> None:
+        with self._lock:
+            self._tick_locked()
+
+    def _tick_locked(self) -> None:
         while True:
             try:
                 self._handle(self._reports.get_nowait())

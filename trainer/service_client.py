@@ -3,6 +3,7 @@
     client = TrainingClient(session, prefix="avstudio")
     job_id = client.submit({"method": "ref", "steps": 200_000})   # JobRejectedError if refused
     client.progress(job_id)        # latest status dict (see trainer.service_wire), or None
+    client.cancel(job_id)          # its `cancelled` status (JobNotFoundError, JobEndedError)
     client.on_policy(lambda bundle, meta: registry.add_bundle(bundle))
 
 `submit` asks the service with a Zenoh query (the job rides as its payload) and returns once
@@ -29,7 +30,10 @@ import zenoh
 from demos_store.bus import DEFAULT_PREFIX, check_prefix
 from trainer.jobs import JOB_ID_RE, JobSpec, new_job_id
 from trainer.service_wire import (
+    CANCEL_ENDED,
+    CANCEL_UNKNOWN,
     JSON,
+    cancel_key,
     dumps,
     job_key,
     loads,
@@ -52,6 +56,18 @@ class TrainerUnavailableError(TrainingClientError):
 
 class JobRejectedError(TrainingClientError, ValueError):
     """The service refused the job; the message says why."""
+
+
+class JobNotFoundError(TrainingClientError, LookupError):
+    """The service has no job with that id."""
+
+
+class JobEndedError(TrainingClientError):
+    """The job has ended already (done, failed or cancelled); `status` is its status."""
+
+    def __init__(self, message: str, status: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.status = status
 
 
 class TrainingClient:
@@ -114,6 +130,34 @@ class TrainingClient:
         raise TrainerUnavailableError(
             f"no trainer service answered on {job_key(self.prefix, job_id)} within "
             f"{self.timeout_s:g} s: start `avstudio trainer-service` on this Zenoh network"
+        )
+
+    def cancel(self, job_id: str) -> dict[str, Any]:
+        """Cancel a queued or running job; returns its `cancelled` status once the service has
+        ended its worker. `JobNotFoundError`, `JobEndedError`, `TrainerUnavailableError`."""
+        if not JOB_ID_RE.match(job_id):
+            raise JobNotFoundError(f"no training job {job_id!r} (not a job id)")
+        self.service_alive.wait(min(self.timeout_s, 3.0))
+        key = cancel_key(self.prefix, job_id)
+        replies = list(
+            self.session.get(key, timeout=self.timeout_s, target=zenoh.QueryTarget.ALL_COMPLETE)
+        )
+        for reply in replies:
+            if reply.ok is None:
+                error = loads(reply.err.payload) or {}
+                message = str(error.get("error", "the trainer service could not cancel it"))
+                status = error.get("status")
+                status = self._remember(status) if isinstance(status, dict) else None
+                if error.get("code") == CANCEL_UNKNOWN:
+                    raise JobNotFoundError(message)
+                if error.get("code") == CANCEL_ENDED:
+                    raise JobEndedError(message, status)
+                raise TrainingClientError(message)
+            if isinstance(status := loads(reply.ok.payload), dict):
+                return self._remember(status)
+        raise TrainerUnavailableError(
+            f"no trainer service answered on {key} within {self.timeout_s:g} s: start "
+            "`avstudio trainer-service` on this Zenoh network"
         )
 
     def progress(self, job_id: str, refresh: bool = False) -> dict[str, Any] | None:

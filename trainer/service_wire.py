@@ -4,6 +4,9 @@ Keys (``{p}`` is the prefix, default ``avstudio``):
 
 * ``{p}/train/jobs/{id}``: a job (JSON `JobSpec`). Put it, or get with the job as payload:
   the reply is its first status, or an error reply that says why it was refused.
+* ``{p}/train/cancel/{id}``: get (no payload) to cancel a queued or running job: the reply is
+  its ``cancelled`` status, or an error reply ``{"error", "code": "unknown"|"ended",
+  "status"}`` (no such job / it has ended already; ``status``: its status, for ``ended``).
 * ``{p}/train/progress/{id}``: a job's status (JSON, below), put on every change; also a
   queryable: the latest status of one job, or of all with ``*``.
 * ``{p}/policy/{version}``: a policy bundle (`PolicyRegistry.bundle`) with its meta.json as
@@ -11,9 +14,9 @@ Keys (``{p}`` is the prefix, default ``avstudio``):
 * ``{p}/@train/service``: liveliness token of a running service; clients re-query when it
   appears.
 
-Status message: ``{"job_id", "status": queued|running|done|failed, "method", "step", "total",
-"mean_reward", "success", "eta_s", "fps", "attempt", "policy_version", "error", "message",
-"created_at", "updated_at"}`` (numbers may be null before the first rollout).
+Status message: ``{"job_id", "status": queued|running|done|failed|cancelled, "method", "step",
+"total", "mean_reward", "success", "eta_s", "fps", "attempt", "policy_version", "error",
+"message", "created_at", "updated_at"}`` (numbers may be null before the first rollout).
 """
 
 from __future__ import annotations
@@ -25,10 +28,15 @@ import zenoh
 
 POLICY_ENCODING = zenoh.Encoding.APPLICATION_OCTET_STREAM.with_schema("avstudio-policy-bundle")
 JSON = zenoh.Encoding.APPLICATION_JSON
+CANCEL_UNKNOWN, CANCEL_ENDED = "unknown", "ended"  # codes of a refused cancel's error reply
 
 
 def job_key(prefix: str, job_id: str) -> str:
     return f"{prefix}/train/jobs/{job_id}"
+
+
+def cancel_key(prefix: str, job_id: str) -> str:
+    return f"{prefix}/train/cancel/{job_id}"
 
 
 def progress_key(prefix: str, job_id: str) -> str:

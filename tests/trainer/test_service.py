@@ -23,7 +23,13 @@ from demos_store.bus import BusConfig, free_endpoint, open_session
 from demos_store.stream import EpisodePublisher
 from demos_store.synthetic import synthetic_episode
 from trainer.policies import PolicyRegistry
-from trainer.service_client import JobRejectedError, TrainerUnavailableError, TrainingClient
+from trainer.service_client import (
+    JobEndedError,
+    JobNotFoundError,
+    JobRejectedError,
+    TrainerUnavailableError,
+    TrainingClient,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 ENV = "tests.trainer.reach_env:avstudio-test/Reach-v0"  # importable by the worker process
@@ -187,6 +193,63 @@ def test_a_killed_service_resumes_its_job_and_catches_up_on_demos(studio, tmp_pa
         service.stop()
     with DemoStore(data / "demos") as store:
         assert {r.id for r in store.list()} == set(first_ids + later_ids)
+
+
+def workers_of(pid: int) -> list[int]:
+    """The spawned worker processes of a service (not multiprocessing's resource tracker)."""
+    tasks = Path(f"/proc/{pid}/task").glob("*/children")  # each thread's own children
+    children = [int(c) for task in tasks for c in task.read_text().split()]
+    return [c for c in children if b"spawn_main" in _cmdline(c)]
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def test_a_cancelled_job_ends_its_worker_has_no_policy_and_is_not_resumed(studio, tmp_path):
+    endpoint, _, _, client = studio
+    data = tmp_path / "trainer"
+    service = Service(data, endpoint, tmp_path / "service.log")
+    try:
+        statuses: list[dict] = []
+        client.on_status(statuses.append)
+        policies: list[dict] = []
+        client.on_policy(lambda bundle, meta: policies.append(meta))
+        long_job = client.submit({"method": "rl", "steps": 10**6, "overrides": SMALL})
+        behind = client.submit({"method": "rl", "steps": 1024, "overrides": SMALL})  # 1 worker
+        cancelled = client.cancel(behind)  # queued: it never starts
+        assert cancelled["status"] == "cancelled" and cancelled["attempt"] == 0
+        wait_for(lambda: (client.progress(long_job) or {}).get("step", 0) > 0, timeout=90)
+        (worker,) = workers_of(service.proc.pid)
+        done = client.cancel(long_job)
+        assert done["status"] == "cancelled" and done["message"] == "cancelled while running"
+        assert not Path(f"/proc/{worker}").exists()  # ended and reaped before the answer
+        assert workers_of(service.proc.pid) == []
+        wait_for(
+            lambda: any(s["job_id"] == long_job and s["status"] == "cancelled" for s in statuses)
+        )
+        with pytest.raises(JobEndedError, match="cancelled already") as ended:
+            client.cancel(long_job)
+        assert ended.value.status["status"] == "cancelled"
+        with pytest.raises(JobNotFoundError):
+            client.cancel("no-such-job")
+        with pytest.raises(JobNotFoundError):
+            client.cancel("*")
+    finally:
+        service.stop()
+    service = Service(data, endpoint, tmp_path / "service.log")
+    try:
+        assert service.ready["recovered"] == []
+        time.sleep(1.0)  # a few scheduler ticks: nothing starts
+        assert workers_of(service.proc.pid) == []
+        for job_id in (long_job, behind):
+            assert client.progress(job_id, refresh=True)["status"] == "cancelled"
+        assert policies == [] and not list((data / "policies").glob("v*"))
+    finally:
+        service.stop()
 
 
 def _ingested(data: Path) -> int:
