@@ -30,11 +30,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from server.errors import Invalid, NotFound, StudioError
+from server.errors import Conflict, Invalid, NotFound, StudioError
 
 log = logging.getLogger("avstudio.jobs")
-JOB_STATUSES = ("submitting", "queued", "running", "done", "failed")
-FINAL = ("done", "failed")
+JOB_STATUSES = ("submitting", "queued", "running", "done", "failed", "cancelled")
+FINAL = ("done", "failed", "cancelled")
 PROGRESS_KEYS = ("step", "total", "mean_reward", "success", "eta_s", "fps")
 Listener = Callable[[dict[str, Any]], None]
 NO_SERVICE = (
@@ -118,6 +118,39 @@ class JobStore:
         status = client.progress(job_id)
         if status is not None:
             self.apply(status)
+        return self.get(job_id)
+
+    def cancel(self, client, job_id: str) -> dict[str, Any]:
+        """Ask the trainer service to cancel a queued or running job; returns the record, now
+        ``cancelled``. `NotFound` (404) for an unknown job, `Conflict` (409) for one that has
+        ended, `Unavailable` (503) when no service answers."""
+        from trainer.service_client import (
+            JobEndedError,
+            JobNotFoundError,
+            TrainerUnavailableError,
+            TrainingClientError,
+        )
+
+        job = self.get(job_id)
+        if job["status"] in FINAL:
+            raise Conflict(f"training job {job_id} is {job['status']} already: nothing to cancel")
+        if client is None:
+            raise Unavailable(NO_BUS)
+        try:
+            status = client.cancel(job_id)
+        except JobNotFoundError:
+            raise NotFound(f"the trainer service has no training job {job_id!r}") from None
+        except JobEndedError as exc:
+            if exc.status is not None:
+                job = self.apply(exc.status) or job
+            raise Conflict(
+                f"training job {job_id} is {job['status']} already: nothing to cancel"
+            ) from None
+        except TrainerUnavailableError:
+            raise Unavailable(NO_SERVICE) from None
+        except TrainingClientError as exc:
+            raise Unavailable(f"the trainer service could not cancel the job: {exc}") from None
+        self.apply(status)
         return self.get(job_id)
 
     def get(self, job_id: str) -> dict[str, Any]:

@@ -266,7 +266,7 @@ class TrainProgress(BaseModel):
 
 class TrainJob(BaseModel):
     job_id: str
-    status: Literal["submitting", "queued", "running", "done", "failed"]
+    status: Literal["submitting", "queued", "running", "done", "failed", "cancelled"]
     method: str | None = None
     steps: int | None = None
     seed: int | None = None

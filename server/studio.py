@@ -183,6 +183,10 @@ class Studio:
         """Queue a job on the trainer service (see `server.jobs.JobStore.submit`)."""
         return self.jobs.submit(self.training, request)
 
+    def cancel_training(self, job_id: str) -> dict[str, Any]:
+        """Cancel a queued or running job (see `server.jobs.JobStore.cancel`)."""
+        return self.jobs.cancel(self.training, job_id)
+
     @property
     def inference(self):
         """The `server.inference.InferenceRunner` (made on first use)."""

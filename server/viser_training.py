@@ -109,7 +109,7 @@ class TrainingPanel:
             current = next(
                 (j for j in self.studio.jobs.list() if j["job_id"] == self._job_id), None
             )
-            if current is not None and current["status"] not in ("done", "failed"):
+            if current is not None and current["status"] not in ("done", "failed", "cancelled"):
                 return  # keep showing the job in progress
         self._job_id = job["job_id"]
         self._text.content = job_markdown(job)

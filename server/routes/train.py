@@ -2,8 +2,10 @@
 
 ``POST`` records the job in the data dir and asks the service to queue it: 202 with the job
 once the service has it, 422 when the service refuses it (the reason in ``detail``), 503 when
-no service is reachable. ``GET`` answers from the studio's records, kept live from the
-service's progress messages (status, step of total, mean reward, success estimate, ETA).
+no service is reachable. ``POST /{id}/cancel`` asks the service to cancel a queued or running
+job: 200 with the record (``cancelled``), 404 unknown, 409 ended already, 503 no service.
+``GET`` answers from the studio's records, kept live from the service's progress messages
+(status, step of total, mean reward, success estimate, ETA).
 """
 
 from __future__ import annotations
@@ -38,3 +40,18 @@ def list_jobs(studio: StudioDep):
 @router.get("/{job_id}", response_model=TrainJob)
 def get_job(studio: StudioDep, job_id: str):
     return studio.jobs.get(job_id)
+
+
+@router.post(
+    "/{job_id}/cancel",
+    response_model=TrainJob,
+    dependencies=[Depends(require_token)],
+    responses={
+        404: {"description": "unknown job"},
+        409: {"description": "ended already"},
+        503: {"description": "no trainer service"},
+    },
+)
+def cancel_job(studio: StudioDep, job_id: str):
+    """The service ends the job's worker (a queued job never starts); no policy comes of it."""
+    return studio.cancel_training(job_id)

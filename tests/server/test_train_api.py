@@ -42,6 +42,11 @@ def test_without_a_bus_train_is_503_and_the_job_is_kept(client, auth, studio):
     assert client.post("/api/train", json=bad, headers=auth).status_code == 422
     assert client.get("/api/train/nope").status_code == 404
     assert client.get("/api/policies").json() == []
+    r = client.post(f"/api/train/{job['job_id']}/cancel", headers=auth)
+    assert r.status_code == 409 and "is failed already" in r.json()["detail"]
+    studio.jobs.create("job-left", {"method": "rl"})  # e.g. a studio crash mid-submit
+    r = client.post("/api/train/job-left/cancel", headers=auth)
+    assert r.status_code == 503 and "without a Zenoh bus" in r.json()["detail"]
 
 
 def test_with_a_bus_but_no_trainer_service_train_is_503(bus_studio):
@@ -54,6 +59,9 @@ def test_with_a_bus_but_no_trainer_service_train_is_503(bus_studio):
         assert detail.startswith("no trainer service is reachable on the bus")
         assert "`avstudio trainer-service`" in detail
         assert client.get("/api/train").json()[0]["error"] == detail
+        studio.jobs.create("job-left", {"method": "rl"})
+        r = client.post("/api/train/job-left/cancel", headers=auth)
+        assert r.status_code == 503 and r.json()["detail"] == detail
 
 
 def test_a_job_the_service_refuses_is_422_with_its_reason(bus_studio, tmp_path):
@@ -74,6 +82,43 @@ def test_a_job_the_service_refuses_is_422_with_its_reason(bus_studio, tmp_path):
     finally:
         service.close()
         session.close()
+
+
+def test_a_running_job_is_cancelled_over_rest(tmp_path):
+    from tests.trainer.test_service import SMALL, wait_for
+    from trainer.service import TrainerService
+
+    endpoint = free_endpoint()
+    bus = open_session(BusConfig(listen=[endpoint]))
+    studio = make_studio(tmp_path / "data", train_timeout_s=10.0)
+    studio.attach_bus(bus)
+    session = open_session(BusConfig(mode="client", connect=[endpoint]))
+    service = TrainerService(session, tmp_path / "trainer", resync_s=None)
+    try:
+        with TestClient(create_app(studio)) as client:
+            auth = {"Authorization": f"Bearer {studio.token}"}
+            body = {"method": "rl", "steps": 10**6, "overrides": SMALL}
+            job = client.post("/api/train", json=body, headers=auth).json()
+            url = f"/api/train/{job['job_id']}/cancel"
+            assert client.post(url).status_code == 401
+            assert client.post("/api/train/nope/cancel", headers=auth).status_code == 404
+            assert client.post("/api/train/.x/cancel", headers=auth).status_code == 404
+            wait_for(lambda: client.get(f"/api/train/{job['job_id']}").json()["progress"]["step"])
+            worker = service._running[job["job_id"]].process
+            r = client.post(url, headers=auth)
+            assert r.status_code == 200, r.text
+            assert r.json()["status"] == "cancelled" and r.json()["job_id"] == job["job_id"]
+            assert not worker.is_alive() and worker.exitcode is not None
+            assert client.get(f"/api/train/{job['job_id']}").json()["status"] == "cancelled"
+            r = client.post(url, headers=auth)
+            assert r.status_code == 409 and "is cancelled already" in r.json()["detail"]
+            assert service.status(job["job_id"])["status"] == "cancelled"
+            assert service.registry.list() == [] and client.get("/api/policies").json() == []
+    finally:
+        service.close()
+        session.close()
+        studio.close()
+        bus.close()
 
 
 def test_job_records_follow_the_service_in_its_own_order(tmp_path):
