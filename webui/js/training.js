@@ -1,11 +1,12 @@
 // The landing page's "Training & policies" panel: start a job, its live progress (polls
-// GET /api/train), the policy list with activate buttons, and the per-version success plot
+// GET /api/train) with a Cancel button per queued or running job, the policy list with activate buttons, and the per-version success plot
 // (GET /api/inference/stats.png, shown only when the server answers it).
 import { api, escapeHtml, guarded, toast } from "./api.js";
 
 const $ = (sel) => document.querySelector(sel);
 const POLL_MS = 1000;
 const STATS_URL = "/api/inference/stats.png";
+const CANCELLABLE = ["queued", "running"];
 
 function fmt(value, digits = 3, sign = true) {
   if (value === null || value === undefined) return "–";
@@ -34,7 +35,18 @@ function jobRow(job) {
     <td class="num">${fmt(p.mean_reward)}</td>
     <td class="num">${p.success === null || p.success === undefined ? "–" : `${Math.round(100 * p.success)} %`}</td>
     <td class="num">${eta(p.eta_s, job.status)}</td>
-    <td class="mono">${escapeHtml(job.policy_version || (job.error ? job.error.slice(0, 60) : ""))}</td>`;
+    <td class="mono">${escapeHtml(job.policy_version || (job.error ? job.error.slice(0, 60) : ""))}</td>
+    <td>${CANCELLABLE.includes(job.status) ? '<button data-act="cancel">Cancel</button>' : ""}</td>`;
+  const cancel = tr.querySelector('[data-act="cancel"]');
+  if (cancel) {
+    cancel.onclick = () => {
+      cancel.disabled = true;
+      guarded("Cancelling the training job", async () => {
+        const done = await api(`/api/train/${encodeURIComponent(job.job_id)}/cancel`, { method: "POST" });
+        toast(`Training job ${done.job_id} is ${done.status}`, "ok");
+      }).finally(refreshJobs);
+    };
+  }
   return tr;
 }
 
@@ -50,7 +62,7 @@ async function refreshJobs() {
   if (text === jobsShown) return; // unchanged: leave the table alone
   jobsShown = text;
   const body = $("#jobs tbody");
-  body.innerHTML = jobs.length ? "" : '<tr><td colspan="8" class="muted">No training jobs yet.</td></tr>';
+  body.innerHTML = jobs.length ? "" : '<tr><td colspan="9" class="muted">No training jobs yet.</td></tr>';
   for (const job of jobs.slice().reverse()) body.append(jobRow(job));
 }
 
