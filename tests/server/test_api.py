@@ -18,6 +18,7 @@ MUTATIONS = [
     ("post", "/api/faults/abc/claim", {"operator": "ann"}),
     ("post", "/api/faults/abc/discard", {"reason": "r"}),
     ("post", "/api/train", {"method": "ref"}),
+    ("post", "/api/train/job-abc/cancel", None),
     ("post", "/api/policies/v0001-ref-00000000/activate", None),
 ]
 
