@@ -140,12 +140,10 @@ class JobStore:
             status = client.cancel(job_id)
         except JobNotFoundError:
             raise NotFound(f"the trainer service has no training job {job_id!r}") from None
-        except JobEndedError as exc:
+        except JobEndedError as exc:  # the service knew better than this record
             if exc.status is not None:
-                job = self.apply(exc.status) or job
-            raise Conflict(
-                f"training job {job_id} is {job['status']} already: nothing to cancel"
-            ) from None
+                self.apply(exc.status)
+            raise Conflict(f"training job {job_id} has ended: {exc}") from None
         except TrainerUnavailableError:
             raise Unavailable(NO_SERVICE) from None
         except TrainingClientError as exc:

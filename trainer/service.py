@@ -49,6 +49,7 @@ from trainer.service_wire import (
     CANCEL_UNKNOWN,
     JSON,
     POLICY_ENCODING,
+    CancelRefused,
     dumps,
     policy_key,
     progress_key,
@@ -67,14 +68,6 @@ class _Running:
     done: dict[str, Any] | None = None
     failed: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
-
-
-class CancelRefused(Exception):
-    """A cancel that cannot be done: `code` is CANCEL_UNKNOWN or CANCEL_ENDED (`row`: the job)."""
-
-    def __init__(self, code: str, message: str, row: dict[str, Any] | None = None) -> None:
-        super().__init__(message)
-        self.code, self.row = code, row
 
 
 class TrainerService:

@@ -31,6 +31,14 @@ JSON = zenoh.Encoding.APPLICATION_JSON
 CANCEL_UNKNOWN, CANCEL_ENDED = "unknown", "ended"  # codes of a refused cancel's error reply
 
 
+class CancelRefused(Exception):
+    """A cancel that cannot be done: `code` is CANCEL_UNKNOWN or CANCEL_ENDED (`row`: the job)."""
+
+    def __init__(self, code: str, message: str, row: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.code, self.row = code, row
+
+
 def job_key(prefix: str, job_id: str) -> str:
     return f"{prefix}/train/jobs/{job_id}"
 
