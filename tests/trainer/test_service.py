@@ -131,6 +131,8 @@ def test_a_job_trains_in_the_service_and_its_policy_reaches_a_late_studio(studio
         running = [s for s in mine if s["status"] == "running" and s["step"]]
         assert running and all(s["total"] == 1024 and s["eta_s"] is not None for s in running)
         assert done["step"] == 1024 and done["policy_version"].startswith("v0001-rl-")
+        with pytest.raises(JobEndedError, match="is done already"):
+            client.cancel(job_id)  # a finished job stays done, its policy stays
 
         bundle, meta = wait_for(lambda: received and received[0])
         assert meta["version"] == done["policy_version"] and len(received) == 1
