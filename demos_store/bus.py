@@ -15,12 +15,16 @@ from __future__ import annotations
 import json
 import os
 import socket
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import zenoh
 
 DEFAULT_PREFIX = "avstudio"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+# How long the CLIs' client sessions wait for their router: compose starts them together.
+CONNECT_WAIT_S = 30.0
 _FORBIDDEN = set("*$?#")
 
 
@@ -85,9 +89,45 @@ class BusConfig:
         return zenoh.Config.from_json5(json.dumps(self.to_json()))
 
 
-def open_session(config: BusConfig | None = None) -> zenoh.Session:
-    """Open a session (default: a loopback peer from the environment)."""
-    return zenoh.open((config or BusConfig.from_env()).to_zenoh())
+class BusUnavailableError(ConnectionError):
+    """A client session found nothing to connect to at its endpoints."""
+
+
+def open_session(
+    config: BusConfig | None = None,
+    *,
+    wait_s: float = 0.0,
+    on_wait: Callable[[str], None] | None = None,
+) -> zenoh.Session:
+    """Open a session (default: a loopback peer from the environment).
+
+    Peers and routers open at once and keep trying their connect endpoints in the background;
+    a client fails at once when nothing answers there. A client is therefore retried (with
+    back-off) for ``wait_s`` seconds, ``on_wait`` told once why, before
+    :class:`BusUnavailableError` says what to start.
+    """
+    config = config or BusConfig.from_env()
+    deadline = time.monotonic() + wait_s
+    delay, told = 0.25, False
+    while True:
+        try:
+            return zenoh.open(config.to_zenoh())
+        except zenoh.ZError as exc:
+            if config.mode != "client":
+                raise
+            left = deadline - time.monotonic()
+            if left <= 0:
+                where = ", ".join(config.connect) or "(no --zenoh-connect endpoint given)"
+                raise BusUnavailableError(
+                    f"no Zenoh router answered at {where} within {wait_s:g} s: start it first "
+                    "(`avstudio bus router --listen ENDPOINT`, or the compose `zenoh` service) "
+                    f"or fix the connect endpoint ({exc})"
+                ) from None
+            if on_wait is not None and not told:
+                on_wait(f"waiting up to {wait_s:g} s for a Zenoh router at {config.connect}")
+                told = True
+            time.sleep(min(delay, left))
+            delay = min(2 * delay, 2.0)
 
 
 def free_endpoint(host: str = "127.0.0.1") -> str:

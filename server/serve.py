@@ -13,6 +13,7 @@ from typing import Annotated
 
 import typer
 
+from demos_store.bus import CONNECT_WAIT_S
 from server.studio import StudioConfig
 
 log = logging.getLogger("avstudio.serve")
@@ -62,6 +63,12 @@ def serve_command(
             help="peer or client (behind a router); default: AVSTUDIO_ZENOH_MODE, else peer.",
         ),
     ] = None,
+    zenoh_wait: Annotated[
+        float,
+        typer.Option(
+            "--zenoh-wait", min=0, help="Seconds a client session waits for its Zenoh router."
+        ),
+    ] = CONNECT_WAIT_S,
     defaults: Annotated[
         bool, typer.Option("--defaults/--no-defaults", help="Seed a fresh data dir.")
     ] = True,
@@ -122,7 +129,7 @@ def serve_command(
                     f"{made.get('fault_id', '(none)')}"
                 )
         if bus is not None:
-            _attach_bus(studio, bus)
+            _attach_bus(studio, bus, zenoh_wait)
         if handoff_key:
             _attach_handoff(studio, handoff_key, handoff_frame)
         ViserFrontend(studio, host=host, port=viser_port)
@@ -191,11 +198,14 @@ def _attach_handoff(studio, key: str, frame_id: str) -> None:
     typer.echo(f"robot hand-off: session TCP poses on {key} (PoseStamped, frame {frame_id})")
 
 
-def _attach_bus(studio, bus) -> None:
-    from demos_store.bus import open_session
+def _attach_bus(studio, bus, wait_s: float) -> None:
+    from demos_store.bus import BusUnavailableError, open_session
 
     try:
-        session = open_session(bus)
+        session = open_session(bus, wait_s=wait_s, on_wait=lambda m: typer.echo(m, err=True))
+    except BusUnavailableError as exc:  # asked for a router: running without it would mislead
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
     except Exception as exc:  # a busy port must not keep the studio from starting
         typer.echo(
             f"warning: no Zenoh bus ({exc}); demos are stored but not streamed. "

@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from demos_store.bus import BusConfig, open_session
+from demos_store.bus import CONNECT_WAIT_S, BusConfig, BusUnavailableError, open_session
 
 
 def _endpoints(values: list[str] | None) -> list[str] | None:
@@ -53,6 +53,12 @@ def trainer_service_command(
             "--zenoh-connect is given, else peer).",
         ),
     ] = None,
+    zenoh_wait: Annotated[
+        float,
+        typer.Option(
+            "--zenoh-wait", min=0, help="Seconds a client session waits for its Zenoh router."
+        ),
+    ] = CONNECT_WAIT_S,
     prefix: Annotated[
         str | None,
         typer.Option(
@@ -113,7 +119,11 @@ def trainer_service_command(
         bus = BusConfig(**values)  # type: ignore[arg-type]
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None
-    session = open_session(bus)
+    try:
+        session = open_session(bus, wait_s=zenoh_wait, on_wait=lambda m: typer.echo(m, err=True))
+    except BusUnavailableError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
     service = TrainerService(
         session,
         data_dir,

@@ -7,9 +7,13 @@ import queue
 import signal
 import subprocess
 import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from demos_store.bus import BusConfig, free_endpoint, open_session
+import pytest
+
+from demos_store.bus import BusConfig, BusUnavailableError, free_endpoint, open_session
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -43,3 +47,42 @@ def test_two_clients_talk_through_the_python_router():
     finally:
         router.send_signal(signal.SIGTERM)
         assert router.wait(10) == 0
+
+
+def test_a_client_waits_for_a_router_that_starts_late():
+    """Compose starts the router and its clients together: a client must not give up at once."""
+    endpoint = free_endpoint()
+    waits: list[str] = []
+    with pytest.raises(BusUnavailableError, match="no Zenoh router answered"):
+        open_session(BusConfig(mode="client", connect=[endpoint]), wait_s=0.3, on_wait=waits.append)
+    assert len(waits) == 1 and endpoint in waits[0]
+
+    def late_router():
+        time.sleep(1.0)
+        return subprocess.Popen(
+            [sys.executable, "-m", "server.bus_cli", "router", "--listen", endpoint],
+            stdout=subprocess.PIPE, text=True, cwd=REPO,
+        )  # fmt: skip
+
+    with ThreadPoolExecutor(1) as pool:
+        router_future = pool.submit(late_router)
+        try:
+            session = open_session(BusConfig(mode="client", connect=[endpoint]), wait_s=30.0)
+            session.close()
+        finally:
+            router = router_future.result()
+            router.send_signal(signal.SIGTERM)
+            router.wait(10)
+
+
+@pytest.mark.parametrize("command", ["trainer-service", "serve"])
+def test_the_clis_say_which_router_is_missing(tmp_path, command):
+    endpoint = free_endpoint()
+    args = [sys.executable, "-m", "server.cli", command, "--data-dir", str(tmp_path)]
+    args += ["--zenoh-mode", "client", "--zenoh-connect", endpoint, "--zenoh-wait", "0.5"]
+    if command == "serve":
+        args += ["--api-port", "0", "--no-defaults"]
+    done = subprocess.run(args, capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert f"error: no Zenoh router answered at {endpoint}" in done.stderr
+    assert "Traceback" not in done.stderr
