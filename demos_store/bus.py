@@ -119,12 +119,12 @@ def open_session(
             if left <= 0:
                 where = ", ".join(config.connect) or "(no --zenoh-connect endpoint given)"
                 raise BusUnavailableError(
-                    f"no Zenoh router answered at {where} within {wait_s:g} s: start it first "
-                    "(`avstudio bus router --listen ENDPOINT`, or the compose `zenoh` service) "
-                    f"or fix the connect endpoint ({exc})"
+                    f"no Zenoh router or studio answered at {where} within {wait_s:g} s: start "
+                    "it first (`avstudio bus router --listen ENDPOINT`, the compose `zenoh` "
+                    f"service, or `avstudio serve`) or fix the connect endpoint ({exc})"
                 ) from None
             if on_wait is not None and not told:
-                on_wait(f"waiting up to {wait_s:g} s for a Zenoh router at {config.connect}")
+                on_wait(f"waiting up to {wait_s:g} s for Zenoh at {', '.join(config.connect)}")
                 told = True
             time.sleep(min(delay, left))
             delay = min(2 * delay, 2.0)

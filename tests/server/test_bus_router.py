@@ -53,7 +53,7 @@ def test_a_client_waits_for_a_router_that_starts_late():
     """Compose starts the router and its clients together: a client must not give up at once."""
     endpoint = free_endpoint()
     waits: list[str] = []
-    with pytest.raises(BusUnavailableError, match="no Zenoh router answered"):
+    with pytest.raises(BusUnavailableError, match="no Zenoh router or studio answered"):
         open_session(BusConfig(mode="client", connect=[endpoint]), wait_s=0.3, on_wait=waits.append)
     assert len(waits) == 1 and endpoint in waits[0]
 
@@ -84,5 +84,5 @@ def test_the_clis_say_which_router_is_missing(tmp_path, command):
         args += ["--api-port", "0", "--no-defaults"]
     done = subprocess.run(args, capture_output=True, text=True, cwd=REPO, timeout=120)
     assert done.returncode == 2, done.stderr
-    assert f"error: no Zenoh router answered at {endpoint}" in done.stderr
+    assert f"error: no Zenoh router or studio answered at {endpoint}" in done.stderr
     assert "Traceback" not in done.stderr
