@@ -23,43 +23,31 @@ becomes, in the studio's store:
   the bus as its JSON record (``server.views.fault_view``) on ``{prefix}/faults/{id}``.
 
 Every episode is counted in ``InferenceStats`` (``<data>/inference.sqlite``), per policy
-version: episodes, successes, success rate with its Wilson 95 % interval, mean length.
+version: episodes, successes, success rate with its Wilson 95 % interval, mean length; each
+run's record is saved there as it changes, so runs outlive a restart (``interrupted`` if the
+studio stopped in the middle of one).
 """
 
 from __future__ import annotations
 
-import io
+import dataclasses
 import json
 import logging
-import math
-import sqlite3
 import threading
 import time
 import uuid
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from server.errors import Conflict, NotFound
+from server.inference_stats import InferenceStats, wilson
 from server.recorder import Recorder, record_policy_episode
 
 log = logging.getLogger("avstudio.inference")
-Z95 = 1.959963984540054
 MAX_RUNS_KEPT = 200
 NO_POLICY = "no active policy: activate a policy first: POST /api/policies/{version}/activate"
-
-
-def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a success rate (95 % by default); (0, 1) without episodes."""
-    if n <= 0:
-        return (0.0, 1.0)
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def publish_fault(studio, fault) -> None:
@@ -68,106 +56,6 @@ def publish_fault(studio, fault) -> None:
 
     record = {**fault_view(studio.store, fault), "meta": fault.meta}
     studio.publish_json(f"faults/{fault.id}", json.dumps(record).encode())
-
-
-class InferenceStats:
-    """One row per inference episode in ``<data>/inference.sqlite``; aggregates per version."""
-
-    def __init__(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.path = path
-        self._lock = threading.Lock()
-        self._conn = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
-        self._conn.execute("PRAGMA journal_mode=WAL")
-        self._conn.execute(
-            "CREATE TABLE IF NOT EXISTS inference_episodes (run_id TEXT NOT NULL, "
-            "policy_version TEXT NOT NULL, seed INTEGER, success INTEGER NOT NULL, "
-            "length INTEGER NOT NULL, return REAL NOT NULL, collision TEXT, fault_id TEXT, "
-            "t REAL NOT NULL)"
-        )
-
-    def add(self, run_id: str, version: str, seed: int, result: dict[str, Any]) -> None:
-        with self._lock:
-            self._conn.execute(
-                "INSERT INTO inference_episodes VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (
-                    run_id,
-                    version,
-                    int(seed),
-                    int(bool(result["success"])),
-                    int(result["length"]),
-                    float(result["return"]),
-                    result.get("collision"),
-                    result.get("fault_id"),
-                    time.time(),
-                ),
-            )
-
-    def per_version(self) -> list[dict[str, Any]]:
-        """Per policy version (oldest first): episodes, successes, rate, Wilson 95 %, lengths."""
-        with self._lock:
-            rows = self._conn.execute(
-                "SELECT policy_version, COUNT(*), SUM(success), AVG(length), AVG(return), "
-                "COUNT(fault_id), MIN(t), MAX(t) FROM inference_episodes "
-                "GROUP BY policy_version ORDER BY MIN(t)"
-            ).fetchall()
-        out = []
-        for version, n, wins, length, ret, faults, first, last in rows:
-            low, high = wilson(int(wins), int(n))
-            out.append(
-                {
-                    "policy_version": version,
-                    "episodes": int(n),
-                    "successes": int(wins),
-                    "success_rate": int(wins) / int(n),
-                    "wilson_95": [low, high],
-                    "mean_length": float(length),
-                    "mean_return": float(ret),
-                    "faults": int(faults),
-                    "first_at": float(first),
-                    "last_at": float(last),
-                }
-            )
-        return out
-
-    def close(self) -> None:
-        with self._lock:
-            self._conn.close()
-
-
-def stats_png(stats: list[dict[str, Any]], width: float = 6.4, height: float = 3.2) -> bytes:
-    """Success rate per policy version with its 95 % Wilson interval, as a PNG."""
-    from matplotlib.figure import Figure  # no pyplot: no global state, safe off the main thread
-
-    fig = Figure(figsize=(width, height), dpi=100)
-    ax = fig.add_subplot()
-    if not stats:
-        ax.text(0.5, 0.5, "no inference runs yet", ha="center", va="center", color="0.4")
-        ax.set_axis_off()
-    else:
-        x = np.arange(len(stats))
-        rate = np.array([s["success_rate"] for s in stats]) * 100
-        low = np.array([s["wilson_95"][0] for s in stats]) * 100
-        high = np.array([s["wilson_95"][1] for s in stats]) * 100
-        ax.bar(x, rate, color="#2f6db5", alpha=0.8, width=0.6)
-        ax.errorbar(x, rate, yerr=[rate - low, high - rate], fmt="none", ecolor="k", capsize=4)
-        for i, s in enumerate(stats):
-            ax.text(
-                i,
-                min(high[i] + 2, 104),
-                f"{s['successes']}/{s['episodes']}",
-                ha="center",
-                fontsize=8,
-            )
-        ax.set_xticks(x, [s["policy_version"] for s in stats], rotation=20, ha="right", fontsize=7)
-        ax.set_ylim(0, 110)
-        ax.set_ylabel("success rate (%)")
-        ax.set_title("Inference success per policy version (95 % Wilson interval)", fontsize=9)
-        ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    return buffer.getvalue()
 
 
 @dataclass
@@ -180,7 +68,7 @@ class InferenceRun:
     perception: bool
     required_demos: int
     policy_version: str | None  # fixed for on-demand runs; the newest used for continuous ones
-    status: str = "queued"  # queued -> running -> done | stopped | failed
+    status: str = "queued"  # queued -> running -> done | stopped | failed | interrupted
     done: int = 0
     successes: int = 0
     steps: int = 0
@@ -198,7 +86,13 @@ class InferenceRun:
 
     @property
     def finished(self) -> bool:
-        return self.status in ("done", "stopped", "failed")
+        return self.status in ("done", "stopped", "failed", "interrupted")
+
+    def record(self) -> dict[str, Any]:
+        """What is saved of a run (everything but a pending stop request)."""
+        out = dataclasses.asdict(self)
+        out.pop("stop_requested")
+        return out
 
     def view(self) -> dict[str, Any]:
         low, high = wilson(self.successes, self.done)
@@ -239,6 +133,13 @@ class InferenceRunner:
         self._envs: dict[str, Any] = {}  # env key -> env
         self._rngs: dict[str, np.random.Generator] = {}
         self._load_lock = threading.Lock()
+        for record in self.stats.runs(MAX_RUNS_KEPT):
+            run = InferenceRun(**record)
+            if not run.finished:  # the studio stopped without closing the run (a crash)
+                run.status, run.finished_at = "interrupted", time.time()
+                run.error = "the studio stopped during this run"
+                self.stats.save_run(run.record())
+            self._runs[run.id] = run
 
     # -- public --------------------------------------------------------------------------
     def submit(
@@ -273,6 +174,7 @@ class InferenceRunner:
                         f"(POST /api/inference/{going[0].id}/stop)"
                     )
             self._runs[run.id] = run
+            self.stats.save_run(run.record())
             self._forget_old()
             self._start_thread()
             self._cv.notify_all()
@@ -281,7 +183,7 @@ class InferenceRunner:
     def get(self, run_id: str) -> InferenceRun:
         run = self._runs.get(run_id)
         if run is None:
-            raise NotFound(f"no inference run {run_id!r} (runs live until the server restarts)")
+            raise NotFound(f"no inference run {run_id!r}")
         return run
 
     def list(self) -> list[InferenceRun]:
@@ -376,6 +278,7 @@ class InferenceRunner:
                     continue
                 if run.status == "queued":
                     run.status, run.started_at = "running", time.time()
+                    self.stats.save_run(run.record())
             try:
                 self._one_episode(run)
             except Exception as exc:  # a broken policy or env fails its run, not the studio
@@ -393,6 +296,7 @@ class InferenceRunner:
 
     def _finish(self, run: InferenceRun, status: str) -> None:
         run.status, run.finished_at = status, time.time()
+        self.stats.save_run(run.record())
         self._cv.notify_all()
 
     def _seed(self, run: InferenceRun) -> int:
@@ -433,6 +337,7 @@ class InferenceRunner:
             run.versions[policy.version] = run.versions.get(policy.version, 0) + 1
             if not success:
                 run.faults.append(result["fault_id"])
+            self.stats.save_run(run.record())
 
     def _report(self, run, version: str, seed: int, env, start, recorder: Recorder) -> str:
         """Scene + rollout episode + fault for one failed grasp, and the fault on the bus."""

@@ -16,7 +16,7 @@ from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field, model_validator
 
 from server.auth import require_token
-from server.inference import stats_png
+from server.inference_stats import stats_png
 from server.models import Strict
 from server.routes import StudioDep
 from server.takeover import engage
@@ -51,7 +51,7 @@ class InferenceRunModel(BaseModel):
     perception: bool
     required_demos: int
     policy_version: str | None
-    status: Literal["queued", "running", "done", "stopped", "failed"]
+    status: Literal["queued", "running", "done", "stopped", "failed", "interrupted"]
     done: int
     successes: int
     success_rate: float | None

@@ -12,6 +12,7 @@ from fastapi.testclient import TestClient
 
 from demos_store.bus import BusConfig, free_endpoint, open_session
 from server.app import create_app
+from server.inference import InferenceRun
 from tests.demos_store.conftest import wait_routed
 from tests.server.conftest import make_studio
 from tests.server.tiny_policy import add_policy
@@ -175,3 +176,39 @@ def test_a_continuous_run_goes_until_stopped_and_only_one_at_a_time(client, auth
     assert run["status"] == "stopped" and run["continuous"] and run["episodes"] is None
     assert run["versions"].get(version, 0) == run["done"]
     assert client.post(f"/api/inference/{run['id']}/stop", headers=auth).status_code == 409
+
+
+def test_runs_outlive_a_restart_and_a_crashed_run_comes_back_interrupted(tmp_path):
+    data = tmp_path / "data"
+    studio = make_studio(data)
+    try:
+        add_policy(studio)
+        with TestClient(create_app(studio)) as client:
+            auth = {"Authorization": f"Bearer {studio.token}"}
+            body = {"episodes": 2, "seed": 2_000_200, "perception": False}
+            done = wait_run(
+                client, client.post("/api/inference", json=body, headers=auth).json()["id"]
+            )
+            assert done["status"] == "done"
+            # what a crash leaves behind: a run saved as running, never closed
+            crashed = InferenceRun(
+                id="inf-crashed0001", episodes=5, seed=None, perception=False,
+                required_demos=10, policy_version=done["policy_version"], status="running", done=1,
+            )  # fmt: skip
+            studio.inference.stats.save_run(crashed.record())
+    finally:
+        studio.close()
+
+    studio = make_studio(data)  # the restarted studio, same data directory
+    try:
+        with TestClient(create_app(studio)) as client:
+            runs = {r["id"]: r for r in client.get("/api/inference").json()}
+            assert runs[done["id"]] == done  # same record, same figures
+            back = client.get("/api/inference/inf-crashed0001").json()
+            assert back["status"] == "interrupted" and back["done"] == 1 and back["error"]
+            auth = {"Authorization": f"Bearer {studio.token}"}
+            assert (
+                client.post("/api/inference/inf-crashed0001/stop", headers=auth).status_code == 409
+            )
+    finally:
+        studio.close()
