@@ -119,7 +119,9 @@ def test_replay_plays_a_demo_in_the_sessions_tab(studio):
             for key in "OOI":
                 session.submit_key(key).result(5)
             episode_id = session.recording_command("stop")["last_episode_id"]
-            body = {"session_id": session.id, "speed": 10.0}
+            # real-time playback (3 steps, 120 ms): at 10x the whole replay can fit in one of
+            # viser's message flushes, where its moves are merged away before they are sent
+            body = {"session_id": session.id, "speed": 1.0}
             refused = client.post(f"/api/demos/{episode_id}/replay", json=body, headers=auth)
             assert refused.status_code == 409  # no tab open on that session yet
             tab = ViserProtocolClient(front.port, search=f"?session={session.id}")
