@@ -85,7 +85,8 @@ def test_a_job_the_service_refuses_is_422_with_its_reason(bus_studio, tmp_path):
 
 
 def test_a_running_job_is_cancelled_over_rest(tmp_path):
-    from tests.trainer.test_service import SMALL, wait_for
+    from tests.closed_loop_support import wait_for
+    from tests.trainer.support import SMALL
     from trainer.service import TrainerService
 
     endpoint = free_endpoint()
@@ -103,7 +104,11 @@ def test_a_running_job_is_cancelled_over_rest(tmp_path):
             assert client.post(url).status_code == 401
             assert client.post("/api/train/nope/cancel", headers=auth).status_code == 404
             assert client.post("/api/train/.x/cancel", headers=auth).status_code == 404
-            wait_for(lambda: client.get(f"/api/train/{job['job_id']}").json()["progress"]["step"])
+            wait_for(
+                lambda: client.get(f"/api/train/{job['job_id']}").json()["progress"]["step"],
+                timeout=60.0,
+                what="the job's first progress",
+            )
             worker = service._running[job["job_id"]].process
             r = client.post(url, headers=auth)
             assert r.status_code == 200, r.text

@@ -1,4 +1,4 @@
-"""Helpers of the trainer tests: the repo's method configs shrunk to seconds, a dense-flag log."""
+"""Helpers of the trainer tests: configs and service jobs shrunk to seconds, a dense-flag log."""
 
 from __future__ import annotations
 
@@ -9,6 +9,15 @@ from stable_baselines3.common.callbacks import BaseCallback
 from trainer.config import TrainerConfig, load_config
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+REACH_ENV = "tests.trainer.reach_env:avstudio-test/Reach-v0"  # importable by a worker process
+# job overrides that make a trainer-service job take seconds on the reach env
+SMALL = {
+    "env.id": REACH_ENV,
+    "env.n_envs": 2,
+    "hyperparameters.n_steps": 256,
+    "hyperparameters.batch_size": 128,
+    "checkpoint_interval": 512,
+}
 
 
 def small_config(method: str, steps: int = 2048, **overrides) -> TrainerConfig:

@@ -22,6 +22,7 @@ from demos_store import DemoStore
 from demos_store.bus import BusConfig, free_endpoint, open_session
 from demos_store.stream import EpisodePublisher
 from demos_store.synthetic import synthetic_episode
+from tests.trainer.support import SMALL
 from trainer.policies import PolicyRegistry
 from trainer.service_client import (
     JobEndedError,
@@ -32,14 +33,6 @@ from trainer.service_client import (
 )
 
 REPO = Path(__file__).resolve().parents[2]
-ENV = "tests.trainer.reach_env:avstudio-test/Reach-v0"  # importable by the worker process
-SMALL = {
-    "env.id": ENV,
-    "env.n_envs": 2,
-    "hyperparameters.n_steps": 256,
-    "hyperparameters.batch_size": 128,
-    "checkpoint_interval": 512,
-}
 
 
 def wait_for(predicate, timeout: float = 60.0, every: float = 0.1):

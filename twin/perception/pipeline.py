@@ -53,12 +53,14 @@ class Observation:
                 "most points are behind the camera (z <= 0): points must be in the camera frame "
                 "(z forward); give extrinsics to bring a world-frame cloud into it"
             )
-        if (pts[:, 2] < MIN_DEPTH_M).mean() > 0.01:
+        too_near = float((pts[:, 2] < MIN_DEPTH_M).mean())
+        if too_near > 0.01:
             raise PerceptionError(
-                f"{(pts[:, 2] < MIN_DEPTH_M).mean():.0%} of the points are closer than "
-                f"{MIN_DEPTH_M * 100:.0f} cm to the camera (z < {MIN_DEPTH_M} m), nearer than "
-                "any depth camera sees: points must be in the camera frame (z forward, metres); is "
-                "this a world-frame cloud? transform it into the camera frame first"
+                f"{too_near:.0%} of the points are closer than {MIN_DEPTH_M * 100:.0f} cm to the "
+                f"camera (z < {MIN_DEPTH_M} m), nearer than any depth camera sees: points must be "
+                "in the camera frame (z forward, metres); is this a world-frame cloud? transform "
+                "it into the camera frame first (in Python: Observation.from_world(points, "
+                "camera_to_world))"
             )
         ext = np.asarray(self.extrinsics, dtype=float)
         if ext.shape != (4, 4) or not np.allclose(ext[:3, :3] @ ext[:3, :3].T, np.eye(3), 1e-5):

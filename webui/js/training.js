@@ -1,6 +1,7 @@
 // The landing page's "Training & policies" panel: start a job, its live progress (polls
-// GET /api/train) with a Cancel button per queued or running job, the policy list with activate buttons, and the per-version success plot
-// (GET /api/inference/stats.png, shown only when the server answers it).
+// GET /api/train) with a Cancel button per queued or running job, the policy list with
+// activate buttons, and the per-version success plot (GET /api/inference/stats.png, shown
+// only when the server answers it).
 import { api, escapeHtml, guarded, toast } from "./api.js";
 
 const $ = (sel) => document.querySelector(sel);

@@ -84,5 +84,10 @@ def test_bad_observations_are_refused():
     world = np.column_stack([floor.reshape(-1, 2), np.full(400, 0.001)])
     with pytest.raises(PerceptionError, match="world-frame"):
         Observation(world)
+    # the way out the message names: a camera 0.75 m above the floor, looking down
+    camera_to_world = np.diag([1.0, -1.0, -1.0, 1.0])
+    camera_to_world[2, 3] = 0.75
+    seen = Observation.from_world(world, camera_to_world)
+    assert np.allclose(seen.points[:, 2], 0.749) and np.allclose(seen.world_points(), world)
     with pytest.raises(PerceptionError, match="unknown model"):
         perceive(Observation(np.array([[0.0, 0.0, 0.7]])), ["sprocket"])
