@@ -16,9 +16,9 @@ the rebuilt twin, the CLI) only sees the result.
    each, principal-axis and plane hypotheses, one batched ICP, visibility-aware scores;
    the best of every point set and model refined with their near-symmetric twins; each
    model's best pose (score × coverage) competes, the winner (score × confidence) explains
-   its points, and what it leaves unexplained is
-   clustered again (merged touching parts come apart one at a time); an instance no model
-   fits is cut at sharper creases or split evenly.
+   its points, and what it leaves unexplained is clustered again (merged touching parts
+   come apart one at a time); an instance no model fits is cut at sharper creases or split
+   evenly.
 5. ``select``: estimates under ``min_confidence`` or ``min_score`` go; of two that occupy
    the same space the lower-scoring one goes.
 """
