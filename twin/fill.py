@@ -21,7 +21,7 @@ import numpy as np
 from twin.rotations import mat_to_quat, random_rotation
 from twin.scene import Scene
 
-FILL_FORMAT = 5
+FILL_FORMAT = 6  # 6: the files hold clearance and grasp (5 wrote neither: never read back)
 
 
 @dataclass(frozen=True)
@@ -176,7 +176,8 @@ class FillPool:
                     f,
                     qpos=fill.qpos,
                     in_bin=fill.in_bin,
-                    graspable=fill.graspable,
+                    clearance=fill.clearance,
+                    grasp=fill.grasp,
                     seed=fill.seed,
                     t=fill.settle_time,
                 )

@@ -37,6 +37,17 @@ def test_pool_is_seeded_and_cached_on_disk(tmp_path):
     assert len(list(tmp_path.glob("*.npz"))) == 1
     again = FillPool(scene, size=3, seed=5, cache_dir=tmp_path).get(1)  # read back from disk
     assert np.array_equal(first.qpos, again.qpos)
+    assert np.array_equal(first.clearance, again.clearance)
+    assert np.array_equal(first.grasp, again.grasp)
+    # a fill on disk is used as it is, not settled again (a settle costs ~0.2 s per env)
+    path = next(tmp_path.glob("*.npz"))
+    with np.load(path) as z:
+        stored = dict(z)
+    stored["clearance"] = stored["clearance"] + 0.5
+    with path.open("wb") as f:
+        np.savez(f, **stored)
+    read = FillPool(scene, size=3, seed=5, cache_dir=tmp_path).get(1)
+    assert np.allclose(read.clearance, first.clearance + 0.5)
     other_seed = FillPool(scene, size=3, seed=6, cache_dir=None).get(1)
     assert not np.allclose(first.qpos, other_seed.qpos)
     (next(tmp_path.glob("*.npz"))).write_bytes(b"torn")  # a damaged cache file is remade
