@@ -10,7 +10,7 @@ trainer_type: ppo
 max_steps: 1000000
 seed: 0
 env:
-  id: avstudio/BinPicking-v0
+  id: avstudio/BinPicking-v1
   n_envs: 8
 hyperparameters:
   learning_rate: 3.0e-4

@@ -59,7 +59,7 @@ class _Model(BaseModel):
 class EnvConfig(_Model):
     """Which env to train in and how many copies step in parallel."""
 
-    id: str = "avstudio/BinPicking-v0"
+    id: str = "avstudio/BinPicking-v1"
     n_envs: PositiveInt = 8
     vec_env: Literal["dummy", "subproc"] = "dummy"
     kwargs: dict[str, Any] = Field(default_factory=dict)

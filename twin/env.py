@@ -1,4 +1,4 @@
-"""The bin-picking twin as a Gymnasium environment: ``avstudio/BinPicking-v0``."""
+"""The bin-picking twin as a Gymnasium environment: ``avstudio/BinPicking-v1``."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from gymnasium import spaces
 
 from twin.env_config import EnvConfig
 from twin.fill import Fill, FillPool, default_cache_dir, settle_fill
-from twin.grasping import GraspTarget, grasp_frame
+from twin.grasping import PREGRASP_DISTANCE, GraspTarget, grasp_frame
 from twin.rotations import (
     quat_axes,
     quat_mul,
@@ -25,7 +25,8 @@ from twin.rotations import (
 from twin.scene import CATEGORY_NAMES, GRIPPER, PART, Scene, SceneConfig, parse_parts
 
 N_NEIGHBOURS = 4
-OBS_SIZE = 32 + 7 * N_NEIGHBOURS
+APPROACH_AT = 32 + 7 * N_NEIGHBOURS  # where the approach block starts
+OBS_SIZE = APPROACH_AT + 9
 _CONTACT_RANK = {"target": 0, "part": 1, "wall": 2, "floor": 3}
 OBS_BOUND = 10.0  # every observation element is within ±10 by construction
 _ABSENT = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])  # an absent neighbour: 1 m away, size 0
@@ -58,7 +59,7 @@ class BinPickingEnv(gym.Env):
     approach axis more than 75° from straight down is not applied.
 
     ## Observation space
-    ``Box(-10, 10, (60,), float32)``; positions in metres, "bin frame" = origin at the centre
+    ``Box(-10, 10, (69,), float32)``; positions in metres, "bin frame" = origin at the centre
     of the inner floor, "TCP frame" = the gripper's (x closing, y finger width, z approach):
 
     | index | meaning | frame |
@@ -74,6 +75,9 @@ class BinPickingEnv(gym.Env):
     | 26-30 | TCP clearance to the walls -x, +x, -y, +y and to the floor | m |
     | 31 | elapsed fraction of the episode, t / max_steps | - |
     | 32-59 | 4 nearest other parts (nearest to the target first), 7 values each | see below |
+    | 60-62 | vector from the TCP to the goal's pre-grasp point (10 cm back on the approach) | bin |
+    | 63-65 | the TCP's offset from the goal's approach line (18-20 across that line) | bin |
+    | 66-68 | approach axis of the goal grasp (the TCP z axis it asks for, pointing in) | bin |
 
     Each neighbour: centre relative to the TCP (3, bin frame), main axis (3, bin frame, sign
     chosen so that its z component is >= 0), bounding radius (1, m). Relative vectors are in
@@ -84,7 +88,9 @@ class BinPickingEnv(gym.Env):
     clearance from everything else (:func:`twin.grasping.plan_fill_grasps`); the observation
     shows that grasp as seen through the pose estimate (its orientation, or the 180° twin about
     the approach axis, whichever is nearer). Success accepts the whole grasp area, not only
-    the goal pose.
+    the goal pose. The planner also hands over the approach (60-68): the straight line into
+    the grasp that it checked for clearance, as a pre-grasp point and an offset from the line,
+    so that "line up, then go in along the axis" needs no geometry inside the policy.
 
     Absent neighbours (fewer parts in the bin) read as 1 m away with radius 0. The estimate is
     the true pose disturbed once per episode by the camera noise model: Gaussian position noise
@@ -117,7 +123,8 @@ class BinPickingEnv(gym.Env):
     ``{"target": slot}`` picks the target part.
 
     ## Version history
-    v0: first version.
+    v0: first version, 60 observations. v1: observations 60-68 (the planned approach) added;
+    v0 is no longer registered, and demos recorded in v0 are refused for their shape.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
@@ -365,7 +372,8 @@ class BinPickingEnv(gym.Env):
         block = np.tile(_ABSENT, N_NEIGHBOURS).reshape(N_NEIGHBOURS, 7)
         block[: len(self._neighbours), 6] = self._radii[self._neighbours]
         block[: len(self._neighbours), 3:6] = self._n_axes
-        obs[32:] = block.ravel()
+        obs[32:APPROACH_AT] = block.ravel()
+        self._approach = self._est_target.approach
         self._n_count = len(self._neighbours)
         self._n_block = obs[32 : 32 + 7 * self._n_count].reshape(self._n_count, 7)
         self._last_potential = 0.0
@@ -418,6 +426,17 @@ class BinPickingEnv(gym.Env):
         ]
         if self._n_count:
             self._n_block[:, 0:3] = self._n_pos - p
+        a = self._approach
+        along = e[0] * a[0] + e[1] * a[1] + e[2] * a[2]
+        obs[APPROACH_AT:] = [
+            e[0] - a[0] * PREGRASP_DISTANCE,
+            e[1] - a[1] * PREGRASP_DISTANCE,
+            e[2] - a[2] * PREGRASP_DISTANCE,
+            e[0] - a[0] * along,
+            e[1] - a[1] * along,
+            e[2] - a[2] * along,
+            *a,
+        ]
         return obs.copy()
 
     def _potential(self) -> float:

@@ -39,7 +39,7 @@ def grasp_frame(area: GraspArea, part_pos: np.ndarray, part_rot: np.ndarray):
 class GraspTarget:
     """A grasp area placed in the bin frame, with a fast error query for the env's hot path."""
 
-    __slots__ = ("area", "free", "goal", "hl", "p", "preferred", "x", "y", "z")
+    __slots__ = ("approach", "area", "free", "goal", "hl", "p", "preferred", "x", "y", "z")
 
     def __init__(self, area: GraspArea, g_pos: np.ndarray, g_rot: np.ndarray, planned=None) -> None:
         self.area, self.free, self.hl = area, area.free_axis, area.half_length
@@ -51,6 +51,7 @@ class GraspTarget:
             cands = candidate_grasps(area, np.asarray(g_pos, float), np.asarray(g_rot, float))
             planned = cands[0] if cands else (np.asarray(g_pos, float), np.asarray(g_rot, float))
         self.goal = np.asarray(planned[0], float).tolist()
+        self.approach = np.asarray(planned[1], float)[:, 2].tolist()  # the same for both twins
         q = mat_to_quat(np.asarray(planned[1], float)).tolist()
         self.preferred = (q, quat_mul(q, [0.0, 0.0, 0.0, 1.0]))
 

@@ -144,7 +144,7 @@ def test_vr_session_record_accept_lands_in_the_store(client, auth, studio):
     blob = client.get(record["download_url"]).content
     episode = decode(blob)
     assert np.allclose(episode.actions[:, 2], -1.0)
-    assert episode.observations.shape == (4, 60)
+    assert episode.observations.shape == (4, 69)
     assert studio.store.info(episode_id).status == "accepted"
     listed = client.get("/api/demos", params={"status": "accepted", "mode": "vr"}).json()
     assert [d["id"] for d in listed] == [episode_id]

@@ -1,7 +1,7 @@
 """A tiny reach task with the twin's contract, for fast trainer tests.
 
 A point moves in the cube [-0.5, 0.5]³ towards a goal. Same shape of contract as
-`avstudio/BinPicking-v0`: Box(-1, 1) actions, a float32 observation, sparse +1 on success,
+`avstudio/BinPicking-v1`: Box(-1, 1) actions, a float32 observation, sparse +1 on success,
 −1 and termination on a "collision" (leaving the cube), optional dense shaping switched by
 `set_dense_reward`, self-truncation at `max_steps`, and `is_success` / `collision` / `distance`
 in `info`. A random policy almost never succeeds; `ReachExpert` always does.

@@ -77,7 +77,7 @@ def experiment(tmp_path: Path) -> Path:
     methods = list(evaluation)
     summary = {
         "command": "avstudio experiment --seeds 3 --steps 3000 --out exp",
-        "started": 0.0, "wall_time_s": 90.0, "env": {"id": "avstudio/BinPicking-v0", "kwargs": {}},
+        "started": 0.0, "wall_time_s": 90.0, "env": {"id": "avstudio/BinPicking-v1", "kwargs": {}},
         "seed_ranges": {"eval": [3_000_000, 4_000_000]}, "methods": methods, "runs": runs,
         "representative": {m: 1 for m in methods}, "evaluation": evaluation,
         "p_values": {

@@ -1,4 +1,4 @@
-"""Short training runs of the three methods on the real twin, `avstudio/BinPicking-v0`."""
+"""Short training runs of the three methods on the real twin, `avstudio/BinPicking-v1`."""
 
 from __future__ import annotations
 

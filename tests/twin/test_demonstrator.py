@@ -37,7 +37,7 @@ def test_rollout_pairs_each_action_with_the_state_it_was_taken_in():
     env = twin.BinPickingEnv(fill_cache_dir=None, pool_size=2)
     demo = ScriptedDemonstrator(env, seed=2)
     r = record(env, demo.act, seed=7, on_reset=demo.reset)
-    assert r.observations.shape == (r.length + 1, 60) and r.actions.shape == (r.length, 6)
+    assert r.observations.shape == (r.length + 1, 69) and r.actions.shape == (r.length, 6)
     assert np.allclose(r.observations[0, :3], r.mj_state[0, :3])  # obs[0] is where a[0] acted
     assert np.allclose(r.observations[1, :3], r.mj_state[1, :3])
     assert r.terminations[-1] or r.truncations[-1]

@@ -28,7 +28,7 @@ def planned_grasp(env):
 def test_registered_and_spaces_documented():
     env = gym.make(twin.ENV_ID, fill_cache_dir=None, pool_size=2)
     assert env.action_space == gym.spaces.Box(-1, 1, (6,), np.float32)
-    assert env.observation_space.shape == (OBS_SIZE,) == (60,)
+    assert env.observation_space.shape == (OBS_SIZE,) == (69,)
     obs, info = env.reset(seed=0)
     assert obs.dtype == np.float32 and env.observation_space.contains(obs)
     assert set(info) >= {"is_success", "collision", "distance"}
@@ -196,3 +196,22 @@ def test_bad_input_is_refused_clearly(env):
         twin.BinPickingEnv(action_mode="teleport")
     with pytest.raises(ValueError, match="unknown part"):
         twin.BinPickingEnv(parts="gear:3")
+
+
+def test_observation_hands_over_the_planned_approach():
+    env = twin.BinPickingEnv(fill_cache_dir=None, pool_size=4, pose_noise_position=0.0,
+                             pose_noise_angle=0.0)  # fmt: skip
+    obs, _ = env.reset(seed=3)
+    plan = ScriptedDemonstrator(env, seed=0).reset()  # the fill's clear grasp, true pose
+    approach = obs[66:69]
+    assert np.allclose(approach, plan.rotation[:, 2], atol=1e-5)
+    assert approach[2] < 0  # into the bin
+    goal = env.tcp_pose()[0] + obs[18:21]
+    for back in (0.10, 0.04):  # on the approach line: no offset; pre-grasp vector along it
+        obs = env.place_tcp(goal - back * approach, DOWN)
+        assert np.allclose(obs[63:66], 0.0, atol=1e-5)
+        assert np.allclose(obs[60:63], (back - 0.10) * approach, atol=1e-5)
+    obs = env.place_tcp(goal - 0.10 * approach + [0.03, 0.0, 0.0], DOWN)  # 3 cm off to +x
+    offset = np.array([-0.03, 0.0, 0.0])
+    assert np.allclose(obs[60:63], offset, atol=1e-5)
+    assert np.allclose(obs[63:66], offset - (offset @ approach) * approach, atol=1e-5)
