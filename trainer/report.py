@@ -75,6 +75,60 @@ def curve_bands(metrics: list[dict[str, Any]], key: str) -> dict[str, np.ndarray
     }
 
 
+SPEED_THRESHOLDS = (0.5, 0.8)  # training success levels whose arrival the report times
+SPEED_WINDOW = 10  # logged rollouts averaged, so that one lucky rollout does not count
+
+
+def steps_to_reach(metrics: dict[str, Any], threshold: float, window: int = SPEED_WINDOW):
+    """Env steps until the run's training success, averaged over its last `window` logged
+    rollouts, first reaches `threshold`; None if it never does.
+
+    What a commissioning engineer waits for: IL's benefit in the twin is mostly here.
+    """
+    curve = metrics.get("curve") or []
+    rates = np.array([np.nan if p.get("success_rate") is None else p["success_rate"]
+                      for p in curve], float)  # fmt: skip
+    for i in range(len(rates)):
+        recent = rates[max(0, i - window + 1) : i + 1]
+        if np.isfinite(recent).any() and np.nanmean(recent) >= threshold:
+            return int(curve[i]["timesteps"])
+    return None
+
+
+def learning_speed(curves: dict[str, list[dict[str, Any]]]) -> dict[str, dict[str, list]]:
+    """{method: {"50": [steps per run or None], ...}} for each of SPEED_THRESHOLDS."""
+    return {
+        m: {f"{100 * t:.0f}": [steps_to_reach(r, t) for r in runs] for t in SPEED_THRESHOLDS}
+        for m, runs in curves.items()
+    }
+
+
+def _speed_table(speed: dict[str, dict[str, list]]) -> list[str]:
+    levels = [f"{100 * t:.0f}" for t in SPEED_THRESHOLDS]
+    mean = {m: {k: float(np.mean(v)) if v and None not in v else None for k, v in by.items()}
+            for m, by in speed.items()}  # fmt: skip
+    base = mean.get("rl", {})
+    lines = [
+        "## Learning speed",
+        "",
+        f"Env steps until a run's training success (mean of its last {SPEED_WINDOW} logged "
+        "rollouts) first reaches each level: mean over runs (each run), and the ratio to RL's "
+        "mean (below 1: faster).",
+        "",
+        "| method | " + " | ".join(f"{k} % | × RL" for k in levels) + " |",
+        "|---|" + "---|---|" * len(levels),
+    ]
+    for m, by in speed.items():
+        cells = []
+        for k in levels:
+            runs = ", ".join("never" if v is None else f"{v / 1000:.0f}k" for v in by[k])
+            avg, ref = mean[m][k], base.get(k)
+            cells.append(f"{avg / 1000:.0f}k ({runs})" if avg is not None else f"— ({runs})")
+            cells.append(f"{avg / ref:.2f}" if avg is not None and ref else "—")
+        lines.append(f"| {_name(m)} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 def _name(method: str) -> str:
     return NAMES.get(method, method)
 
@@ -221,8 +275,9 @@ def _collection(s: dict[str, Any]) -> list[str]:
     return lines
 
 
-def render(s: dict[str, Any], out: Path) -> str:
-    """The markdown of the report (config texts are read from `out`)."""
+def render(s: dict[str, Any], out: Path, speed: dict[str, dict[str, list]] | None = None) -> str:
+    """The markdown of the report (config texts are read from `out`; `speed`: see
+    `learning_speed`, left out when None)."""
     when = time.strftime("%Y-%m-%d %H:%M", time.localtime(s["started"]))
     lines = [
         "# Experiment: RL vs RL-IL vs REF",
@@ -257,6 +312,7 @@ def render(s: dict[str, Any], out: Path) -> str:
         "",
         *[f"![{CURVES[k][1]}]({CURVES[k][0]})" for k in CURVES],
         "",
+        *(_speed_table(speed) if speed else []),
         "## Runs",
         "",
         "| method | seed | final success | final reward | final length | wall time | steps/s |",
@@ -302,9 +358,13 @@ def write_report(out: str | Path) -> Path:
         plot_curves(curves, key, out / name)
     plot_success(s["evaluation"], out / "success_rates.png")
     path = out / "report.md"
-    path.write_text(render(s, out))
+    path.write_text(render(s, out, learning_speed(curves)))
     return path
 
 
 if __name__ == "__main__":
+    if len(sys.argv) != 2 or not (Path(sys.argv[1]) / "experiment.json").is_file():
+        sys.exit(
+            "usage: python -m trainer.report OUT  (OUT: an experiment folder with experiment.json)"
+        )
     print(write_report(sys.argv[1]))

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from trainer.evaluate import fisher_p_value, wilson_interval
-from trainer.report import PAPER, curve_bands, write_report
+from trainer.report import PAPER, curve_bands, steps_to_reach, write_report
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -122,3 +122,23 @@ def test_report_states_the_stored_numbers_beside_the_papers(experiment):
     assert "RL failed only 7 times" in text and summary["command"] in text
     assert "| REF | 1 (representative) |" in text
     assert "method: rl_il" in text  # the configs as run
+
+
+def test_steps_to_reach_needs_a_level_held_over_the_window():
+    rates = [0.0, 0.9, 0.0, 0.0, 0.6, 0.6, 0.6, None, 0.9]
+    metrics = {"curve": [{"timesteps": 1000 * (i + 1), "success_rate": r}
+                         for i, r in enumerate(rates)]}  # fmt: skip
+    assert steps_to_reach(metrics, 0.5, window=3) == 7000  # one lucky rollout is not enough
+    assert steps_to_reach(metrics, 0.8, window=1) == 2000
+    assert steps_to_reach(metrics, 0.95, window=3) is None
+    assert steps_to_reach({"curve": []}, 0.5) is None
+
+
+def test_report_times_how_soon_each_method_learns(experiment):
+    text = write_report(experiment).read_text()
+    assert "## Learning speed" in text
+    rows = {line.split(" | ")[0].strip("| "): line for line in text.splitlines()
+            if line.startswith("| ") and "never" in line}  # fmt: skip
+    # made-up curves: REF's runs average >= 50 % from step 2000, RL's from 3000; none hits 80 %
+    assert "| REF | 2k (2k, 2k, 2k) | 0.67 | — (never, never, never) | — |" in rows["REF"]
+    assert "| RL (PPO) | 3k (3k, 3k, 3k) | 1.00 |" in rows["RL (PPO)"]
