@@ -164,9 +164,17 @@ class LoadedPolicy:
 
     def make_env(self, dense_reward: bool = False) -> Any:
         """The env this policy trained in (its config's id and kwargs), shaping off by default."""
+        import gymnasium
+
         from trainer.train import make_env
 
-        env = make_env(self.env_id, dict(self.env_kwargs))
+        try:
+            env = make_env(self.env_id, dict(self.env_kwargs))
+        except gymnasium.error.Error as exc:  # e.g. trained in a twin version no longer here
+            raise PolicyError(
+                f"policy {self.version} acts in {self.env_id}, which cannot be made here "
+                f"({exc}): train a new version"
+            ) from None
         if hasattr(env.unwrapped, "set_dense_reward"):
             env.unwrapped.set_dense_reward(dense_reward)
         return env

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import zipfile
 
 import numpy as np
@@ -110,3 +111,14 @@ def test_a_zip_that_is_no_sb3_model_is_refused_on_load(run_dir, tmp_path):
     assert info.version.startswith("v0001-rl-")
     with pytest.raises(PolicyDamagedError, match=r"cannot load policy\.zip"):
         registry.load(info.version)
+
+
+def test_a_policy_of_a_retired_twin_version_is_refused_with_a_reason(run_dir, tmp_path):
+    old = tmp_path / "old-run"
+    shutil.copytree(run_dir, old)
+    config = (old / "config.yaml").read_text()
+    (old / "config.yaml").write_text(config.replace(ENV_ID, "avstudio/BinPicking-v0"))
+    registry = PolicyRegistry(tmp_path / "registry")
+    policy = registry.load(registry.add_run(old).version)
+    with pytest.raises(PolicyError, match=r"acts in avstudio/BinPicking-v0.*train a new version"):
+        policy.make_env()
