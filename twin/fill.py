@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import mujoco
@@ -21,7 +21,7 @@ import numpy as np
 from twin.rotations import mat_to_quat, random_rotation
 from twin.scene import Scene
 
-FILL_FORMAT = 6  # 6: the files hold clearance and grasp (5 wrote neither: never read back)
+FILL_FORMAT = 7  # files hold the Fill's fields by name (5 lacked two: never read back)
 
 
 @dataclass(frozen=True)
@@ -149,15 +149,10 @@ class FillPool:
         if path is None or not path.exists():
             return None
         try:
-            with np.load(path) as z:
-                fill = Fill(
-                    z["qpos"],
-                    z["in_bin"],
-                    z["clearance"],
-                    z["grasp"],
-                    int(z["seed"]),
-                    float(z["t"]),
-                )
+            with np.load(path) as z:  # the writer's names: the dataclass's own fields
+                values = {f.name: z[f.name] for f in fields(Fill)}
+            values |= {"seed": int(values["seed"]), "settle_time": float(values["settle_time"])}
+            fill = Fill(**values)
         except Exception:  # a torn or foreign cache file is simply remade
             return None
         if fill.qpos.shape != (self.scene.n_parts, 7) or fill.seed != self.fill_seed(index):
@@ -172,15 +167,7 @@ class FillPool:
             path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
             with os.fdopen(fd, "wb") as f:
-                np.savez(
-                    f,
-                    qpos=fill.qpos,
-                    in_bin=fill.in_bin,
-                    clearance=fill.clearance,
-                    grasp=fill.grasp,
-                    seed=fill.seed,
-                    t=fill.settle_time,
-                )
+                np.savez(f, **asdict(fill))
             os.replace(tmp, path)
         except OSError:  # the cache is an optimisation: a read-only disk must not stop episodes
             pass
