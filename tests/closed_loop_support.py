@@ -27,6 +27,8 @@ from typing import Any
 
 import httpx
 
+from tests.polling import wait_for  # noqa: F401 (test_closed_loop imports it from here)
+
 REPO = Path(__file__).resolve().parents[1]
 TOKEN = "closed-loop-token"
 START_TIMEOUT_S = 60.0
@@ -46,17 +48,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def wait_for(predicate, timeout: float = 30.0, every: float = 0.1, what: str = "condition"):
-    """Poll `predicate` until it returns something truthy (which is returned)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(every)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def _env() -> dict[str, str]:

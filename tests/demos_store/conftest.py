@@ -7,7 +7,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -16,6 +15,7 @@ import pytest
 from demos_store import DemoStore, Episode
 from demos_store.bus import BusConfig, free_endpoint, open_session
 from demos_store.synthetic import synthetic_episode
+from tests.polling import wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 WORKERS = Path(__file__).with_name("workers.py")
@@ -113,13 +113,3 @@ def wait_routed(session, key: str, timeout: float = 10.0) -> bool:
         return wait_for(lambda: bool(getattr(probe.matching_status, "matching", False)), timeout)
     finally:
         probe.undeclare()
-
-
-def wait_for(predicate: Callable[[], bool], timeout: float = 20.0, period: float = 0.05) -> bool:
-    """Poll until ``predicate()`` holds; False on timeout (assert on it)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(period)
-    return predicate()

@@ -22,6 +22,7 @@ from typing import Any
 import httpx
 
 from demos_store import DemoStore
+from tests.polling import wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 START_TIMEOUT_S = 120.0
@@ -70,14 +71,7 @@ class Studio:
 
     def wait_for(self, what: str, fn, timeout: float = 20.0, every: float = 0.1) -> Any:
         """Poll ``fn()`` until it returns something truthy; fail with ``what`` on timeout."""
-        deadline = time.monotonic() + timeout
-        last = None
-        while time.monotonic() < deadline:
-            last = fn()
-            if last:
-                return last
-            time.sleep(every)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what} (last: {last!r})")
+        return wait_for(fn, timeout, every, what)
 
     @contextlib.contextmanager
     def store(self) -> Iterator[DemoStore]:

@@ -7,6 +7,7 @@ talks to the service through `TrainingClient`. The service runs `python -m train
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -22,6 +23,7 @@ from demos_store import DemoStore
 from demos_store.bus import BusConfig, free_endpoint, open_session
 from demos_store.stream import EpisodePublisher
 from demos_store.synthetic import synthetic_episode
+from tests.polling import wait_for as _wait_for
 from tests.trainer.support import SMALL
 from trainer.policies import PolicyRegistry
 from trainer.service_client import (
@@ -33,16 +35,7 @@ from trainer.service_client import (
 )
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def wait_for(predicate, timeout: float = 60.0, every: float = 0.1):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(every)
-    raise AssertionError(f"timed out after {timeout} s")
+wait_for = functools.partial(_wait_for, timeout=60.0)  # a training job takes its time
 
 
 class Service:
