@@ -317,19 +317,6 @@ def get_model(
     return _CACHE[key]
 
 
-def load_model_bytes(data: bytes, filename: str, name: str, *, units: str = "m") -> PartModel:
-    """A model from uploaded mesh bytes (the REST API); not cached."""
-    import tempfile
-
-    suffix = Path(filename).suffix.lower()
-    if suffix not in MODEL_SUFFIXES:
-        raise PerceptionError(f"unsupported model format {suffix!r} ({filename}); use STL/OBJ/PLY")
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"{name}{suffix}"
-        path.write_bytes(data)
-        return _from_file(path, name, units, unit_scale(units))
-
-
 def _renamed(model: PartModel, name: str) -> PartModel:
     import dataclasses
 
