@@ -27,8 +27,6 @@ from typing import Any
 
 import httpx
 
-from tests.polling import wait_for  # noqa: F401 (test_closed_loop imports it from here)
-
 REPO = Path(__file__).resolve().parents[1]
 TOKEN = "closed-loop-token"
 START_TIMEOUT_S = 60.0

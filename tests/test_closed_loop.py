@@ -11,7 +11,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-from tests.closed_loop_support import SMALL_JOB, wait_for
+from tests.closed_loop_support import SMALL_JOB
+from tests.polling import wait_for
 
 DOWN, LEFT = [0.0, 0.0, -1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 

@@ -85,7 +85,7 @@ def test_a_job_the_service_refuses_is_422_with_its_reason(bus_studio, tmp_path):
 
 
 def test_a_running_job_is_cancelled_over_rest(tmp_path):
-    from tests.closed_loop_support import wait_for
+    from tests.polling import wait_for
     from tests.trainer.support import SMALL
     from trainer.service import TrainerService
 
