@@ -173,13 +173,12 @@ def test_expired_lease_of_a_killed_process_frees_the_fault(tmp_path: Path, worke
         fault = store.faults.report().id
     ann = workers("claimer", str(data), "ann")
     assert ann.read()["ready"]
-    ann.send({"faults": [fault], "lease": 0.5})
+    ann.send({"faults": [fault], "lease": 60})
     assert ann.read()["won"] == [fault]
     ann.kill()  # the operator's browser and server process vanish
     bob = workers("claimer", str(data), "bob")
     assert bob.read()["ready"]
     bob.send({"faults": [fault]})
     assert bob.read()["won"] == []  # still leased
-    time.sleep(0.6)
-    bob.send({"faults": [fault]})
+    bob.send({"faults": [fault], "skew": 61})  # a minute later on bob's clock: ann's lease ran out
     assert bob.read()["won"] == [fault]

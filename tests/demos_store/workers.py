@@ -44,10 +44,16 @@ def writer(data: str, trial: str) -> None:
 
 
 def claimer(data: str, operator: str) -> None:
-    """Claim faults on command; report which ones this process won."""
-    store = DemoStore(data)
+    """Claim faults on command; report which ones this process won.
+
+    A command's ``"skew"`` (seconds) moves this process's store clock ahead, so a test can
+    let a lease run out without sleeping through it.
+    """
+    skew = 0.0
+    store = DemoStore(data, clock=lambda: time.time() + skew)
     say(ready=True)
     for message in commands():
+        skew = float(message.get("skew", skew))
         won, lost = [], []
         starts = message.get("at") or [0.0] * len(message["faults"])
         for fault_id, start in zip(message["faults"], starts, strict=True):
