@@ -179,7 +179,7 @@ def test_the_ghost_is_the_pose_the_policy_action_steps_to(studio, tmp_path):
                 stepped = session.env.replay_state()
             np.testing.assert_allclose(stepped[:3], position, atol=1e-12)
             np.testing.assert_allclose(stepped[3:7], wxyz, atol=1e-12)
-        assert preview.last_act_ms is not None  # its speed is bench/teleop.py's to measure
+        assert preview.last_act_ms is not None  # its speed is not a behaviour to assert
     finally:
         preview.close()
 
