@@ -10,18 +10,22 @@ from __future__ import annotations
 import io
 import math
 import os
-import tempfile
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from twin.perception.cloud_files import MAX_POINTS, parse_cloud
 from twin.perception.errors import PerceptionError
 
 CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 MAX_SCENE_EXTENT = 20.0  # m: a bin scan wider than this is almost surely in mm
+MAX_DEPTH_PIXELS = 4096 * 4096  # pixels of one depth PNG (documented in docs/server.md)
+DEFLATE_MAX_RATIO = 1100  # zlib cannot expand data more than ~1032 : 1
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def unit_scale(units: str) -> float:
@@ -119,10 +123,10 @@ def load_cloud(
 
     NaN/inf points are refused unless ``drop_invalid`` (organized sensor clouds mark missing
     pixels with NaN: drop them on purpose). A cloud wider than 20 m is refused as probably
-    being in millimetres (pass ``units="mm"``).
+    being in millimetres (pass ``units="mm"``). Files are parsed by
+    :mod:`twin.perception.cloud_files` (never by open3d's reader, which can abort the process),
+    at most ``MAX_POINTS`` points.
     """
-    import open3d as o3d
-
     scale = unit_scale(units)
     path, data, suffix = _source(source, filename, "point cloud")
     name = str(path) if path else filename
@@ -131,27 +135,7 @@ def load_cloud(
             f"unsupported point cloud format {suffix or '(none)'!r} ({name}); "
             f"use one of {', '.join(CLOUD_SUFFIXES)}"
         )
-    tmp = None
-    try:
-        if data is not None:
-            fd, tmp = tempfile.mkstemp(suffix=suffix)
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            read_path = tmp
-        else:
-            read_path = str(path)
-        verbosity = o3d.utility.get_verbosity_level()
-        o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
-        try:
-            cloud = o3d.io.read_point_cloud(
-                read_path, remove_nan_points=False, remove_infinite_points=False
-            )
-        finally:
-            o3d.utility.set_verbosity_level(verbosity)
-    finally:
-        if tmp:
-            os.unlink(tmp)
-    points = np.asarray(cloud.points, dtype=np.float64)
+    points = parse_cloud(data if data is not None else path.read_bytes(), suffix, name)
     if points.size == 0:
         raise PerceptionError(
             f"{name} holds no points: it is empty or not a readable {suffix[1:].upper()} cloud"
@@ -167,7 +151,8 @@ def load_cloud(
         points = points[finite]
         if len(points) == 0:
             raise PerceptionError(f"{name}: every point is NaN/inf, nothing to perceive")
-    points = points * scale
+    if scale != 1.0:
+        points *= scale
     extent = float(np.ptp(points, axis=0).max())
     if extent > MAX_SCENE_EXTENT:
         raise PerceptionError(
@@ -187,8 +172,10 @@ def load_depth(
     """A 16-bit depth PNG as an (H, W) float32 image in metres (0 = no return) and its intrinsics.
 
     ``depth_scale`` is metres per PNG unit (0.001 for millimetre PNGs, as RealSense writes).
+    The PNG's header is checked before decoding (:func:`png_header`): at most
+    ``MAX_DEPTH_PIXELS`` pixels and ``MAX_POINTS`` valid ones.
     """
-    from PIL import Image, UnidentifiedImageError
+    from PIL import Image
 
     path, data, suffix = _source(source, filename, "depth image")
     name = str(path) if path else filename
@@ -206,23 +193,60 @@ def load_depth(
             f"did you mean {1.0 / scale:g}?"
         )
     intr = Intrinsics.parse(intrinsics)
+    if data is None:
+        data = path.read_bytes()
+    width, height = png_header(data, name)
+    Image.MAX_IMAGE_PIXELS = MAX_DEPTH_PIXELS  # PIL's own bomb check, as a second line
     try:
-        with Image.open(io.BytesIO(data) if data is not None else path) as img:
+        with Image.open(io.BytesIO(data)) as img:
             img.load()
             mode, image = img.mode, np.array(img)
-    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-        raise PerceptionError(f"{name} is not a readable PNG: {exc}") from None
+    except Exception as exc:  # PIL raises OSError, SyntaxError, ValueError, zlib errors...
+        why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+        raise PerceptionError(f"{name} is not a readable PNG: {why}") from None
     if mode not in ("I;16", "I;16B", "I;16L", "I") or image.ndim != 2:
         raise PerceptionError(
             f"{name} is a {mode} image; a depth image must be a single-channel 16-bit PNG "
             "(an 8-bit or colour PNG has lost the depth)"
         )
-    raw = image.astype(np.float64)
-    if raw.max() <= 0:
+    if image.shape != (height, width):
+        raise PerceptionError(f"{name} decodes to {image.shape}, not its header's {width}×{height}")
+    valid = int(np.count_nonzero(image > 0))
+    if valid == 0:
         raise PerceptionError(f"{name} has no valid depth (every pixel is 0)")
-    height, width = raw.shape
+    if valid > MAX_POINTS:
+        raise PerceptionError(
+            f"{name} has {valid:,} valid depth pixels; the studio takes at most {MAX_POINTS:,} "
+            "points per scan (crop or bin the image)"
+        )
     intr.check_image(width, height)
-    return (raw * scale).astype(np.float32), intr
+    depth = image.astype(np.float32)
+    depth *= np.float32(scale)
+    return depth, intr
+
+
+def png_header(data: bytes, name: str) -> tuple[int, int]:
+    """(width, height) from a PNG's IHDR, checked before anything is decoded.
+
+    Refuses images over ``MAX_DEPTH_PIXELS`` and headers that claim more pixels than the
+    file's compressed bytes can hold (a 74-byte file cannot be a 14000 × 14000 image).
+    """
+    if len(data) < 33 or not data.startswith(PNG_SIGNATURE) or data[12:16] != b"IHDR":
+        raise PerceptionError(f"{name} is not a readable PNG (no PNG signature and IHDR)")
+    width, height, bits = struct.unpack(">IIB", data[16:25])
+    if width == 0 or height == 0:
+        raise PerceptionError(f"{name} is a PNG of {width}×{height} pixels: no image")
+    if width * height > MAX_DEPTH_PIXELS:
+        raise PerceptionError(
+            f"{name} is {width}×{height} pixels; the studio takes depth images of at most "
+            f"{MAX_DEPTH_PIXELS:,} pixels (4096×4096)"
+        )
+    if width * height * max(bits, 8) // 8 > DEFLATE_MAX_RATIO * len(data):
+        raise PerceptionError(
+            f"{name} claims {width}×{height} pixels but is only {len(data):,} bytes: "
+            "its header is wrong (no PNG compresses that far)"
+        )
+    return width, height
 
 
 def depth_to_cloud(depth: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
