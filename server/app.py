@@ -12,6 +12,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from server import errors, xr
+from server.gate import AuthGate
 from server.limits import BodyLimit
 from server.routes import demos, faults, health, inference, policies, scenes, sessions, train
 from server.studio import VERSION, Studio
@@ -53,7 +54,11 @@ def create_app(studio: Studio) -> FastAPI:
     for module in (health, sessions, demos, scenes, faults, train, policies, inference):
         app.include_router(module.router, prefix="/api")
     app.include_router(xr.router, prefix="/api")
+    # Outermost last: CatchAll (a JSON 500, connection kept) → AuthGate (token from the
+    # headers, before any body) → BodyLimit (413 before a full read) → the routes.
     app.add_middleware(BodyLimit, upload_limit=int(studio.config.max_upload_mb * 2**20))
+    app.add_middleware(AuthGate, studio=studio)
+    app.add_middleware(errors.CatchAll)
     webui = studio.config.webui_dir
     if (webui / "node_modules").is_dir():
         app.mount("/vendor", StaticFiles(directory=webui / "node_modules"), name="vendor")

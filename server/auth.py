@@ -13,6 +13,11 @@ from fastapi import Depends, HTTPException, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 bearer = HTTPBearer(auto_error=False, description="the studio token (printed by avstudio serve)")
+MISSING_TOKEN = (
+    "this call changes data: send 'Authorization: Bearer <token>' "
+    "(the token avstudio serve printed, or <data-dir>/token)"
+)
+WRONG_TOKEN = "wrong token: use the one avstudio serve printed"
 
 
 def token_ok(request_token: str | None, token: str) -> bool:
@@ -25,11 +30,6 @@ def require_token(
     request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 ) -> None:
     if credentials is None:
-        raise HTTPException(
-            401,
-            "this call changes data: send 'Authorization: Bearer <token>' "
-            "(the token avstudio serve printed, or <data-dir>/token)",
-            headers={"WWW-Authenticate": "Bearer"},
-        )
+        raise HTTPException(401, MISSING_TOKEN, headers={"WWW-Authenticate": "Bearer"})
     if not token_ok(credentials.credentials, request.app.state.studio.token):
-        raise HTTPException(403, "wrong token: use the one avstudio serve printed")
+        raise HTTPException(403, WRONG_TOKEN)

@@ -108,11 +108,38 @@ def install(app: FastAPI) -> None:
 
     app.add_exception_handler(ValueError, value_error)
 
-    async def unexpected(request: Request, exc: Exception) -> JSONResponse:
-        log.exception("unexpected error on %s %s", request.method, request.url.path)
-        return JSONResponse(
-            {"detail": f"internal error ({type(exc).__name__}); the server log has details"},
-            status_code=500,
-        )
+    # No ``add_exception_handler(Exception, ...)``: Starlette re-raises after such a handler
+    # answers, and uvicorn then drops the keep-alive connection (the client's next request on
+    # it gets ECONNRESET). `CatchAll` (added by create_app, outermost) answers and swallows.
 
-    app.add_exception_handler(Exception, unexpected)
+
+class CatchAll:
+    """Outermost ASGI middleware: an unexpected exception becomes a JSON 500, not re-raised.
+
+    The error is logged with its traceback; the answer names only the exception type (no
+    message, no server paths). A failure after the answer started can only be logged.
+    """
+
+    def __init__(self, app) -> None:
+        self.app = app
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def tracking_send(message) -> None:
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracking_send)
+        except Exception as exc:
+            log.exception("unexpected error on %s %s", scope.get("method"), scope.get("path"))
+            if started:
+                return
+            detail = f"internal error ({type(exc).__name__}); the server log has details"
+            await JSONResponse({"detail": detail}, status_code=500)(scope, receive, send)
