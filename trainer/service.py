@@ -11,7 +11,7 @@ folder::
 
 Jobs arrive on `{prefix}/train/jobs/{id}` (see `trainer.service_wire`) and are validated at
 once: a bad job gets a `failed` status with the reason, never a crash. Valid jobs are queued
-and run one at a time (`workers`) in spawned processes (`trainer.service_worker`), so the
+and run one at a time (`workers`) in worker processes (`trainer.worker_process`), so the
 service keeps answering while it trains. Each status change is written to SQLite first and then
 put on `{prefix}/train/progress/{id}`; a finished job's policy is added to the registry and put
 on `{prefix}/policy/{version}`. Puts to nobody are lost, so the same keys are also queryables
@@ -19,7 +19,8 @@ served from disk: a client that starts late (or after a restart of either side) 
 newest policy and the latest status of its jobs. A get on `{prefix}/train/cancel/{id}` cancels a
 queued or running job: its worker is ended, the job is `cancelled` for good, no policy.
 
-On start, a job left `running` by a crash is resumed from its newest checkpoint (or from the
+On start, any worker a dead service left behind is killed first (`end_stray_workers`), then a
+job left `running` by a crash is resumed from its newest checkpoint (or from the
 start without one) up to `max_attempts` times in all, then marked failed; a finished run whose
 policy was not yet registered is registered. No job is silently lost.
 """
@@ -27,8 +28,6 @@ policy was not yet registered is registered. No job is silently lost.
 from __future__ import annotations
 
 import logging
-import multiprocessing as mp
-import queue as queue_mod
 import shutil
 import threading
 import time
@@ -56,6 +55,7 @@ from trainer.service_wire import (
     service_token,
     status_message,
 )
+from trainer.worker_process import Worker, end_stray_workers
 
 log = logging.getLogger(__name__)
 DEFAULT_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -63,7 +63,7 @@ DEFAULT_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 @dataclass
 class _Running:
-    process: Any
+    process: Worker
     started: float
     done: dict[str, Any] | None = None
     failed: str | None = None
@@ -95,12 +95,11 @@ class TrainerService:
         self.store = DemoStore(self.data / "demos")
         self.jobs = JobStore(self.data / "jobs.sqlite")
         self.registry = PolicyRegistry(self.data / "policies")
-        self._ctx = mp.get_context("spawn")
-        self._reports = self._ctx.Queue()
         self._running: dict[str, _Running] = {}
         self._stop = threading.Event()
         self._lock = threading.RLock()  # the scheduler's tick and cancels, one at a time
         self._inbox = ThreadPoolExecutor(max_workers=1, thread_name_prefix="train-jobs")
+        self.stray_workers = end_stray_workers(self.data / "jobs")  # before any job resumes
         self.recovered = self._recover()
         self.demos = EpisodeSubscriber(session, self.store, prefix=prefix, resync_s=resync_s)
         p = self.prefix
@@ -173,11 +172,7 @@ class TrainerService:
             note = "cancelled while running" if running else "cancelled before it started"
             row = self.jobs.update(job_id, status="cancelled", message=note)
             if running is not None:
-                running.process.terminate()
-                running.process.join(timeout=5)
-                if running.process.is_alive():
-                    running.process.kill()
-                    running.process.join(timeout=5)
+                running.process.stop()
             log.info("job %s %s", job_id, note)
         self._publish_status(row)
         return status_message(row)  # type: ignore[arg-type]
@@ -285,11 +280,8 @@ class TrainerService:
             "run_dir": str(run_dir),
             "torch_threads": self.torch_threads,
         }
-        from trainer.service_worker import run_job
-
-        process = self._ctx.Process(target=run_job, args=(job, self._reports), daemon=True)
         updated = self.jobs.update(job_id, status="running", attempts=row["attempts"] + 1)
-        process.start()
+        process = Worker(job, run_dir)  # from this thread: it lives as long as the service
         self._running[job_id] = _Running(process=process, started=time.monotonic())
         self._publish_status(updated)
 
@@ -332,11 +324,16 @@ class TrainerService:
 
     def _reap(self) -> None:
         for job_id, running in list(self._running.items()):
+            for report in running.process.drain():
+                self._handle(report)
             if running.process.is_alive() and running.done is None and running.failed is None:
                 continue
             running.process.join(timeout=5)
-            if running.process.is_alive():
-                continue
+            if running.process.is_alive() and running.failed is None:
+                continue  # done and exiting: the next tick
+            running.process.stop()  # a failed job trains no further, nor does anything it started
+            for report in running.process.drain():  # what it wrote just before it exited
+                self._handle(report)
             del self._running[job_id]
             if running.done is not None and running.process.exitcode == 0:
                 self._finish(job_id)
@@ -350,11 +347,6 @@ class TrainerService:
             self._tick_locked()
 
     def _tick_locked(self) -> None:
-        while True:
-            try:
-                self._handle(self._reports.get_nowait())
-            except queue_mod.Empty:
-                break
         self._reap()
         if len(self._running) < self.workers:
             for row in self.jobs.list("queued")[: self.workers - len(self._running)]:
@@ -382,8 +374,7 @@ class TrainerService:
         self.demos.close()
         self._inbox.shutdown(wait=True, cancel_futures=True)
         for running in self._running.values():
-            running.process.terminate()
-            running.process.join(timeout=10)
+            running.process.stop()
         self._running.clear()
         self.jobs.close()
         self.store.close()

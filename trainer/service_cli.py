@@ -143,6 +143,7 @@ def trainer_service_command(
         "prefix": bus.prefix,
         "mode": bus.mode,
         "recovered": service.recovered,
+        "stray_workers": service.stray_workers,
         "demos": service.store.count(),
         "policies": [i.version for i in service.registry.list()],
     }

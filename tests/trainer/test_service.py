@@ -9,10 +9,6 @@ from __future__ import annotations
 
 import functools
 import json
-import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -24,7 +20,7 @@ from demos_store.bus import BusConfig, free_endpoint, open_session
 from demos_store.stream import EpisodePublisher
 from demos_store.synthetic import synthetic_episode
 from tests.polling import wait_for as _wait_for
-from tests.trainer.support import SMALL
+from tests.trainer.support import SMALL, Service, workers_of
 from trainer.policies import PolicyRegistry
 from trainer.service_client import (
     JobEndedError,
@@ -36,35 +32,6 @@ from trainer.service_client import (
 
 REPO = Path(__file__).resolve().parents[2]
 wait_for = functools.partial(_wait_for, timeout=60.0)  # a training job takes its time
-
-
-class Service:
-    """`python -m trainer.service_cli` in its own process; its ready line is `self.ready`."""
-
-    def __init__(self, data: Path, endpoint: str, log: Path) -> None:
-        self.log = open(log, "a")  # noqa: SIM115 (closed in stop/kill)
-        self.proc = subprocess.Popen(
-            [
-                sys.executable, "-m", "trainer.service_cli", "--data-dir", str(data),
-                "--zenoh-connect", endpoint, "--resync-s", "0.5", "--log-level", "WARNING",
-            ],
-            stdout=subprocess.PIPE, stderr=self.log, text=True, cwd=REPO,
-            env=dict(os.environ, PYTHONPATH=str(REPO)),
-        )  # fmt: skip
-        line = self.proc.stdout.readline()
-        if not line:
-            raise RuntimeError(f"service exited with {self.proc.wait()}: see {log}")
-        self.ready = json.loads(line)
-
-    def kill(self) -> None:
-        self.proc.send_signal(signal.SIGKILL)
-        self.proc.wait(10)
-        self.log.close()
-
-    def stop(self) -> None:
-        self.proc.send_signal(signal.SIGTERM)
-        self.proc.wait(30)
-        self.log.close()
 
 
 @pytest.fixture
@@ -181,20 +148,6 @@ def test_a_killed_service_resumes_its_job_and_catches_up_on_demos(studio, tmp_pa
         service.stop()
     with DemoStore(data / "demos") as store:
         assert {r.id for r in store.list()} == set(first_ids + later_ids)
-
-
-def workers_of(pid: int) -> list[int]:
-    """The spawned worker processes of a service (not multiprocessing's resource tracker)."""
-    tasks = Path(f"/proc/{pid}/task").glob("*/children")  # each thread's own children
-    children = [int(c) for task in tasks for c in task.read_text().split()]
-    return [c for c in children if b"spawn_main" in _cmdline(c)]
-
-
-def _cmdline(pid: int) -> bytes:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return b""
 
 
 def test_a_cancelled_job_ends_its_worker_has_no_policy_and_is_not_resumed(studio, tmp_path):
