@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -12,6 +13,55 @@ from twin.scene import SceneConfig
 
 class EnvConfigError(ValueError):
     """An env option is unknown or out of range."""
+
+
+@dataclass(frozen=True)
+class Range:
+    """The allowed values of one numeric option: [lo, hi] (or (lo, hi] with ``open_lo``)."""
+
+    lo: float
+    hi: float
+    integer: bool = False
+    open_lo: bool = False
+
+    def holds(self, value: Any) -> bool:
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            return False
+        if self.integer and not isinstance(value, numbers.Integral):
+            return False
+        if not math.isfinite(value):
+            return False
+        return (self.lo < value if self.open_lo else self.lo <= value) and value <= self.hi
+
+    def __str__(self) -> str:
+        kind = "an integer" if self.integer else "a number"
+        return f"{kind} in {'(' if self.open_lo else '['}{self.lo:g}, {self.hi:g}]"
+
+
+# Every numeric option's range: an env built from any input (a stored or uploaded snapshot
+# included) stays within these, so no option can make a session allocate or loop without bound.
+OPTION_RANGES: dict[str, Range] = {
+    "max_steps": Range(1, 100_000, integer=True),
+    "control_dt": Range(0.001, 1.0),  # s
+    "max_translation": Range(0, 0.05, open_lo=True),  # m per step
+    "max_rotation": Range(0, 0.5, open_lo=True),  # rad per step
+    "success_reward": Range(-1000, 1000),
+    "collision_penalty": Range(0, 1000),
+    "dense_scale": Range(0, 1000),
+    "dense_angle_weight": Range(0, 100),
+    "pose_noise_position": Range(0, 0.1),  # m
+    "pose_noise_angle": Range(0, math.pi),  # rad
+    "pool_size": Range(1, 4096, integer=True),
+    "pool_seed": Range(0, 2**63 - 1, integer=True),
+}
+MAX_PART_SLOTS = 64  # part slots of one scene
+
+
+def check_options(options: dict[str, Any]) -> None:
+    """Refuse any numeric option of ``options`` outside :data:`OPTION_RANGES` (others pass)."""
+    for name, allowed in OPTION_RANGES.items():
+        if name in options and not allowed.holds(options[name]):
+            raise EnvConfigError(f"{name} must be {allowed} (got {options[name]!r})")
 
 
 @dataclass(frozen=True)
@@ -37,11 +87,8 @@ class EnvConfig:
     fill_cache_dir: str | None = "default"  # "default": $AVSTUDIO_CACHE or ~/.cache/avstudio
 
     def __post_init__(self) -> None:
+        check_options({f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
         checks = [
-            (self.max_steps >= 1, "max_steps must be >= 1"),
-            (self.control_dt > 0, "control_dt must be > 0"),
-            (0 < self.max_translation <= 0.05, "max_translation must be in (0, 0.05] m"),
-            (0 < self.max_rotation <= 0.5, "max_rotation must be in (0, 0.5] rad"),
             (
                 self.action_mode in ("full", "single_axis"),
                 "action_mode must be 'full' or 'single_axis'",
@@ -50,18 +97,15 @@ class EnvConfig:
                 self.target_selection in ("accessible", "any"),
                 "target_selection must be 'accessible' or 'any'",
             ),
-            (self.collision_penalty >= 0, "collision_penalty must be >= 0 (it is subtracted)"),
-            (self.dense_scale >= 0 and self.dense_angle_weight >= 0, "dense weights must be >= 0"),
-            (
-                self.pose_noise_position >= 0 and self.pose_noise_angle >= 0,
-                "pose noise must be >= 0",
-            ),
-            (self.pool_size >= 1, "pool_size must be >= 1"),
             (isinstance(self.scene, SceneConfig), "scene must be a twin.scene.SceneConfig"),
         ]
         for ok, message in checks:
             if not ok:
                 raise EnvConfigError(f"{message} (got {self._value_for(message)})")
+        if isinstance(self.scene, SceneConfig) and not 1 <= len(self.scene.parts) <= MAX_PART_SLOTS:
+            raise EnvConfigError(
+                f"a scene holds 1..{MAX_PART_SLOTS} part slots (got {len(self.scene.parts)})"
+            )
 
     def _value_for(self, message: str) -> Any:
         name = message.split()[0]

@@ -19,13 +19,18 @@ import mujoco
 import numpy as np
 
 from twin.fill import Fill
+from twin.npz import NpzError, read_npz
+from twin.snapshot_check import (
+    MAX_ARRAY_BYTES,
+    MAX_SNAPSHOT_BYTES,
+    SNAPSHOT_VERSION,
+    SnapshotError,
+    check_snapshot,
+    parse_header,
+)
 
-SNAPSHOT_VERSION = 1
+__all__ = ["SNAPSHOT_VERSION", "Snapshot", "SnapshotError"]
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
-
-
-class SnapshotError(ValueError):
-    """A snapshot is malformed or does not fit the env it is loaded into."""
 
 
 @dataclass
@@ -140,29 +145,42 @@ class Snapshot:
 
     @classmethod
     def from_bytes(cls, blob: bytes) -> Snapshot:
+        """A snapshot from untrusted bytes, every field checked (see :mod:`twin.snapshot_check`).
+
+        The npz is read by :func:`twin.npz.read_npz` (sizes checked before anything is
+        decompressed, numeric arrays only), then shapes, ranges and the env options are
+        checked, so a snapshot that loads is one an env can be built from and drawn.
+        """
         try:
-            with np.load(io.BytesIO(blob), allow_pickle=False) as z:
-                header = json.loads(bytes(z["header"]).decode())
-                arrays = {name: z[name] for name in cls._ARRAYS}
-                extra = {k: z[f"extra_{k}"] for k in header.get("extra_arrays", [])}
-        except Exception as exc:
-            raise SnapshotError(f"not a twin snapshot: {exc}") from exc
-        if header.get("version") != SNAPSHOT_VERSION:
-            raise SnapshotError(
-                f"snapshot version {header.get('version')} is not supported "
-                f"(this build reads version {SNAPSHOT_VERSION})"
+            members = read_npz(
+                blob, max_member_bytes=MAX_ARRAY_BYTES, max_total_bytes=MAX_SNAPSHOT_BYTES
             )
-        return cls(
+        except NpzError as exc:
+            raise SnapshotError(f"not a twin snapshot: {exc}") from None
+        header = parse_header(members.pop("header", None))
+        missing = [name for name in cls._ARRAYS if name not in members]
+        if missing:
+            raise SnapshotError(f"not a twin snapshot: it lacks the arrays {missing}")
+        arrays = {name: members.pop(name) for name in cls._ARRAYS}
+        extra_names = header["extra_arrays"]
+        extra = {}
+        for k in extra_names:
+            if f"extra_{k}" not in members:
+                raise SnapshotError(f"snapshot lists the extra array {k!r} but lacks it")
+            extra[k] = members[f"extra_{k}"]
+        snapshot = cls(
             config=header["config"],
-            fill_seed=int(header["fill_seed"]),
-            target=int(header["target"]),
-            step=int(header["step"]),
-            dense_reward=bool(header["dense_reward"]),
-            last_potential=float(header["last_potential"]),
-            meta=header.get("meta", {}),
+            fill_seed=header["fill_seed"],
+            target=header["target"],
+            step=header["step"],
+            dense_reward=header["dense_reward"],
+            last_potential=header["last_potential"],
+            meta=header["meta"],
             arrays=extra,
             **arrays,
         )
+        check_snapshot(snapshot)
+        return snapshot
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -13,8 +14,16 @@ from server.auth import require_token
 from server.errors import Conflict, Invalid, NotFound
 from server.models import SceneInfo
 from server.routes import StudioDep
-from server.scenes import load_snapshot, top_view_png
+from server.scenes import (
+    check_scene,
+    load_models,
+    load_snapshot,
+    model_labels,
+    parse_models,
+    top_view_png,
+)
 from server.views import scene_view
+from twin.snapshot_check import check_snapshot
 
 router = APIRouter(prefix="/scenes", tags=["scenes"])
 CLOUD_SUFFIXES = (".ply", ".pcd", ".png", ".npz")
@@ -28,22 +37,12 @@ def _intrinsics(text: str | None) -> tuple[float, float, float, float] | None:
         values = tuple(float(v) for v in text.split(","))
     except ValueError:
         values = ()
-    if len(values) != 4 or any(v <= 0 for v in values[:2]):
-        raise Invalid(f"intrinsics must be 'fx,fy,cx,cy' with fx, fy > 0, got {text!r}")
+    if len(values) != 4 or not all(math.isfinite(v) for v in values) or min(values[:2]) <= 0:
+        raise Invalid(f"intrinsics must be 'fx,fy,cx,cy' with fx, fy > 0, got {text[:80]!r}")
     return values  # type: ignore[return-value]
 
 
-def _models(items: list[str]) -> dict[str, str]:
-    out = {}
-    for item in items:
-        name, sep, source = item.partition("=")
-        if not sep or not name.strip() or not source.strip():
-            raise Invalid(f"model {item!r} must be NAME=builtin (e.g. shifting_rod=builtin)")
-        out[name.strip()] = source.strip()
-    return out
-
-
-def _perceive(data: bytes, filename: str, depth_scale, intrinsics, models, store) -> str:
+def _perceive(data: bytes, filename: str, depth_scale, intrinsics, models, models_dir, store):
     """Run the perception pipeline on an uploaded cloud / depth image; the new scene id."""
     try:
         from twin.perception.generate import snapshot_from_files, store_snapshot
@@ -58,9 +57,13 @@ def _perceive(data: bytes, filename: str, depth_scale, intrinsics, models, store
         kwargs.update(cloud_bytes=data)
         if intrinsics is not None:
             kwargs["intrinsics"] = intrinsics
-    if models:
-        kwargs["models"] = {name: None if src == "builtin" else src for name, src in models.items()}
+    part_models = load_models(models, models_dir) if models else None
+    if part_models:
+        kwargs["models"] = part_models
     snapshot = snapshot_from_files(**kwargs)  # PerceptionError → 422
+    if part_models:
+        snapshot.meta["perception"]["models"] = model_labels(part_models, models_dir)
+    check_snapshot(snapshot)  # e.g. more part slots than a scene may hold → 422
     return store_snapshot(store, snapshot)
 
 
@@ -70,7 +73,10 @@ async def upload(
     file: Annotated[UploadFile, File(description=UPLOAD_HELP)],
     depth_scale: Annotated[float | None, Form(gt=0)] = None,
     intrinsics: Annotated[str | None, Form(description="fx,fy,cx,cy")] = None,
-    model: Annotated[list[str] | None, Form(description="NAME=builtin, repeatable")] = None,
+    model: Annotated[
+        list[str] | None,
+        Form(description="NAME=builtin or NAME=<file in <data-dir>/models/>, repeatable"),
+    ] = None,
 ):
     suffix = Path(file.filename or "").suffix.lower()
     if suffix not in CLOUD_SUFFIXES:
@@ -79,16 +85,20 @@ async def upload(
     if not data:
         raise Invalid("the uploaded file is empty")
     k = _intrinsics(intrinsics)
-    models = _models(model or [])
+    models_dir = studio.data_dir / "models"
+    models = parse_models(model or [], models_dir)
     store = studio.store
     if suffix == ".npz":
-        snapshot = load_snapshot(data)  # SnapshotError → 422
+        snapshot = await run_in_threadpool(load_snapshot, data)  # SnapshotError → 422
+        check_scene(snapshot)  # an unknown carrier / part / option → 422
         scene_id = store.put_scene(
             data, {"source": "upload", "filename": file.filename, "target": snapshot.target}
         )
     else:
         name = f"upload{suffix}"
-        scene_id = await run_in_threadpool(_perceive, data, name, depth_scale, k, models, store)
+        scene_id = await run_in_threadpool(
+            _perceive, data, name, depth_scale, k, models, models_dir, store
+        )
     rows = {r["id"]: r for r in store.list_scenes()}
     return scene_view(rows[scene_id])
 

@@ -9,6 +9,7 @@ frame for a user model (``spec_offset`` maps it to the centred frame of the phys
 from __future__ import annotations
 
 import os
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -277,7 +278,18 @@ def _is_symmetry(sym: Symmetry, g: np.ndarray) -> bool:
     return _same_turn(sym, g, np.eye(4))
 
 
-_CACHE: dict[tuple, PartModel] = {}
+_CACHE: OrderedDict[tuple, PartModel] = OrderedDict()
+CACHE_SIZE = 64  # models kept; the oldest goes first (a cache must not grow per request)
+
+
+def _cached(key: tuple, build) -> PartModel:
+    model = _CACHE.get(key)
+    if model is None:
+        model = _CACHE[key] = build()
+        while len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    _CACHE.move_to_end(key)
+    return model
 
 
 def get_model(
@@ -285,36 +297,34 @@ def get_model(
     name: str | None = None,
     *,
     units: str = "m",
+    label: str | None = None,
 ) -> PartModel:
-    """A cached model: a built-in part name (``shifting_rod``...), a PartSpec or a mesh file."""
+    """A cached model: a built-in part name (``shifting_rod``...), a PartSpec or a mesh file.
+
+    ``label`` is how messages name a file (the studio passes ``models/<file>``, so no error
+    shows an absolute server path); default: the path as given.
+    """
     if isinstance(source, PartSpec):
-        key = ("spec", id(source))
-        if key not in _CACHE:
-            _CACHE[key] = _from_spec(source)
-        return _CACHE[key]
+        return _cached(("spec", id(source)), lambda: _from_spec(source))
     if isinstance(source, str) and source in BUILTIN_PARTS:
-        key = ("builtin", source)
-        if key not in _CACHE:
-            _CACHE[key] = _from_spec(BUILTIN_PARTS[source]())
-        model = _CACHE[key]
+        model = _cached(("builtin", source), lambda: _from_spec(BUILTIN_PARTS[source]()))
         return model if name in (None, model.name) else _renamed(model, name)
     path = Path(source)
+    shown = label or str(path)
     if not path.is_file():
         if isinstance(source, str) and os.sep not in source and not path.suffix:
             raise PerceptionError(
                 f"unknown model {source!r}: not a built-in part "
                 f"({', '.join(sorted(BUILTIN_PARTS))}) and no such file; give NAME=FILE for a mesh"
             )
-        raise PerceptionError(f"model file not found: {path}")
+        raise PerceptionError(f"model file not found: {shown}")
     scale = unit_scale(units)
     if path.suffix.lower() not in MODEL_SUFFIXES:
         raise PerceptionError(
-            f"unsupported model format {path.suffix!r} ({path}); use STL, OBJ or PLY"
+            f"unsupported model format {path.suffix!r} ({shown}); use STL, OBJ or PLY"
         )
     key = ("file", str(path.resolve()), path.stat().st_mtime_ns, units, name)
-    if key not in _CACHE:
-        _CACHE[key] = _from_file(path, name or path.stem, units, scale)
-    return _CACHE[key]
+    return _cached(key, lambda: _from_file(path, name or path.stem, units, scale, shown))
 
 
 def _renamed(model: PartModel, name: str) -> PartModel:
@@ -323,21 +333,24 @@ def _renamed(model: PartModel, name: str) -> PartModel:
     return dataclasses.replace(model, name=name)
 
 
-def _from_file(path: Path, name: str, units: str, scale: float) -> PartModel:
+def _from_file(path: Path, name: str, units: str, scale: float, shown: str) -> PartModel:
     try:
         loaded = trimesh.load(path, force="mesh")
     except Exception as exc:  # trimesh raises many types for malformed files
-        raise PerceptionError(f"cannot read model mesh {path}: {exc}") from None
+        why = str(exc).replace(str(path), shown).splitlines()[0][:200] if str(exc) else ""
+        raise PerceptionError(
+            f"cannot read model mesh {shown}: {why or type(exc).__name__}"
+        ) from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) < 4:
-        raise PerceptionError(f"{path} holds no usable triangle mesh")
+        raise PerceptionError(f"{shown} holds no usable triangle mesh")
     mesh = loaded.copy()
     mesh.apply_scale(scale)
     if not np.isfinite(mesh.vertices).all():
-        raise PerceptionError(f"model {path} has non-finite vertex coordinates")
+        raise PerceptionError(f"model {shown} has non-finite vertex coordinates")
     extent = float(np.ptp(mesh.vertices, axis=0).max())
     if not 0.005 <= extent <= 0.6:
         raise PerceptionError(
-            f"model {path} is {extent:.4f} m across with units {units!r}; parts must be 5 mm "
+            f"model {shown} is {extent:.4f} m across with units {units!r}; parts must be 5 mm "
             "to 0.6 m: give the right unit (NAME=FILE:mm on the CLI, units='mm')"
         )
     offset = np.eye(4)
