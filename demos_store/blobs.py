@@ -38,7 +38,7 @@ def write_atomic(directory: Path, name: str, data: bytes, *, durable: bool = Tru
     """Write ``data`` to ``directory/name`` so that the name appears only with all the bytes."""
     tmp = directory / f".{name}.{os.getpid()}.{secrets.token_hex(4)}{TMP_SUFFIX}"
     final = directory / name
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     try:
         view = memoryview(data)
         while view:
@@ -121,7 +121,7 @@ class DirLock:
     """
 
     def __init__(self, path: Path) -> None:
-        self._fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        self._fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
 
     def try_exclusive(self) -> bool:
         try:

@@ -12,6 +12,7 @@ so Zenoh callback threads and several processes can share one directory.
 from __future__ import annotations
 
 import contextlib
+import os
 import secrets
 import sqlite3
 import time
@@ -60,8 +61,11 @@ class DemoStore(Database):
         self.scenes_dir = self.path / "scenes"
         self.orphans_dir = self.path / "orphans"
         for d in (self.path, self.episodes_dir, self.scenes_dir, self.orphans_dir):
-            d.mkdir(parents=True, exist_ok=True)
-        Database.__init__(self, self.path / "store.sqlite", durable=durable)
+            d.mkdir(mode=0o700, parents=True, exist_ok=True)  # the operator's data: owner only
+        db_file = self.path / "store.sqlite"
+        if not db_file.exists():  # SQLite gives its -wal and -shm files the database's mode
+            os.close(os.open(db_file, os.O_WRONLY | os.O_CREAT, 0o600))
+        Database.__init__(self, db_file, durable=durable)
         self._dir_lock = blobs.DirLock(self.path / ".lock")
         exclusive = self._dir_lock.try_exclusive()
         if not exclusive:

@@ -9,6 +9,7 @@ as a 500.
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
@@ -27,6 +28,7 @@ from twin.parts import PartError
 from twin.snapshot import SnapshotError
 
 log = logging.getLogger("avstudio.server")
+REPO = Path(__file__).resolve().parents[1]
 
 
 class StudioError(Exception):
@@ -95,7 +97,7 @@ def install(app: FastAPI) -> None:
 
     async def typed(request: Request, exc: Exception) -> JSONResponse:
         status = status_for(exc) or 422
-        detail = str(exc)
+        detail = public_detail(request, str(exc))
         if isinstance(exc, BlobError):
             detail += " (the data directory is damaged: run `avstudio demos check`)"
         return JSONResponse({"detail": detail}, status_code=status)
@@ -104,13 +106,30 @@ def install(app: FastAPI) -> None:
         app.add_exception_handler(cls, typed)
 
     async def value_error(request: Request, exc: Exception) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=422)
+        return JSONResponse({"detail": public_detail(request, str(exc))}, status_code=422)
 
     app.add_exception_handler(ValueError, value_error)
 
     # No ``add_exception_handler(Exception, ...)``: Starlette re-raises after such a handler
     # answers, and uvicorn then drops the keep-alive connection (the client's next request on
     # it gets ECONNRESET). `CatchAll` (added by create_app, outermost) answers and swallows.
+
+
+def public_detail(request: Request, detail: str) -> str:
+    """``detail`` without the server's absolute paths: the data dir reads ``<data-dir>``.
+
+    Messages of the store and the twin name files for the CLI's sake; over HTTP the layout
+    of the server's disk is nobody's business (and one step of an attack).
+    """
+    studio = getattr(request.app.state, "studio", None)
+    if studio is None:
+        return detail
+    roots = {str(Path(studio.data_dir).resolve()): "<data-dir>", str(REPO): "<studio>"}
+    if Path(studio.data_dir).is_absolute():
+        roots[str(studio.data_dir)] = "<data-dir>"
+    for root in sorted(roots, key=len, reverse=True):
+        detail = detail.replace(root, roots[root])
+    return detail
 
 
 class CatchAll:

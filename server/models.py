@@ -7,12 +7,20 @@ a silently ignored option.
 from __future__ import annotations
 
 import math
+import unicodedata
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from server.teleop import MAX_COORDINATE_M
+
 ID_PATTERN = r"^[A-Za-z0-9_-]{1,128}$"
+VERSION_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$"  # policy versions (may hold dots)
 Vec3 = list[float]
+# Characters no name or note may hold: line breaks, bidi overrides/isolates (they reorder what a
+# reviewer reads), and the zero-width ones (fine inside a word, but not a name on their own).
+_BIDI = frozenset("\u061c\u200e\u200f\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
+_INVISIBLE = frozenset("\u200b\u200c\u200d\u2060\ufeff\u00ad\u180e")
 
 
 class Strict(BaseModel):
@@ -25,6 +33,23 @@ def _finite(values: list[float], n: int, what: str) -> list[float]:
     if not all(math.isfinite(v) for v in values):
         raise ValueError(f"{what} must be finite numbers")
     return values
+
+
+def printable_text(value: str, what: str) -> str:
+    """``value`` stripped, or ValueError: printable text only, something visible in it.
+
+    Refused: control characters (NUL, newlines, tabs, ESC …), line/paragraph separators,
+    surrogates and private-use characters, bidi overrides and isolates (U+202A–U+202E,
+    U+2066–U+2069, LRM/RLM/ALM), and a value that is only whitespace or zero-width characters.
+    """
+    for ch in value:
+        category = unicodedata.category(ch)
+        if category in ("Cc", "Zl", "Zp", "Cs", "Co", "Cn") or ch in _BIDI:
+            raise ValueError(f"{what} must be printable text (no U+{ord(ch):04X})")
+    text = value.strip()
+    if not any(not ch.isspace() and ch not in _INVISIBLE for ch in text):
+        raise ValueError(f"{what} must not be blank")
+    return text
 
 
 # -- health -----------------------------------------------------------------------------------
@@ -58,9 +83,7 @@ class SessionCreate(Strict):
     @field_validator("operator")
     @classmethod
     def _operator(cls, value: str) -> str:
-        if not value.strip():
-            raise ValueError("operator must not be blank")
-        return value.strip()
+        return printable_text(value, "operator")
 
 
 class Pose(BaseModel):
@@ -70,16 +93,25 @@ class Pose(BaseModel):
     @field_validator("position")
     @classmethod
     def _position(cls, value: list[float]) -> list[float]:
-        return _finite(value, 3, "position")
+        _finite(value, 3, "position")
+        if max(abs(v) for v in value) > MAX_COORDINATE_M:
+            raise ValueError(
+                f"position must be within ±{MAX_COORDINATE_M:g} m of the bin (metres, bin frame)"
+            )
+        return value
 
     @field_validator("wxyz")
     @classmethod
     def _wxyz(cls, value: list[float]) -> list[float]:
         _finite(value, 4, "wxyz")
-        norm = math.sqrt(sum(v * v for v in value))
-        if norm < 1e-6:
+        peak = max(abs(v) for v in value)  # scale first: 1e308 squared would overflow
+        if peak == 0.0:
             raise ValueError("wxyz must be a non-zero quaternion")
-        return [v / norm for v in value]
+        scaled = [v / peak for v in value]
+        norm = math.sqrt(sum(v * v for v in scaled))
+        if peak * norm < 1e-6:
+            raise ValueError("wxyz must be a non-zero quaternion")
+        return [v / norm for v in scaled]
 
 
 class SessionStateModel(BaseModel):
@@ -171,6 +203,11 @@ class Review(Strict):
     reviewer: str | None = Field(default=None, max_length=128)
     note: str | None = Field(default=None, max_length=256)
 
+    @field_validator("reviewer", "note")
+    @classmethod
+    def _text(cls, value: str | None, info) -> str | None:
+        return None if value is None else printable_text(value, info.field_name)
+
 
 class Replay(Strict):
     session_id: str | None = Field(default=None, pattern=ID_PATTERN)
@@ -197,6 +234,11 @@ class FaultReport(Strict):
     rollout_episode_id: str | None = Field(default=None, pattern=ID_PATTERN)
     required_demos: int = Field(default=10, ge=1, le=1000)
 
+    @field_validator("policy_version")
+    @classmethod
+    def _version(cls, value: str | None) -> str | None:
+        return None if value is None else printable_text(value, "policy_version")
+
 
 class FaultModel(BaseModel):
     id: str
@@ -218,6 +260,11 @@ class FaultModel(BaseModel):
 class ClaimRequest(Strict):
     operator: str = Field(min_length=1, max_length=128)
 
+    @field_validator("operator")
+    @classmethod
+    def _operator(cls, value: str) -> str:
+        return printable_text(value, "operator")
+
 
 class ClaimModel(BaseModel):
     token: str
@@ -231,6 +278,11 @@ class ReleaseRequest(Strict):
 
 class DiscardRequest(Strict):
     reason: str = Field(min_length=1, max_length=512)
+
+    @field_validator("reason")
+    @classmethod
+    def _reason(cls, value: str) -> str:
+        return printable_text(value, "reason")
 
 
 # -- training and policies --------------------------------------------------------------------

@@ -8,6 +8,7 @@ certificate. Binds 127.0.0.1 unless ``--host`` says otherwise.
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -94,6 +95,7 @@ def serve_command(
     from server.viser_app import ViserFrontend
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    os.umask(0o077)  # everything the studio writes in its data dir is the owner's alone
     bus = bus_config(zenoh_listen, zenoh_connect, zenoh_mode)
     if (cert is None) != (key is None):
         raise typer.BadParameter("give --cert and --key together (or neither for self-signed)")
@@ -222,7 +224,7 @@ def _banner(studio) -> None:
     lines = [
         "",
         "AV Studio is running",
-        f"  studio (web UI):   {api}/#token={studio.token}",
+        f"  studio (web UI):   {api}/" + (f"#token={studio.token}" if studio.token_is_new else ""),
         f"  fault queue:       {api}/queue.html",
         f"  viser scene:       {studio.viser_url()}",
         f"  REST API docs:     {api}/api/docs",
@@ -235,10 +237,15 @@ def _banner(studio) -> None:
         lines.append(f"  Zenoh ({bus.mode}):".ljust(21) + f"listen {where}; connect {connect}")
         lines.append(f"  Zenoh demos:       {studio.prefix}/demos/** (accepted demos)")
         lines.append(f"  trainer service:   {studio.prefix}/train/** (POST /api/train)")
+    # The token is shown once, when it is made (in the link above); never again on a later
+    # start, where logs and terminal scrollback would collect copies of it.
+    kept = studio.data_dir / "token"
     if studio.token_is_new:
-        lines.append(f"  token (new, kept in {studio.data_dir / 'token'}): {studio.token}")
+        lines.append(f"  token:             new, kept in {kept} (0600); shown only this once")
+    elif studio.config.token or os.environ.get("AVSTUDIO_TOKEN"):
+        lines.append("  token:             the one given (--token / AVSTUDIO_TOKEN)")
     else:
-        lines.append(f"  token:             {studio.token}")
+        lines.append(f"  token:             in {kept} (paste it on the start page)")
     if studio.config.tls:
         lines.append("  TLS: self-signed certificate, accept the browser warning once")
     lines.append("")

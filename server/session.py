@@ -39,7 +39,7 @@ from demos_store import LABELS, ClaimError, DemoStore
 from server.errors import Conflict
 from server.recorder import Recorder
 from server.takeover import INTERVENTION, OFF, POLICY_SOURCE, PRE_INTERVENTION, ROBOT, Autopilot
-from server.teleop import key_action, servo_action
+from server.teleop import TeleopError, check_target, key_action, servo_action
 from twin.rotations import mat_to_quat
 
 log = logging.getLogger("avstudio.session")
@@ -238,10 +238,15 @@ class Session:
         label: int = DEMO,
         t_client: float | None = None,
     ) -> Future:
-        """Servo the TCP toward a pose (world frame, rotation matrix); replaces any target."""
+        """Servo the TCP toward a pose (world frame, rotation matrix); replaces any target.
+
+        TeleopError (422) for a target that is not finite, farther than
+        `server.teleop.MAX_COORDINATE_M` or not a rotation: it never reaches the loop.
+        """
+        target = check_target(position, rotation)
         label = self._input_label(source, label)
         inp = _Input(source, label, time.perf_counter(), t_client=t_client)
-        inp.target = (np.asarray(position, float), np.asarray(rotation, float))
+        inp.target = target
         future: Future = Future()
         inp.futures.append(future)
         with self._cv:
@@ -402,14 +407,18 @@ class Session:
                 action = inp.action
             else:
                 position, rotation = self.env.tcp_pose()
-                action = servo_action(
-                    position,
-                    rotation,
-                    *inp.target,
-                    self.env.config.max_translation,
-                    self.env.config.max_rotation,
-                )
-                if action is None:  # reached
+                try:
+                    action = servo_action(
+                        position,
+                        rotation,
+                        *inp.target,
+                        self.env.config.max_translation,
+                        self.env.config.max_rotation,
+                    )
+                except TeleopError:  # a target the servo cannot follow is dropped, not retried
+                    log.warning("session %s: dropped a target it cannot servo to", self.id)
+                    action = None
+                if action is None:  # reached (or dropped)
                     self._drop_target()
                     return
             self._last_step = time.perf_counter()

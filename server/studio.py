@@ -64,7 +64,7 @@ def resolve_token(data_dir: Path, given: str | None) -> tuple[str, bool]:
     if path.is_file() and path.read_text().strip():
         return path.read_text().strip(), False
     token = secrets.token_urlsafe(24)
-    data_dir.mkdir(parents=True, exist_ok=True)
+    data_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "w") as handle:
         handle.write(token + "\n")
@@ -80,6 +80,7 @@ class Studio:
         self.jobs = JobStore(self.data_dir / "jobs")
         self.sessions: dict[str, Session] = {}
         self._lock = threading.Lock()
+        self._reserved = 0  # session slots taken by creates still building their env
         self.bus = None  # zenoh.Session, set by attach_bus
         self.publisher = None
         self.prefix = "avstudio"
@@ -229,11 +230,45 @@ class Studio:
         AV from a fault: pass the ``claim_token`` from ``POST /api/faults/{id}/claim``, or none
         and the session claims the fault for ``operator`` (409 when someone else holds it).
         """
+        self._reserve_slot()  # under the lock, before the slow env build (no race past the cap)
+        try:
+            session = self._build_session(
+                mode=mode,
+                operator=operator,
+                input_device=input_device,
+                seed=seed,
+                fault_id=fault_id,
+                claim_token=claim_token,
+                scene_id=scene_id,
+            )
+        except BaseException:
+            with self._lock:
+                self._reserved -= 1
+            raise
         with self._lock:
-            if len(self.sessions) >= self.config.max_sessions:
+            self._reserved -= 1
+            self.sessions[session.id] = session
+        return session
+
+    def _reserve_slot(self) -> None:
+        with self._lock:
+            if len(self.sessions) + self._reserved >= self.config.max_sessions:
                 raise Conflict(
                     f"the studio runs at most {self.config.max_sessions} sessions: close one"
                 )
+            self._reserved += 1
+
+    def _build_session(
+        self,
+        *,
+        mode: str,
+        operator: str,
+        input_device: str,
+        seed: int | None,
+        fault_id: str | None,
+        claim_token: str | None,
+        scene_id: str | None,
+    ) -> Session:
         claimed_here = False
         if mode == "av":
             if fault_id is None and scene_id is None:
@@ -283,8 +318,6 @@ class Studio:
                 with contextlib.suppress(ClaimError):
                     self.store.faults.release(claim_token)
             raise
-        with self._lock:
-            self.sessions[session.id] = session
         return session
 
     def get_session(self, session_id: str) -> Session:

@@ -9,6 +9,8 @@ exactly what the env applied.
 - **Targets** (the viser gizmo, REST ``target``, the XR clutch): :func:`servo_action` moves
   the TCP toward a pose within the per-step limits; :data:`REACHED_POSITION` and
   :data:`REACHED_ANGLE` say when the target counts as reached (then the loop stops stepping).
+  :func:`check_target` refuses a target farther than :data:`MAX_COORDINATE_M` (or not finite,
+  or not a rotation) before it reaches the loop.
 - **WebXR**: :class:`XrClutch` maps the controller's grip pose (XR ``local-floor``, y up) to a
   world target relative to where the squeeze began: XR x → world x, XR y → world z,
   XR z → world −y.
@@ -38,6 +40,10 @@ KEYMAP: dict[str, tuple[int, float, str]] = {
 }
 RECORD_KEY = "R"
 REACHED_POSITION = 0.0005  # m: a target closer than this is reached
+# m: the largest coordinate of a target or an XR pose. The bin is under 1 m across (the env
+# keeps the TCP inside it); anything farther is a wrong unit or an attack, refused so that no
+# huge number can overflow the servo into a NaN action.
+MAX_COORDINATE_M = 10.0
 REACHED_ANGLE = math.radians(0.5)
 XR_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
@@ -56,6 +62,35 @@ def key_action(key: str) -> np.ndarray:
     action = np.zeros(6, dtype=np.float32)
     action[axis] = sign
     return action
+
+
+def check_target(position, rotation) -> tuple[np.ndarray, np.ndarray]:
+    """A TCP target as (position (3,), rotation (3, 3)) arrays; TeleopError when it is not one.
+
+    The position must be finite and within ``MAX_COORDINATE_M`` of the bin frame's origin, the
+    rotation a finite rotation matrix: what passes cannot make :func:`servo_action` non-finite.
+    """
+    try:
+        p = np.asarray(position, dtype=float)
+        r = np.asarray(rotation, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise TeleopError("a target is a position (3 numbers) and a rotation") from None
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise TeleopError("a target position must be 3 finite numbers (metres)")
+    if np.abs(p).max() > MAX_COORDINATE_M:
+        raise TeleopError(
+            f"a target position must be within ±{MAX_COORDINATE_M:g} m of the bin "
+            f"(the TCP workspace is the bin), got {p.tolist()}"
+        )
+    if r.shape != (3, 3) or not np.isfinite(r).all():
+        raise TeleopError("a target rotation must be a finite 3x3 rotation matrix")
+    if (
+        np.abs(r).max() > 1.0 + 1e-6  # checked first: r @ r.T of a huge matrix overflows
+        or np.abs(r @ r.T - np.eye(3)).max() > 1e-3
+        or np.linalg.det(r) < 0
+    ):
+        raise TeleopError("a target rotation must be a rotation matrix (orthonormal, det +1)")
+    return p, r
 
 
 def servo_action(
@@ -88,7 +123,10 @@ def servo_action(
         trans[:] = 0.0
     if angle < REACHED_ANGLE:
         rot[:] = 0.0
-    return np.clip(np.concatenate([trans, rot]), -1.0, 1.0).astype(np.float32)
+    action = np.concatenate([trans, rot])
+    if not np.isfinite(action).all():  # unreachable for a checked target; never a NaN step
+        raise TeleopError("the target cannot be servoed to (non-finite action)")
+    return np.clip(action, -1.0, 1.0).astype(np.float32)
 
 
 def xyzw_to_matrix(xyzw) -> np.ndarray:
@@ -127,6 +165,8 @@ class XrClutch:
         p = np.asarray(position, dtype=float)
         if p.shape != (3,) or not np.isfinite(p).all():
             raise TeleopError("position must be 3 finite numbers")
+        if np.abs(p).max() > MAX_COORDINATE_M:
+            raise TeleopError(f"position must be within ±{MAX_COORDINATE_M:g} m (XR metres)")
         r = xyzw_to_matrix(xyzw)
         if self._anchor is None:
             self._anchor = (p, r, np.asarray(tcp_position, float), np.asarray(tcp_rotation, float))

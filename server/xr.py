@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import math
 from typing import Any
 
@@ -23,6 +24,7 @@ from server.errors import StudioError
 from server.teleop import TeleopError, XrClutch
 
 router = APIRouter(tags=["xr"])
+log = logging.getLogger("avstudio.xr")
 MAX_MESSAGE = 64 * 1024
 
 
@@ -34,15 +36,17 @@ def parse_pose(raw: str) -> dict[str, Any]:
     """Validate one client message; XrMessageError says what is wrong."""
     if len(raw) > MAX_MESSAGE:
         raise XrMessageError(f"message over {MAX_MESSAGE} bytes")
-    try:
-        msg = json.loads(raw)
+    try:  # integers as floats: a 400-digit one is inf (refused below), not an OverflowError
+        msg = json.loads(raw, parse_int=float)
     except ValueError:
         raise XrMessageError("not JSON") from None
+    except RecursionError:
+        raise XrMessageError("JSON nested too deeply") from None
     if not isinstance(msg, dict):
         raise XrMessageError("a message is a JSON object")
     kind = msg.get("type")
     if kind != "pose":
-        raise XrMessageError(f"unknown message type {kind!r}: send type 'pose'")
+        raise XrMessageError(f"unknown message type {repr(kind)[:40]}: send type 'pose'")
     for name, n in (("position", 3), ("xyzw", 4)):
         value = msg.get(name)
         if (
@@ -102,8 +106,13 @@ async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = N
     await outbox.put({"type": "state", "session": session.id, "state": session.state()})
     try:
         while True:
-            raw = await websocket.receive_text()
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                break
+            raw = message.get("text")
             try:
+                if raw is None:
+                    raise XrMessageError("binary frames are not read: send JSON text")
                 msg = parse_pose(raw)
                 trigger = bool(msg.get("trigger", False))
                 if trigger and not trigger_was:
@@ -121,6 +130,10 @@ async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = N
                     session.clear_target()
             except (XrMessageError, TeleopError, StudioError) as exc:
                 await outbox.put({"type": "error", "detail": str(exc)})
+            except Exception as exc:  # a bad message must never close the socket
+                log.exception("xr socket of session %s: message failed", session.id)
+                detail = f"the message failed ({type(exc).__name__}); the server log has details"
+                await outbox.put({"type": "error", "detail": detail})
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:

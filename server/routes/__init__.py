@@ -2,7 +2,9 @@
 
 from typing import Annotated, Any
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Request
+
+from server.models import ID_PATTERN, VERSION_PATTERN
 
 
 def studio(request: Request):
@@ -11,3 +13,12 @@ def studio(request: Request):
 
 
 StudioDep = Annotated[Any, Depends(studio)]
+
+# Path ids: a pattern (and so a length) on every one, so a malformed id is a 422 that says
+# what an id looks like, never a file-name error (OSError) or a 500.
+Id = Annotated[str, Path(pattern=ID_PATTERN, description="letters, digits, _ and -; 1-128")]
+JobId = Annotated[
+    str,
+    Path(pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$", description="a training job id"),
+]
+Version = Annotated[str, Path(pattern=VERSION_PATTERN, description="a policy version")]

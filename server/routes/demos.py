@@ -10,11 +10,12 @@ from demos_store import EpisodeFilter
 from server.auth import require_token
 from server.errors import Conflict
 from server.models import Accepted, DemoRecord, Replay, Review
-from server.routes import StudioDep
+from server.routes import Id, StudioDep
 from server.views import demo_view
 
 router = APIRouter(prefix="/demos", tags=["demos"])
 auth = [Depends(require_token)]
+MAX_OFFSET = 10**9  # SQLite's OFFSET is a 64-bit integer: a bigger one would overflow (a 500)
 
 
 @router.get("", response_model=list[DemoRecord])
@@ -25,7 +26,7 @@ def list_demos(
     fault_id: Annotated[str | None, Query(max_length=128)] = None,
     input_device: Annotated[str | None, Query(max_length=64)] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ):
     """Newest first."""
     flt = EpisodeFilter(mode=mode, status=status, fault_id=fault_id, input_device=input_device)
@@ -34,7 +35,7 @@ def list_demos(
 
 
 @router.get("/{demo_id}", response_model=DemoRecord)
-def get_demo(studio: StudioDep, demo_id: str):
+def get_demo(studio: StudioDep, demo_id: Id):
     return demo_view(studio.store.info(demo_id))
 
 
@@ -43,7 +44,7 @@ def get_demo(studio: StudioDep, demo_id: str):
     response_class=Response,
     responses={200: {"content": {"application/octet-stream": {}}}},
 )
-def download(studio: StudioDep, demo_id: str):
+def download(studio: StudioDep, demo_id: Id):
     blob = studio.store.get_bytes(demo_id)
     return Response(
         blob,
@@ -66,17 +67,17 @@ def _review(studio, demo_id: str, status: str, body: Review | None) -> dict:
 
 
 @router.post("/{demo_id}/accept", response_model=DemoRecord, dependencies=auth)
-def accept(studio: StudioDep, demo_id: str, body: Review | None = None):
+def accept(studio: StudioDep, demo_id: Id, body: Review | None = None):
     return _review(studio, demo_id, "accepted", body)
 
 
 @router.post("/{demo_id}/reject", response_model=DemoRecord, dependencies=auth)
-def reject(studio: StudioDep, demo_id: str, body: Review | None = None):
+def reject(studio: StudioDep, demo_id: Id, body: Review | None = None):
     return _review(studio, demo_id, "rejected", body)
 
 
 @router.post("/{demo_id}/replay", status_code=202, response_model=Accepted, dependencies=auth)
-def replay(studio: StudioDep, demo_id: str, body: Replay | None = None):
+def replay(studio: StudioDep, demo_id: Id, body: Replay | None = None):
     """Play the demo back in a session's viser tabs (every tab without ``session_id``)."""
     body = body or Replay()
     episode = studio.store.get(demo_id)

@@ -15,7 +15,7 @@ from server.models import (
     FaultReport,
     ReleaseRequest,
 )
-from server.routes import StudioDep
+from server.routes import Id, StudioDep
 from server.views import fault_view
 
 router = APIRouter(prefix="/faults", tags=["faults"])
@@ -41,12 +41,12 @@ def list_faults(
 
 
 @router.get("/{fault_id}", response_model=FaultModel)
-def get_fault(studio: StudioDep, fault_id: str):
+def get_fault(studio: StudioDep, fault_id: Id):
     return fault_view(studio.store, studio.store.faults.get(fault_id))
 
 
 @router.post("/{fault_id}/claim", response_model=ClaimModel, dependencies=auth)
-def claim(studio: StudioDep, fault_id: str, body: ClaimRequest):
+def claim(studio: StudioDep, fault_id: Id, body: ClaimRequest):
     """409 while someone else holds it; pass the token to ``POST /api/sessions`` (mode av)."""
     held = studio.store.faults.claim(fault_id, body.operator.strip())
     fault = studio.store.faults.get(fault_id)
@@ -58,7 +58,7 @@ def claim(studio: StudioDep, fault_id: str, body: ClaimRequest):
 
 
 @router.post("/{fault_id}/release", response_model=FaultModel, dependencies=auth)
-def release(studio: StudioDep, fault_id: str, body: ReleaseRequest):
+def release(studio: StudioDep, fault_id: Id, body: ReleaseRequest):
     from server.errors import Conflict
 
     studio.store.faults.get(fault_id)  # 404 first
@@ -72,6 +72,6 @@ def release(studio: StudioDep, fault_id: str, body: ReleaseRequest):
 
 
 @router.post("/{fault_id}/discard", response_model=FaultModel, dependencies=auth)
-def discard(studio: StudioDep, fault_id: str, body: DiscardRequest):
+def discard(studio: StudioDep, fault_id: Id, body: DiscardRequest):
     fault = studio.store.faults.discard(fault_id, body.reason.strip())
     return fault_view(studio.store, fault)

@@ -18,7 +18,7 @@ from pydantic import BaseModel, Field, model_validator
 from server.auth import require_token
 from server.inference_stats import stats_png
 from server.models import Strict
-from server.routes import StudioDep
+from server.routes import Id, StudioDep
 from server.takeover import engage
 
 router = APIRouter(tags=["inference"])
@@ -120,23 +120,23 @@ async def stats_image(studio: StudioDep):
 
 
 @router.get("/inference/{run_id}", response_model=InferenceRunModel)
-def get_run(studio: StudioDep, run_id: str):
+def get_run(studio: StudioDep, run_id: Id):
     return studio.inference.get(run_id).view()
 
 
 @router.post("/inference/{run_id}/stop", response_model=InferenceRunModel, dependencies=auth)
-def stop_run(studio: StudioDep, run_id: str):
+def stop_run(studio: StudioDep, run_id: Id):
     """Stops after the episode under way (a queued run at once); 409 if it has finished."""
     return studio.inference.stop(run_id).view()
 
 
 @router.get("/sessions/{session_id}/autopilot", response_model=AutopilotModel)
-def get_autopilot(studio: StudioDep, session_id: str):
+def get_autopilot(studio: StudioDep, session_id: Id):
     return studio.get_session(session_id).autopilot_state()
 
 
 @router.post("/sessions/{session_id}/autopilot", response_model=AutopilotModel, dependencies=auth)
-def set_autopilot(studio: StudioDep, session_id: str, body: AutopilotRequest):
+def set_autopilot(studio: StudioDep, session_id: Id, body: AutopilotRequest):
     """``on``: the active policy drives (again, after a takeover: hand back); ``off``: stop."""
     session = studio.get_session(session_id)
     if body.on:

@@ -7,7 +7,7 @@ from fastapi import APIRouter, Depends
 from server.auth import require_token
 from server.errors import NotFound
 from server.models import PolicyModel
-from server.routes import StudioDep
+from server.routes import StudioDep, Version
 
 router = APIRouter(prefix="/policies", tags=["policies"])
 
@@ -31,7 +31,7 @@ def list_policies(studio: StudioDep):
 @router.post(
     "/{version}/activate", response_model=PolicyModel, dependencies=[Depends(require_token)]
 )
-def activate(studio: StudioDep, version: str):
+def activate(studio: StudioDep, version: Version):
     registry = studio.policies
     if registry is None:
         raise NotFound("this studio has no policy registry (trainer not installed)")

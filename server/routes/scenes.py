@@ -13,7 +13,7 @@ from demos_store.episode import ID_RE
 from server.auth import require_token
 from server.errors import Conflict, Invalid, NotFound
 from server.models import SceneInfo
-from server.routes import StudioDep
+from server.routes import Id, StudioDep
 from server.scenes import (
     check_scene,
     load_models,
@@ -109,7 +109,7 @@ def list_scenes(studio: StudioDep):
 
 
 @router.get("/{scene_id}", response_model=SceneInfo)
-def get_scene(studio: StudioDep, scene_id: str):
+def get_scene(studio: StudioDep, scene_id: Id):
     for row in studio.store.list_scenes():
         if row["id"] == scene_id:
             return scene_view(row)
@@ -121,7 +121,7 @@ def get_scene(studio: StudioDep, scene_id: str):
     response_class=Response,
     responses={200: {"content": {"image/png": {}}}},
 )
-def thumbnail(studio: StudioDep, scene_id: str, size: int = 256):
+def thumbnail(studio: StudioDep, scene_id: Id, size: int = 256):
     if not 32 <= size <= 1024:
         raise Invalid("size must be within 32..1024 pixels")
     if not ID_RE.match(scene_id):

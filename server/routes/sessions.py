@@ -16,7 +16,7 @@ from server.models import (
     SessionReset,
     Teleop,
 )
-from server.routes import StudioDep
+from server.routes import Id, StudioDep
 from server.teleop import RECORD_KEY, TeleopError
 from server.views import session_view
 
@@ -37,32 +37,32 @@ def list_sessions(studio: StudioDep):
 
 
 @router.get("/{session_id}", response_model=SessionModel)
-def get_session(studio: StudioDep, session_id: str):
+def get_session(studio: StudioDep, session_id: Id):
     return session_view(studio, studio.get_session(session_id))
 
 
 @router.delete("/{session_id}", status_code=204, dependencies=auth)
-def close_session(studio: StudioDep, session_id: str):
+def close_session(studio: StudioDep, session_id: Id):
     studio.close_session(session_id)
     return Response(status_code=204)
 
 
 @router.post("/{session_id}/reset", response_model=SessionModel, dependencies=auth)
-def reset_session(studio: StudioDep, session_id: str, body: SessionReset | None = None):
+def reset_session(studio: StudioDep, session_id: Id, body: SessionReset | None = None):
     session = studio.get_session(session_id)
     session.reset(body.seed if body else None)
     return session_view(studio, session)
 
 
 @router.post("/{session_id}/recording", response_model=SessionModel, dependencies=auth)
-def recording(studio: StudioDep, session_id: str, body: RecordingCommand):
+def recording(studio: StudioDep, session_id: Id, body: RecordingCommand):
     session = studio.get_session(session_id)
     session.recording_command(body.action)
     return session_view(studio, session)
 
 
 @router.post("/{session_id}/teleop", response_model=SessionModel, dependencies=auth)
-async def teleop(studio: StudioDep, session_id: str, body: Teleop):
+async def teleop(studio: StudioDep, session_id: Id, body: Teleop):
     """One input; answers with the state after the control tick that applied it."""
     import asyncio
 
@@ -91,7 +91,7 @@ async def teleop(studio: StudioDep, session_id: str, body: Teleop):
 
 
 @router.get("/{session_id}/scene", response_model=SceneGeometry)
-def scene(studio: StudioDep, session_id: str):
+def scene(studio: StudioDep, session_id: Id):
     session = studio.get_session(session_id)
     cloud_url = f"/api/sessions/{session_id}/cloud"
     with session._lock:
@@ -103,7 +103,7 @@ def scene(studio: StudioDep, session_id: str):
     response_class=Response,
     responses={200: {"content": {"application/octet-stream": {}}}},
 )
-def cloud(studio: StudioDep, session_id: str):
+def cloud(studio: StudioDep, session_id: Id):
     """The AV point cloud: float32 little-endian N×3 in the world frame."""
     session = studio.get_session(session_id)
     points = cloud_points(session.scene_snapshot)

@@ -14,7 +14,7 @@ from fastapi import APIRouter, Depends
 
 from server.auth import require_token
 from server.models import TrainJob, TrainRequest
-from server.routes import StudioDep
+from server.routes import JobId, StudioDep
 
 router = APIRouter(prefix="/train", tags=["train"])
 
@@ -38,7 +38,7 @@ def list_jobs(studio: StudioDep):
 
 
 @router.get("/{job_id}", response_model=TrainJob)
-def get_job(studio: StudioDep, job_id: str):
+def get_job(studio: StudioDep, job_id: JobId):
     return studio.jobs.get(job_id)
 
 
@@ -52,6 +52,6 @@ def get_job(studio: StudioDep, job_id: str):
         503: {"description": "no trainer service"},
     },
 )
-def cancel_job(studio: StudioDep, job_id: str):
+def cancel_job(studio: StudioDep, job_id: JobId):
     """The service ends the job's worker (a queued job never starts); no policy comes of it."""
     return studio.cancel_training(job_id)

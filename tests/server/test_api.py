@@ -92,8 +92,8 @@ def test_not_json_is_422(client, auth):
         "/api/train/nope",
     ],
 )
-def test_unknown_ids_are_404(client, path):
-    r = client.get(path)
+def test_unknown_ids_are_404(client, auth, path):
+    r = client.get(path, headers=auth)
     assert r.status_code == 404
     assert "nope" in r.json()["detail"]
 
@@ -119,7 +119,7 @@ def test_vr_session_record_accept_lands_in_the_store(client, auth, studio):
     session = created.json()
     sid, z0 = session["id"], session["state"]["tcp"]["position"][2]
     assert session["state"]["recording"] == "idle" and session["state"]["step"] == 0
-    assert client.get("/api/sessions").json()[0]["id"] == sid
+    assert client.get("/api/sessions", headers=auth).json()[0]["id"] == sid
 
     def post(path, body):
         r = client.post(f"/api/sessions/{sid}/{path}", json=body, headers=auth)
@@ -151,7 +151,7 @@ def test_vr_session_record_accept_lands_in_the_store(client, auth, studio):
     again = client.post(f"/api/demos/{episode_id}/accept", json={}, headers=auth)
     assert again.status_code == 409
     assert client.request("DELETE", f"/api/sessions/{sid}", headers=auth).status_code == 204
-    assert client.get(f"/api/sessions/{sid}").status_code == 404
+    assert client.get(f"/api/sessions/{sid}", headers=auth).status_code == 404
 
 
 def test_recording_commands_in_the_wrong_state_are_409(client, auth):
@@ -219,13 +219,13 @@ def test_scene_geometry_and_no_cloud_in_vr(client, auth):
     sid = client.post("/api/sessions", json={"mode": "vr", "operator": "a"}, headers=auth).json()[
         "id"
     ]
-    geo = client.get(f"/api/sessions/{sid}/scene").json()
+    geo = client.get(f"/api/sessions/{sid}/scene", headers=auth).json()
     assert len(geo["bin"]["boxes"]) == 5
     assert sum(p["target"] for p in geo["parts"]) == 1
     part = geo["parts"][0]
     assert len(part["mesh"]["vertices"]) % 3 == 0 and len(part["mesh"]["faces"]) % 3 == 0
     assert geo["gripper"]["mesh"]["faces"] and geo["cloud_url"] is None
-    assert client.get(f"/api/sessions/{sid}/cloud").status_code == 404
+    assert client.get(f"/api/sessions/{sid}/cloud", headers=auth).status_code == 404
 
 
 def test_reset_gives_a_new_episode(client, auth):

@@ -108,3 +108,41 @@ def test_bad_messages_get_an_error_and_the_socket_stays_open(client, session):
         ws.send_json(pose([0, 1, 0], squeeze=True))
         ws.send_json(pose([0.01, 1, 0], squeeze=True))
         assert until(ws, lambda m: m["type"] == "state" and m["state"]["step"] == 1)
+
+
+def _hostile_messages() -> list[str | bytes]:
+    deep = "[" * 30_000 + "]" * 30_000
+    huge_int = "1" * 400
+    return [
+        b"\x00\x01binary",
+        f'{{"type": "pose", "position": [{huge_int}, 0, 0], "xyzw": [0, 0, 0, 1]}}',
+        deep,
+        '{"type": "pose", "position": ' + deep + "}",
+        "{" * 10 + '"',
+        "x" * 100_000,
+        '{"type": "pose", "position": [1e308, 0, 0], "xyzw": [0, 0, 0, 1], "squeeze": true}',
+        '{"type": "pose", "position": [-1e308, 0, 0], "xyzw": [0, 0, 0, 1], "squeeze": true}',
+        '{"type": "pose", "position": [0, 0, 0], "xyzw": [1e308, 1e308, 0, 1], "squeeze": true}',
+        '{"type": "pose", "position": [NaN, 0, 0], "xyzw": [0, 0, 0, 1], "squeeze": true}',
+        '{"type": "pose", "position": [0, 0, 0], "xyzw": [0, 0, 0, 1], "t": Infinity}',
+    ]
+
+
+def test_hostile_frames_get_an_error_and_the_session_keeps_stepping(client, session, caplog):
+    """Binary, a 400-digit integer, 30,000-deep nesting, ±1e308 squeeze poses: an error each."""
+    with client.websocket_connect(f"/api/sessions/{session.id}/xr?token=test-token") as ws:
+        ws.receive_json()
+        ws.send_json(pose([0, 1, 0], squeeze=True))  # a clutch anchored at a sane pose first
+        for bad in _hostile_messages():
+            if isinstance(bad, bytes):
+                ws.send_bytes(bad)
+            else:
+                ws.send_text(bad)
+            msg = until(ws, lambda m: m["type"] == "error")
+            assert msg["detail"] and "\n" not in msg["detail"]
+        ws.send_json(pose([0, 1, 0], squeeze=False))
+        ws.send_json(pose([0, 1, 0], squeeze=True))
+        ws.send_json(pose([0.01, 1, 0], squeeze=True))
+        state = until(ws, lambda m: m["type"] == "state" and m["state"]["step"] >= 1)["state"]
+    assert all(abs(v) < 1.0 for v in state["tcp"]["position"])
+    assert "control tick failed" not in caplog.text
