@@ -1,17 +1,31 @@
 """The MuJoCo digital twin of a bin-picking cell.
 
-``import twin`` registers ``gymnasium.make("avstudio/BinPicking-v1")``.
+``import twin`` registers ``gymnasium.make("avstudio/BinPicking-v1")`` (the default, the
+version the existing reports and policies were made in) and ``"avstudio/BinPicking-v2"`` (a
+held grasp, collision along the motion, potential-based shaping; :mod:`twin.env_v2`).
 """
 
 import gymnasium
 
 from twin.env import BinPickingEnv
 from twin.env_config import EnvConfig, EnvConfigError
+from twin.env_v2 import BinPickingEnvV2
 from twin.scene import SceneConfig
 
 ENV_ID = "avstudio/BinPicking-v1"
+ENV_ID_V2 = "avstudio/BinPicking-v2"
 
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(id=ENV_ID, entry_point="twin.env:BinPickingEnv")
+if ENV_ID_V2 not in gymnasium.registry:
+    gymnasium.register(id=ENV_ID_V2, entry_point="twin.env_v2:BinPickingEnvV2")
 
-__all__ = ["ENV_ID", "BinPickingEnv", "EnvConfig", "EnvConfigError", "SceneConfig"]
+__all__ = [
+    "ENV_ID",
+    "ENV_ID_V2",
+    "BinPickingEnv",
+    "BinPickingEnvV2",
+    "EnvConfig",
+    "EnvConfigError",
+    "SceneConfig",
+]

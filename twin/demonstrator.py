@@ -65,6 +65,12 @@ class ScriptedDemonstrator:
                 g_pos, g_rot = grasp_frame(area, pos, rot)
                 cands = candidate_grasps(area, g_pos, g_rot) or [(g_pos, g_rot)]
                 plan = GraspPlan(cands[0][0], cands[0][1], 0.0)
+        # v2 asks for the fingertips past the grasp centre (the part between the pads)
+        depth = getattr(env, "goal_depth", 0.0)
+        if depth:
+            plan = GraspPlan(
+                plan.position + plan.rotation[:, 2] * depth, plan.rotation, plan.clearance
+            )
         tcp_pos, tcp_rot = env.tcp_pose()
         goal_rot = plan.rotation
         if _angle(tcp_rot, goal_rot @ _FLIP) < _angle(tcp_rot, goal_rot):

@@ -1,0 +1,330 @@
+"""Twin v2, ``avstudio/BinPicking-v2``: success is a grasp a parallel gripper would hold."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from twin.env import BinPickingEnv, _unit_clip
+from twin.grasping import GraspTarget, candidate_grasps
+from twin.lift_check import LiftCheck, LiftResult
+from twin.rotations import quat_axes, quat_mul, quat_to_mat, rotvec_quat
+from twin.scene import CATEGORY_NAMES, GRIPPER, PART
+
+_RANK = {"target": 0, "part": 1, "wall": 2, "floor": 3}
+GRASP_DEPTH = (0.002, 0.012)  # m the fingertips reach past the grasp centre (rod: its axis)
+
+
+class BinPickingEnvV2(BinPickingEnv):
+    """Bring an open two-finger gripper to a pose where closing it grasps the target part.
+
+    Everything not said here is as in v1 (:class:`twin.env.BinPickingEnv`: action space,
+    observation layout, reset options, info keys); this docstring lists what v2 changes.
+
+    ## Action space
+    ``Box(-1, 1, (6,), float32)``: TCP translation (0-2, ``max_translation`` m at 1.0) and
+    rotation vector (3-5, ``max_rotation`` rad at 1.0) in the bin frame, as in v1. The TCP is
+    the point between the **fingertips**.
+
+    ## Observation space
+    ``Box(-10, 10, (69,), float32)``, the v1 layout; the goal grasp point is deeper:
+
+    | index | meaning | frame |
+    |---|---|---|
+    | 0-2 | TCP (fingertip) position | bin |
+    | 3-5, 6-8 | TCP x axis (closing), TCP z axis (approach) | bin |
+    | 9-11, 12-14, 15-17 | estimated target origin, its x axis, its z axis | bin |
+    | 18-20 | vector TCP -> goal grasp point (v2: 7 mm deeper, see below) | bin |
+    | 21-23 | rotation vector TCP -> goal orientation (or its 180° twin) | bin |
+    | 24, 25 | norms of 18-20 (m) and 21-23 (rad) | - |
+    | 26-30 | TCP clearance to the walls -x, +x, -y, +y and the floor | m |
+    | 31 | t / max_steps | - |
+    | 32-59 | 4 nearest other parts: centre relative to the TCP, main axis, radius | bin |
+    | 60-62 | vector TCP -> pre-grasp point (10 cm back from the goal on the approach) | bin |
+    | 63-65 | TCP offset from the goal's approach line | bin |
+    | 66-68 | approach axis of the goal grasp | bin |
+
+    The goal grasp point is the planned grasp pushed the middle of ``grasp_depth`` (7 mm) along
+    the approach: there the part's cross-section sits between the finger pads.
+
+    ## Rewards
+    :meth:`_reward` returns the terms; ``info["reward_terms"]`` reports them every step:
+
+    - ``success``: ``+success_reward`` (1.0) when the lift check holds the part.
+    - ``collision``: ``-collision_penalty`` (0.1) on a contact anywhere **along the step's
+      motion** (the swept test below), not only at its end pose.
+    - ``drop``: ``-collision_penalty`` when the grasp pose was reached but the part did not stay
+      in the closed fingers during the lift.
+    - ``shaping`` (``dense_reward``, on by default): potential-based,
+      ``dense_scale × (gamma × phi(s') - phi(s))`` with ``phi = -(distance + dense_angle_weight
+      × angle)`` on the estimated goal error (obs 24, 25) and ``phi = 0`` at terminal states, so
+      over an episode it sums to ``-dense_scale × phi(s_0)`` discounted (Ng et al. 1999): it
+      cannot change which policy is optimal. ``gamma`` must be the learner's discount.
+
+    ## Grasp pose (where the episode ends and the fingers close)
+    Without contact, the target's grasp segment (rod: its axis between the collars) lies
+    between the finger pads: the fingertips are ``grasp_depth[0]``-``grasp_depth[1]`` (2-12 mm)
+    past it along the approach axis, at most ``position_tolerance`` across, orientation within
+    ``angle_tolerance``. v1's test (TCP within 10 mm of the axis) accepted fingertips short of
+    the shaft.
+
+    ## Lift check
+    On reaching the grasp pose the episode terminates and :class:`twin.lift_check.LiftCheck`
+    runs MuJoCo physics from the settled fill: the fingers close with 30 N each, the hand rises
+    5 cm, and the part must follow within 1 cm with both fingers on it (``info["lift"]``).
+    ``is_success`` is that verdict.
+
+    ## Collision along the motion
+    Each step's motion (translation and rotation, interpolated) is tested as a sweep: the
+    gripper at the middle of an interval, inflated by half the most any gripper point moves
+    over it (MuJoCo geom margin), is free -> the whole interval is free; otherwise the interval
+    is halved, down to ``sweep_resolution`` (0.5 mm), and a penetration at any tested pose, or
+    at the end pose, is a collision. In free space this is one collision query per step.
+
+    ## Starting State
+    As v1: a fill from the pool (or a fresh one), the target drawn among the most accessible
+    parts, the TCP 20-25 cm above the floor within ±8 × ±6 cm of the centre, pointing down, at
+    a random yaw; the target's pose estimate disturbed once by the camera noise.
+
+    ## Episode End
+    Terminated on reaching the grasp pose (then ``is_success`` is the lift check's verdict) or
+    on a collision; truncated after ``max_steps`` (200).
+
+    ## Arguments
+    Every :class:`twin.env_config.EnvConfig` option (``gymnasium.make(ENV_ID_V2, **kwargs)``),
+    plus ``gamma`` (0.99, the shaping discount; match the learner's, PPO config default 0.99),
+    ``grasp_depth`` ((0.002, 0.012) m) and ``sweep_resolution`` (0.0005 m).
+
+    ## Info
+    v1's keys plus ``grasp_pose`` (the grasp pose was reached), ``lift`` (``None`` or a dict of
+    ``held``, ``rise`` m, ``finger_contacts``), ``depth`` (m the fingertips are past the grasp
+    segment, true pose) and ``reward_terms``.
+
+    ## Version history
+    v0: first version, 60 observations. v1: observations 60-68 (the planned approach).
+    v2: success is a held grasp (cross-section between the pads, close-and-lift physics check),
+    collision along the motion, potential-based shaping with ``gamma`` and ``phi = 0`` at
+    terminals, the goal grasp point 7 mm deeper, reward terms in ``info``.
+    """
+
+    def __init__(
+        self,
+        config=None,
+        render_mode: str | None = None,
+        *,
+        gamma: float = 0.99,
+        grasp_depth: tuple[float, float] = GRASP_DEPTH,
+        sweep_resolution: float = 0.0005,
+        **overrides: Any,
+    ) -> None:
+        if not 0.0 < gamma <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
+        lo, hi = (float(v) for v in grasp_depth)
+        if not 0.0 <= lo < hi:
+            raise ValueError(
+                f"grasp_depth must be (min, max) m with 0 <= min < max, got {grasp_depth!r}"
+            )
+        if sweep_resolution <= 0:
+            raise ValueError(f"sweep_resolution must be > 0 m, got {sweep_resolution!r}")
+        self.gamma, self.grasp_depth, self.sweep_resolution = (
+            float(gamma),
+            (lo, hi),
+            sweep_resolution,
+        )
+        super().__init__(config, render_mode, **overrides)
+        self.lift_check = LiftCheck(self.config.scene)
+        self._reach = _gripper_reach(self.model, self.scene.gripper_geoms, self.scene.gripper_body)
+        self._margin = -1.0
+
+    @property
+    def goal_depth(self) -> float:
+        """m past the grasp centre the goal puts the fingertips (the middle of ``grasp_depth``)."""
+        return 0.5 * (self.grasp_depth[0] + self.grasp_depth[1])
+
+    # -- gymnasium API ---------------------------------------------------------------------
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (6,):
+            raise ValueError(f"action must have shape (6,), got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        if self._single_axis:
+            k = int(np.argmax(np.abs(a)))
+            a = np.where(np.arange(6) == k, a, 0.0)
+        p0, q0 = self._p, self._q
+        p1, rotvec = self._move(a.tolist())
+        q1, axes = q0, self._tcp_axes
+        if rotvec is not None:
+            q = quat_mul(rotvec_quat(*rotvec), q0)
+            axes = quat_axes(q)
+            if -axes[2][2] >= self._min_cos_tilt:
+                q1 = q
+            else:
+                rotvec, axes = None, self._tcp_axes
+        self._p, self._q, self._tcp_axes = p1, q1, axes
+        self._t += 1
+        collision = self._sweep(p0, q0, p1, rotvec)
+        grasp, depth = False, self._depth()[0]
+        if collision is None:
+            grasp = self._at_grasp_pose()
+        lift = self._lift() if grasp else None
+        terminated = grasp or collision is not None
+        obs = self._observe()
+        terms = self._reward(collision, grasp, lift, terminated)
+        truncated = not terminated and self._t >= self.config.max_steps
+        info = self._info(collision, bool(lift and lift.held))
+        info.update(
+            grasp_pose=grasp,
+            lift=None if lift is None else vars(lift).copy(),
+            depth=depth,
+            reward_terms=terms,
+        )
+        return obs, float(sum(terms.values())), terminated, truncated, info
+
+    # -- reward ----------------------------------------------------------------------------
+    def _reward(
+        self, collision: str | None, grasp: bool, lift: LiftResult | None, terminated: bool
+    ) -> dict[str, float]:
+        """The step's reward terms (their sum is the reward); updates the shaping potential."""
+        cfg = self.config
+        potential = 0.0 if terminated else self._potential()
+        shaping = cfg.dense_scale * (self.gamma * potential - self._last_potential)
+        self._last_potential = potential
+        return {
+            "success": cfg.success_reward if lift is not None and lift.held else 0.0,
+            "collision": -cfg.collision_penalty if collision is not None else 0.0,
+            "drop": -cfg.collision_penalty if grasp and not (lift and lift.held) else 0.0,
+            "shaping": shaping if self.dense_reward else 0.0,
+        }
+
+    # -- internals -------------------------------------------------------------------------
+    def _start_episode(self, fill, target, est_pos, est_rot, tcp_pos, tcp_quat, t) -> None:
+        super()._start_episode(fill, target, est_pos, est_rot, tcp_pos, tcp_quat, t)
+        # the goal: the planned grasp (or the most natural one), the fingertips at mid depth
+        planned = None
+        if fill.clearance[target] > 0:
+            local = fill.grasp[target]
+            planned = (
+                self._est_pos + self._est_rot @ local[:3],
+                self._est_rot @ quat_to_mat(local[3:]),
+            )
+        else:
+            cands = candidate_grasps(self._area, self._est_g_pos, self._est_g_rot)
+            planned = cands[0] if cands else (self._est_g_pos, self._est_g_rot)
+        goal = (np.asarray(planned[0]) + np.asarray(planned[1])[:, 2] * self.goal_depth, planned[1])
+        self._est_target = GraspTarget(self._area, self._est_g_pos, self._est_g_rot, goal)
+        self._approach = self._est_target.approach
+        self._observe()
+        self._last_potential = self._potential()
+
+    def _move(self, a: list[float]):
+        """The clipped TCP position after an action, and the rotation vector to apply (or None)."""
+        cfg = self.config
+        mt, mr = cfg.max_translation, cfg.max_rotation
+        d = [_unit_clip(v) * mt for v in a[:3]]
+        n2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        if n2 > mt * mt:
+            scale = mt / math.sqrt(n2)
+            d = [v * scale for v in d]
+        hx, hy, p = self._hx, self._hy, self._p
+        x, y, z = p[0] + d[0], p[1] + d[1], p[2] + d[2]
+        p1 = [min(hx, max(-hx, x)), min(hy, max(-hy, y)), min(0.35, max(-0.02, z))]
+        rx, ry, rz = a[3:]
+        rotvec = None
+        if rx or ry or rz:
+            rotvec = (_unit_clip(rx) * mr, _unit_clip(ry) * mr, _unit_clip(rz) * mr)
+        return p1, rotvec
+
+    def _sweep(self, p0, q0, p1, rotvec) -> str | None:
+        """The most telling contact along the motion p0,q0 -> p1 (rotated by rotvec), or None."""
+        dp = [p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]]
+        angle = math.sqrt(sum(v * v for v in rotvec)) if rotvec else 0.0
+        travel = math.sqrt(dp[0] ** 2 + dp[1] ** 2 + dp[2] ** 2) + angle * self._reach
+        stack = [(0.0, 1.0)]
+        refined = False
+        while stack:
+            s0, s1 = stack.pop()
+            s = 0.5 * (s0 + s1)
+            half = 0.5 * (s1 - s0) * travel
+            q = quat_mul(rotvec_quat(*(v * s for v in rotvec)), q0) if rotvec else q0
+            p = [p0[0] + s * dp[0], p0[1] + s * dp[1], p0[2] + s * dp[2]]
+            hit, near = self._contacts(p, q, half)
+            if hit is not None:
+                return hit
+            if near and half > self.sweep_resolution:
+                stack += [(s, s1), (s0, s)]  # earlier half first
+                refined = True
+        if refined:  # the finest intervals prove their ends only to the resolution
+            return self._contacts(p1, self._q, 0.0)[0]
+        return None
+
+    def _contacts(self, p, q, margin: float) -> tuple[str | None, bool]:
+        """(most telling penetrating contact or None, any contact within ``margin``)."""
+        m, d = self.model, self.data
+        if margin != self._margin:
+            m.geom_margin[self.scene.gripper_geoms] = margin
+            self._margin = margin
+        adr = self.scene.gripper_qpos
+        d.qpos[adr : adr + 3] = p
+        d.qpos[adr + 3 : adr + 7] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        n = d.ncon
+        if n == 0:
+            return None, False
+        contact = d.contact
+        dist = contact.dist[:n]
+        pen = np.flatnonzero(dist <= 0.0)
+        if len(pen) == 0:
+            return None, True
+        cat, gpart = self.scene.geom_category, self.scene.geom_part
+        best = None
+        for i in pen:
+            g1, g2 = int(contact.geom1[i]), int(contact.geom2[i])
+            other = g2 if cat[g1] == GRIPPER else g1
+            if cat[other] == PART:
+                name = "target" if gpart[other] == self._target else "part"
+            else:
+                name = CATEGORY_NAMES[int(cat[other])]
+            if best is None or _RANK[name] < _RANK[best]:
+                best = name
+        return best, True
+
+    def _collide(self) -> str | None:
+        return self._contacts(self._p, self._q, 0.0)[0]
+
+    def _depth(self) -> tuple[float, float, float]:
+        """(m the fingertips are past the grasp segment, m across it, angle error), true pose."""
+        _, ty, tz = self._tcp_axes
+        e, _, _, angle = self._true_target.error(self._p, ty, tz)
+        depth = -(e[0] * tz[0] + e[1] * tz[1] + e[2] * tz[2])
+        lateral = [e[i] + tz[i] * depth for i in range(3)]
+        return depth, math.sqrt(sum(v * v for v in lateral)), angle
+
+    def _at_grasp_pose(self) -> bool:
+        depth, lateral, angle = self._depth()
+        area = self._area
+        lo, hi = self.grasp_depth
+        return (
+            lo <= depth <= hi
+            and lateral <= area.position_tolerance
+            and angle <= area.angle_tolerance
+        )
+
+    def _lift(self) -> LiftResult:
+        fill = self._fill
+        return self.lift_check.check(
+            fill.qpos, fill.in_bin, self._target, np.array(self._p), np.array(self._q)
+        )
+
+
+def _gripper_reach(model: mujoco.MjModel, geoms: np.ndarray, body: int) -> float:
+    """The farthest any gripper point lies from the TCP (m): bounds a rotation's sweep."""
+    reach = 0.0
+    for g in geoms:
+        centre = np.asarray(model.geom_pos[g])
+        reach = max(reach, float(np.linalg.norm(centre) + model.geom_rbound[g]))
+    return reach
