@@ -52,6 +52,28 @@ def printable_text(value: str, what: str) -> str:
     return text
 
 
+# -- errors (every 4xx; server/openapi_docs.py documents them on each route) ------------------
+class ErrorResponse(BaseModel):
+    """Every error answer of this API: one line a person can act on."""
+
+    detail: str
+
+
+class FieldError(BaseModel):
+    """One failing field of a request (``loc`` as strings: ``["body", "operator"]``)."""
+
+    loc: list[str]
+    msg: str
+    type: str
+
+
+class ValidationErrorResponse(ErrorResponse):
+    """A 422: ``detail`` sums up the failing fields; ``errors`` lists them when the request
+    failed validation (a 422 raised from a typed error has ``detail`` only)."""
+
+    errors: list[FieldError] | None = None
+
+
 # -- health -----------------------------------------------------------------------------------
 class Counts(BaseModel):
     demos: int

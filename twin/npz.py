@@ -36,7 +36,7 @@ def read_npz(
     try:
         zf = zipfile.ZipFile(io.BytesIO(blob))
         infos = zf.infolist()
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, ValueError, OSError, EOFError) as exc:
+    except Exception as exc:  # BadZipFile, NotImplementedError (odd versions), struct errors...
         raise NpzError(f"not a readable npz ({_first_line(exc)})") from None
     if len(infos) > max_members:
         raise NpzError(f"the npz holds {len(infos)} members; at most {max_members} are allowed")
@@ -48,9 +48,12 @@ def read_npz(
             raise NpzError(f"member {info.filename!r} is neither stored nor deflated")
         if info.flag_bits & 0x1:
             raise NpzError(f"member {info.filename!r} is encrypted")
+        if info.file_size > max_member_bytes + 65536:  # + the .npy header
+            what = f"member {info.filename[:-4]!r}"
+            raise NpzError(_too_big(what, info.file_size, max_member_bytes))
         total += info.file_size
         if total > max_total_bytes:
-            raise NpzError(_too_big("the npz's members", total, max_total_bytes))
+            raise NpzError(_too_big("the npz's members together", total, max_total_bytes))
     names = [info.filename[:-4] for info in infos]
     if len(set(names)) != len(names):
         raise NpzError("the npz names a member twice")

@@ -20,9 +20,9 @@ import numpy as np
 from twin.env_config import MAX_PART_SLOTS, OPTION_RANGES, EnvConfigError, check_options
 
 SNAPSHOT_VERSION = 1
-MAX_SNAPSHOT_BYTES = 192 * 2**20  # all arrays of one snapshot, uncompressed
-MAX_ARRAY_BYTES = 128 * 2**20  # one array (a 5M-point float64 cloud is 120 MB)
-MAX_HEADER_BYTES = 2**20  # the JSON header
+MAX_SNAPSHOT_BYTES = 200_000_000  # all arrays of one snapshot, uncompressed
+MAX_ARRAY_BYTES = 128_000_000  # one array (a 5M-point float64 cloud is 120 MB)
+MAX_HEADER_BYTES = 1_000_000  # the JSON header
 MAX_MJ_STATE = 100_000  # values of MuJoCo's integration state
 MAX_EXTRA_ARRAYS = 32
 MAX_ESTIMATES = 1000
@@ -125,7 +125,7 @@ def check_snapshot(snapshot) -> None:
                 raise SnapshotError(f"snapshot array {name} must be N×3 (got {arr.shape})")
             _array(arr, name, arr.shape, "f")
         elif name in ("estimate_poses", "truth_poses"):
-            _array(arr, name, (arr.shape[0] if arr.ndim == 3 else -1, 4, 4), "f")
+            _array(arr, name, (-1, 4, 4), "f")
         elif arr.dtype.kind not in "biuf":
             raise SnapshotError(f"snapshot array {name!r} must be numeric (got {arr.dtype})")
     _check_meta(snapshot.meta)
@@ -151,7 +151,10 @@ def _check_meta(meta: dict[str, Any]) -> None:
 
 
 def _array(arr: np.ndarray, name: str, shape: tuple[int, ...], kinds: str) -> None:
-    if arr.shape != shape or arr.dtype.kind not in kinds:
+    fits = arr.ndim == len(shape) and all(
+        w < 0 or w == d for w, d in zip(shape, arr.shape, strict=True)
+    )
+    if not fits or arr.dtype.kind not in kinds:
         want = "×".join("N" if d < 0 else str(d) for d in shape)
         got = "×".join(map(str, arr.shape)) or "scalar"
         raise SnapshotError(

@@ -10,6 +10,7 @@ from demos_store import EpisodeFilter
 from server.auth import require_token
 from server.errors import Conflict
 from server.models import Accepted, DemoRecord, Replay, Review
+from server.openapi_docs import WRITE, errors
 from server.routes import Id, StudioDep
 from server.views import demo_view
 
@@ -18,7 +19,7 @@ auth = [Depends(require_token)]
 MAX_OFFSET = 10**9  # SQLite's OFFSET is a 64-bit integer: a bigger one would overflow (a 500)
 
 
-@router.get("", response_model=list[DemoRecord])
+@router.get("", response_model=list[DemoRecord], responses=errors(422))
 def list_demos(
     studio: StudioDep,
     mode: Literal["vr", "av", "rollout"] | None = None,
@@ -34,7 +35,7 @@ def list_demos(
     return [demo_view(r) for r in records]
 
 
-@router.get("/{demo_id}", response_model=DemoRecord)
+@router.get("/{demo_id}", response_model=DemoRecord, responses=errors(404, 422))
 def get_demo(studio: StudioDep, demo_id: Id):
     return demo_view(studio.store.info(demo_id))
 
@@ -42,7 +43,7 @@ def get_demo(studio: StudioDep, demo_id: Id):
 @router.get(
     "/{demo_id}/download",
     response_class=Response,
-    responses={200: {"content": {"application/octet-stream": {}}}},
+    responses={200: {"content": {"application/octet-stream": {}}}, **errors(404, 409, 422)},
 )
 def download(studio: StudioDep, demo_id: Id):
     blob = studio.store.get_bytes(demo_id)
@@ -66,17 +67,33 @@ def _review(studio, demo_id: str, status: str, body: Review | None) -> dict:
     return demo_view(record)
 
 
-@router.post("/{demo_id}/accept", response_model=DemoRecord, dependencies=auth)
+@router.post(
+    "/{demo_id}/accept",
+    response_model=DemoRecord,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 def accept(studio: StudioDep, demo_id: Id, body: Review | None = None):
     return _review(studio, demo_id, "accepted", body)
 
 
-@router.post("/{demo_id}/reject", response_model=DemoRecord, dependencies=auth)
+@router.post(
+    "/{demo_id}/reject",
+    response_model=DemoRecord,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 def reject(studio: StudioDep, demo_id: Id, body: Review | None = None):
     return _review(studio, demo_id, "rejected", body)
 
 
-@router.post("/{demo_id}/replay", status_code=202, response_model=Accepted, dependencies=auth)
+@router.post(
+    "/{demo_id}/replay",
+    status_code=202,
+    response_model=Accepted,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 def replay(studio: StudioDep, demo_id: Id, body: Replay | None = None):
     """Play the demo back in a session's viser tabs (every tab without ``session_id``)."""
     body = body or Replay()

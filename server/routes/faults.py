@@ -15,6 +15,7 @@ from server.models import (
     FaultReport,
     ReleaseRequest,
 )
+from server.openapi_docs import WRITE, errors
 from server.routes import Id, StudioDep
 from server.views import fault_view
 
@@ -22,7 +23,13 @@ router = APIRouter(prefix="/faults", tags=["faults"])
 auth = [Depends(require_token)]
 
 
-@router.post("", status_code=201, response_model=FaultModel, dependencies=auth)
+@router.post(
+    "",
+    status_code=201,
+    response_model=FaultModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 def report(studio: StudioDep, body: FaultReport):
     from server.inference import publish_fault
 
@@ -31,7 +38,7 @@ def report(studio: StudioDep, body: FaultReport):
     return fault_view(studio.store, fault)
 
 
-@router.get("", response_model=list[FaultModel])
+@router.get("", response_model=list[FaultModel], responses=errors(422))
 def list_faults(
     studio: StudioDep,
     status: Literal["open", "claimed", "resolved", "discarded"] | None = None,
@@ -40,12 +47,17 @@ def list_faults(
     return [fault_view(studio.store, f) for f in studio.store.faults.list(status)]
 
 
-@router.get("/{fault_id}", response_model=FaultModel)
+@router.get("/{fault_id}", response_model=FaultModel, responses=errors(404, 422))
 def get_fault(studio: StudioDep, fault_id: Id):
     return fault_view(studio.store, studio.store.faults.get(fault_id))
 
 
-@router.post("/{fault_id}/claim", response_model=ClaimModel, dependencies=auth)
+@router.post(
+    "/{fault_id}/claim",
+    response_model=ClaimModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 def claim(studio: StudioDep, fault_id: Id, body: ClaimRequest):
     """409 while someone else holds it; pass the token to ``POST /api/sessions`` (mode av)."""
     held = studio.store.faults.claim(fault_id, body.operator.strip())
@@ -57,7 +69,12 @@ def claim(studio: StudioDep, fault_id: Id, body: ClaimRequest):
     }
 
 
-@router.post("/{fault_id}/release", response_model=FaultModel, dependencies=auth)
+@router.post(
+    "/{fault_id}/release",
+    response_model=FaultModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 def release(studio: StudioDep, fault_id: Id, body: ReleaseRequest):
     from server.errors import Conflict
 
@@ -71,7 +88,12 @@ def release(studio: StudioDep, fault_id: Id, body: ReleaseRequest):
     return fault_view(studio.store, released)
 
 
-@router.post("/{fault_id}/discard", response_model=FaultModel, dependencies=auth)
+@router.post(
+    "/{fault_id}/discard",
+    response_model=FaultModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 def discard(studio: StudioDep, fault_id: Id, body: DiscardRequest):
     fault = studio.store.faults.discard(fault_id, body.reason.strip())
     return fault_view(studio.store, fault)

@@ -13,11 +13,12 @@ from typing import Literal
 
 from fastapi import APIRouter, Depends, Response
 from fastapi.concurrency import run_in_threadpool
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from server.auth import require_token
 from server.inference_stats import stats_png
 from server.models import Strict
+from server.openapi_docs import GATED, WRITE, errors
 from server.routes import Id, StudioDep
 from server.takeover import engage
 
@@ -27,6 +28,25 @@ auth = [Depends(require_token)]
 
 class InferenceRequest(Strict):
     """Exactly one of ``episodes`` (on demand) or ``continuous: true``."""
+
+    model_config = ConfigDict(  # the rule of `_one_kind`, for the OpenAPI
+        json_schema_extra={
+            "oneOf": [
+                {
+                    "required": ["episodes"],
+                    "properties": {"episodes": {"type": "integer"}, "continuous": {"const": False}},
+                },
+                {
+                    "required": ["continuous"],
+                    "properties": {
+                        "continuous": {"const": True},
+                        "episodes": {"type": "null"},
+                        "seed": {"type": "null"},
+                    },
+                },
+            ]
+        }
+    )
 
     episodes: int | None = Field(default=None, ge=1, le=10_000)
     seed: int | None = Field(default=None, ge=0, le=2**31 - 1)
@@ -91,7 +111,13 @@ class AutopilotModel(BaseModel):
     handbacks: int
 
 
-@router.post("/inference", status_code=202, response_model=InferenceRunModel, dependencies=auth)
+@router.post(
+    "/inference",
+    status_code=202,
+    response_model=InferenceRunModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 409),
+)
 def start_run(studio: StudioDep, body: InferenceRequest):
     """409 without an active policy, or while another continuous run is going."""
     run = studio.inference.submit(**body.model_dump())
@@ -119,23 +145,35 @@ async def stats_image(studio: StudioDep):
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
 
 
-@router.get("/inference/{run_id}", response_model=InferenceRunModel)
+@router.get("/inference/{run_id}", response_model=InferenceRunModel, responses=errors(404, 422))
 def get_run(studio: StudioDep, run_id: Id):
     return studio.inference.get(run_id).view()
 
 
-@router.post("/inference/{run_id}/stop", response_model=InferenceRunModel, dependencies=auth)
+@router.post(
+    "/inference/{run_id}/stop",
+    response_model=InferenceRunModel,
+    dependencies=auth,
+    responses=errors(*GATED, 404, 409, 422),
+)
 def stop_run(studio: StudioDep, run_id: Id):
     """Stops after the episode under way (a queued run at once); 409 if it has finished."""
     return studio.inference.stop(run_id).view()
 
 
-@router.get("/sessions/{session_id}/autopilot", response_model=AutopilotModel)
+@router.get(
+    "/sessions/{session_id}/autopilot", response_model=AutopilotModel, responses=errors(404, 422)
+)
 def get_autopilot(studio: StudioDep, session_id: Id):
     return studio.get_session(session_id).autopilot_state()
 
 
-@router.post("/sessions/{session_id}/autopilot", response_model=AutopilotModel, dependencies=auth)
+@router.post(
+    "/sessions/{session_id}/autopilot",
+    response_model=AutopilotModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 def set_autopilot(studio: StudioDep, session_id: Id, body: AutopilotRequest):
     """``on``: the active policy drives (again, after a takeover: hand back); ``off``: stop."""
     session = studio.get_session(session_id)

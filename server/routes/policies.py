@@ -7,6 +7,7 @@ from fastapi import APIRouter, Depends
 from server.auth import require_token
 from server.errors import NotFound
 from server.models import PolicyModel
+from server.openapi_docs import GATED, errors
 from server.routes import StudioDep, Version
 
 router = APIRouter(prefix="/policies", tags=["policies"])
@@ -29,7 +30,10 @@ def list_policies(studio: StudioDep):
 
 
 @router.post(
-    "/{version}/activate", response_model=PolicyModel, dependencies=[Depends(require_token)]
+    "/{version}/activate",
+    response_model=PolicyModel,
+    dependencies=[Depends(require_token)],
+    responses=errors(*GATED, 404, 409, 422),
 )
 def activate(studio: StudioDep, version: Version):
     registry = studio.policies

@@ -6,13 +6,14 @@ import math
 from pathlib import Path
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, File, Form, Response, UploadFile
+from fastapi import APIRouter, Depends, File, Form, Query, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
 
 from demos_store.episode import ID_RE
 from server.auth import require_token
 from server.errors import Conflict, Invalid, NotFound
 from server.models import SceneInfo
+from server.openapi_docs import WRITE, errors
 from server.routes import Id, StudioDep
 from server.scenes import (
     check_scene,
@@ -67,7 +68,13 @@ def _perceive(data: bytes, filename: str, depth_scale, intrinsics, models, model
     return store_snapshot(store, snapshot)
 
 
-@router.post("", status_code=201, response_model=SceneInfo, dependencies=[Depends(require_token)])
+@router.post(
+    "",
+    status_code=201,
+    response_model=SceneInfo,
+    dependencies=[Depends(require_token)],
+    responses=errors(*WRITE, 409),
+)
 async def upload(
     studio: StudioDep,
     file: Annotated[UploadFile, File(description=UPLOAD_HELP)],
@@ -108,7 +115,7 @@ def list_scenes(studio: StudioDep):
     return [scene_view(r) for r in studio.store.list_scenes()]
 
 
-@router.get("/{scene_id}", response_model=SceneInfo)
+@router.get("/{scene_id}", response_model=SceneInfo, responses=errors(404, 422))
 def get_scene(studio: StudioDep, scene_id: Id):
     for row in studio.store.list_scenes():
         if row["id"] == scene_id:
@@ -119,11 +126,13 @@ def get_scene(studio: StudioDep, scene_id: Id):
 @router.get(
     "/{scene_id}/thumbnail.png",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}}}},
+    responses={200: {"content": {"image/png": {}}}, **errors(404, 409, 422)},
 )
-def thumbnail(studio: StudioDep, scene_id: Id, size: int = 256):
-    if not 32 <= size <= 1024:
-        raise Invalid("size must be within 32..1024 pixels")
+def thumbnail(
+    studio: StudioDep,
+    scene_id: Id,
+    size: Annotated[int, Query(ge=32, le=1024, description="pixels")] = 256,
+):
     if not ID_RE.match(scene_id):
         raise NotFound(f"no scene {scene_id!r}")
     cache = studio.data_dir / "thumbnails" / f"{scene_id}_{size}.png"

@@ -16,6 +16,7 @@ from server.models import (
     SessionReset,
     Teleop,
 )
+from server.openapi_docs import GATED, WRITE, errors
 from server.routes import Id, StudioDep
 from server.teleop import RECORD_KEY, TeleopError
 from server.views import session_view
@@ -25,7 +26,13 @@ auth = [Depends(require_token)]
 TELEOP_TIMEOUT_S = 5.0
 
 
-@router.post("", status_code=201, response_model=SessionModel, dependencies=auth)
+@router.post(
+    "",
+    status_code=201,
+    response_model=SessionModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 def create_session(studio: StudioDep, body: SessionCreate):
     session = studio.create_session(**body.model_dump())
     return session_view(studio, session)
@@ -36,32 +43,49 @@ def list_sessions(studio: StudioDep):
     return [session_view(studio, s) for s in list(studio.sessions.values())]
 
 
-@router.get("/{session_id}", response_model=SessionModel)
+@router.get("/{session_id}", response_model=SessionModel, responses=errors(404, 422))
 def get_session(studio: StudioDep, session_id: Id):
     return session_view(studio, studio.get_session(session_id))
 
 
-@router.delete("/{session_id}", status_code=204, dependencies=auth)
+@router.delete(
+    "/{session_id}", status_code=204, dependencies=auth, responses=errors(*GATED, 404, 422)
+)
 def close_session(studio: StudioDep, session_id: Id):
     studio.close_session(session_id)
     return Response(status_code=204)
 
 
-@router.post("/{session_id}/reset", response_model=SessionModel, dependencies=auth)
+@router.post(
+    "/{session_id}/reset",
+    response_model=SessionModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 def reset_session(studio: StudioDep, session_id: Id, body: SessionReset | None = None):
     session = studio.get_session(session_id)
     session.reset(body.seed if body else None)
     return session_view(studio, session)
 
 
-@router.post("/{session_id}/recording", response_model=SessionModel, dependencies=auth)
+@router.post(
+    "/{session_id}/recording",
+    response_model=SessionModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 def recording(studio: StudioDep, session_id: Id, body: RecordingCommand):
     session = studio.get_session(session_id)
     session.recording_command(body.action)
     return session_view(studio, session)
 
 
-@router.post("/{session_id}/teleop", response_model=SessionModel, dependencies=auth)
+@router.post(
+    "/{session_id}/teleop",
+    response_model=SessionModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
 async def teleop(studio: StudioDep, session_id: Id, body: Teleop):
     """One input; answers with the state after the control tick that applied it."""
     import asyncio
@@ -90,7 +114,7 @@ async def teleop(studio: StudioDep, session_id: Id, body: Teleop):
     return session_view(studio, session)
 
 
-@router.get("/{session_id}/scene", response_model=SceneGeometry)
+@router.get("/{session_id}/scene", response_model=SceneGeometry, responses=errors(404, 422))
 def scene(studio: StudioDep, session_id: Id):
     session = studio.get_session(session_id)
     cloud_url = f"/api/sessions/{session_id}/cloud"
@@ -101,7 +125,7 @@ def scene(studio: StudioDep, session_id: Id):
 @router.get(
     "/{session_id}/cloud",
     response_class=Response,
-    responses={200: {"content": {"application/octet-stream": {}}}},
+    responses={200: {"content": {"application/octet-stream": {}}}, **errors(404, 422)},
 )
 def cloud(studio: StudioDep, session_id: Id):
     """The AV point cloud: float32 little-endian N×3 in the world frame."""

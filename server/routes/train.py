@@ -14,6 +14,7 @@ from fastapi import APIRouter, Depends
 
 from server.auth import require_token
 from server.models import TrainJob, TrainRequest
+from server.openapi_docs import GATED, WRITE, errors
 from server.routes import JobId, StudioDep
 
 router = APIRouter(prefix="/train", tags=["train"])
@@ -24,7 +25,7 @@ router = APIRouter(prefix="/train", tags=["train"])
     status_code=202,
     response_model=TrainJob,
     dependencies=[Depends(require_token)],
-    responses={422: {"description": "refused"}, 503: {"description": "no trainer service"}},
+    responses=errors(*WRITE, 409, 503),  # 422: the service refused it, with its reason
 )
 def train(studio: StudioDep, body: TrainRequest):
     request = body.model_dump(exclude_none=True)
@@ -37,7 +38,7 @@ def list_jobs(studio: StudioDep):
     return studio.jobs.list()
 
 
-@router.get("/{job_id}", response_model=TrainJob)
+@router.get("/{job_id}", response_model=TrainJob, responses=errors(404, 422))
 def get_job(studio: StudioDep, job_id: JobId):
     return studio.jobs.get(job_id)
 
@@ -46,11 +47,7 @@ def get_job(studio: StudioDep, job_id: JobId):
     "/{job_id}/cancel",
     response_model=TrainJob,
     dependencies=[Depends(require_token)],
-    responses={
-        404: {"description": "unknown job"},
-        409: {"description": "ended already"},
-        503: {"description": "no trainer service"},
-    },
+    responses=errors(*GATED, 404, 409, 422, 503),  # 409: ended already
 )
 def cancel_job(studio: StudioDep, job_id: JobId):
     """The service ends the job's worker (a queued job never starts); no policy comes of it."""

@@ -1,0 +1,101 @@
+"""What each route can answer besides its success, documented in one place for the OpenAPI.
+
+Every error of this API is ``{"detail": "<one line>"}`` (`ErrorResponse`); a 422 from request
+validation also lists the failing fields in ``errors`` (`ValidationErrorResponse`). Routes say
+which statuses they can return with ``responses=errors(...)``, e.g.
+``errors(*WRITE, 404, 409)`` for a token-gated POST with a JSON body on an id.
+
+`install` makes the served schema match what the server does: FastAPI's default 422 schema
+(``HTTPValidationError``, whose ``detail`` is a list) is replaced by ours wherever a route did
+not name 422, and a 405 answers with an ``Allow`` header listing every method the schema
+documents for the path (Starlette lists those of the first route that matched: the web
+pages' mount at ``/``, so ``GET, HEAD`` for any API path).
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+from starlette.routing import compile_path
+
+from server.models import ErrorResponse, ValidationErrorResponse
+
+DESCRIPTIONS = {
+    400: "The body could not be parsed (not JSON, or not a multipart form).",
+    401: "No token: send `Authorization: Bearer <token>` (checked before the body is read).",
+    403: "Wrong token.",
+    404: "No such id (or the feature it needs is not in this studio).",
+    409: "The resource is in the wrong state for this call (`detail` says which).",
+    413: "The request body is over its size limit.",
+    422: "Invalid input: `detail` names the field and the reason.",
+    503: "A service this call needs is not reachable (the trainer service on the bus).",
+    507: "The data directory's disk is full: nothing was stored.",
+}
+GATED = (401, 403, 413)
+"""A token-gated call without a body: auth, then the body limit (any non-GET method)."""
+WRITE = (400, *GATED, 422)
+"""A token-gated call with a JSON body: also unparseable (400) or invalid (422)."""
+FALLBACK_422 = "HTTPValidationError"
+REF = "#/components/schemas/"
+
+
+def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """The ``responses=`` of a route: each status with its description and error schema."""
+    out: dict[int | str, dict[str, Any]] = {}
+    for code in sorted(set(codes)):
+        model = ValidationErrorResponse if code == 422 else ErrorResponse
+        out[code] = {"model": model, "description": DESCRIPTIONS[code]}
+    return out
+
+
+def _replace_default_422(schema: dict[str, Any]) -> None:
+    """Point any leftover FastAPI 422 at our schema and drop FastAPI's models."""
+    components = schema.setdefault("components", {}).setdefault("schemas", {})
+    replaced = False
+    for ops in schema.get("paths", {}).values():
+        for op in ops.values():
+            content = op.get("responses", {}).get("422", {}).get("content", {})
+            body = content.get("application/json", {})
+            if body.get("schema", {}).get("$ref", "").endswith("/" + FALLBACK_422):
+                body["schema"] = {"$ref": f"{REF}{ValidationErrorResponse.__name__}"}
+                op["responses"]["422"]["description"] = DESCRIPTIONS[422]
+                replaced = True
+    if replaced and ValidationErrorResponse.__name__ not in components:
+        ours = ValidationErrorResponse.model_json_schema(ref_template=REF + "{model}")
+        components.update(ours.pop("$defs", {}))
+        components[ValidationErrorResponse.__name__] = ours
+    for name in (FALLBACK_422, "ValidationError"):
+        components.pop(name, None)
+
+
+def install(app: FastAPI) -> None:
+    """Serve the corrected schema and answer 405 with the path's full ``Allow`` header."""
+    generate = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            _replace_default_422(generate())  # FastAPI caches it in app.openapi_schema
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+
+    allow: list[tuple[re.Pattern[str], str]] = []  # (path regex, Allow), from the schema
+
+    async def method_not_allowed(request: Request, exc: Exception) -> JSONResponse:
+        if not allow:
+            for template, ops in app.openapi()["paths"].items():
+                methods = {m.upper() for m in ops} | ({"HEAD"} if "get" in ops else set())
+                allow.append((compile_path(template)[0], ", ".join(sorted(methods))))
+        path = request.url.path  # the full path: a 405 may come from inside the "/" mount
+        headers = getattr(exc, "headers", None) or {}
+        listed = next((m for regex, m in allow if regex.match(path)), headers.get("Allow", ""))
+        return JSONResponse(
+            {"detail": f"{request.method} is not allowed on {path} (use {listed})"},
+            status_code=405,
+            headers={"Allow": listed},
+        )
+
+    app.add_exception_handler(405, method_not_allowed)
