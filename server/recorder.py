@@ -11,6 +11,7 @@ records as one episode with per-step labels.
 from __future__ import annotations
 
 import time
+import uuid
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -21,7 +22,10 @@ from demos_store import LABELS, Episode
 
 
 class Recorder:
+    """One recording; `id` is its episode's id, the same however often storing it is tried."""
+
     def __init__(self, first_observation: np.ndarray, replay_state: np.ndarray) -> None:
+        self.id = uuid.uuid4().hex
         self.started_at = time.time()
         self._obs = [np.asarray(first_observation, dtype=np.float32).copy()]
         self._state = np.asarray(replay_state, dtype=np.float64).copy()
@@ -116,6 +120,7 @@ class Recorder:
             "step_sources": list(self._sources),
         }
         return Episode(
+            id=self.id,
             observations=np.asarray(self._obs, dtype=np.float32),
             actions=np.asarray(self._actions, dtype=np.float32),
             rewards=np.asarray(self._rewards, dtype=np.float32),

@@ -38,6 +38,7 @@ import numpy as np
 from demos_store import LABELS, ClaimError, DemoStore
 from server.errors import Conflict
 from server.recorder import Recorder
+from server.storage_errors import StorageUnavailable, storing
 from server.takeover import INTERVENTION, OFF, POLICY_SOURCE, PRE_INTERVENTION, ROBOT, Autopilot
 from server.teleop import TeleopError, check_target, key_action, servo_action
 from twin.rotations import mat_to_quat
@@ -447,9 +448,13 @@ class Session:
                 if inp.source == POLICY_SOURCE and self._autopilot is not None:
                     self._recorded_policy = self._autopilot.version
             self._obs = obs
-            stored = None
+            stored = unsaved = None
             if self._done and self._recording == "recording":
-                stored = self._stop_recording()
+                try:
+                    stored = self._stop_recording()
+                except StorageUnavailable as exc:  # the steps stay; the operator stops again
+                    log.warning("session %s: %s", self.id, exc)
+                    unsaved = str(exc)
             state = self.state()
             self._resolve(inp, state)
             if inp is self._target and self._done:
@@ -457,6 +462,8 @@ class Session:
         self._notify("step", state, source=inp.source, t=inp.t_client)
         if stored:
             self._notify("stored", state, detail=stored)
+        if unsaved:
+            self._notify("recording", state, detail=unsaved)
 
     def _policy_input(self) -> _Input | None:
         """The autopilot's action for the current observation as an input (robot label)."""
@@ -514,14 +521,16 @@ class Session:
                 if self._recording != "review" or self._last_episode_id is None:
                     raise Conflict(f"no recording to {action} (recording state {self._recording})")
                 episode_id = self._last_episode_id
-                if action == "accept":
-                    self.store.accept(episode_id, reviewer=self.operator)
-                    status = "accepted"
-                else:
-                    self.store.reject(
-                        episode_id, reviewer=self.operator, note="discarded by operator"
-                    )
-                    status = "rejected"
+                # a refused write (507/503) leaves the session in review: accept again later
+                with storing(f"{action} {episode_id}", keep="the recording is kept in review"):
+                    if action == "accept":
+                        self.store.accept(episode_id, reviewer=self.operator)
+                        status = "accepted"
+                    else:
+                        self.store.reject(
+                            episode_id, reviewer=self.operator, note="discarded by operator"
+                        )
+                        status = "rejected"
                 self._recording = "idle"
                 detail = f"{episode_id} {status}"
             else:
@@ -549,12 +558,17 @@ class Session:
         return self.recording_command(action, device)
 
     def _stop_recording(self) -> str | None:
-        """Store the recording as pending (a crash loses nothing); None if it has no steps."""
-        recorder, self._recorder = self._recorder, None
+        """Store the recording as pending (a crash loses nothing); None if it has no steps.
+
+        A store that refuses the write (disk full, read-only, I/O error) raises
+        StorageUnavailable (507/503) and changes nothing: the steps stay in the recorder, the
+        session stays `recording`, and the next stop stores them under the same episode id.
+        """
+        recorder = self._recorder
         if recorder is None or recorder.steps == 0:
-            self._recording = "idle"
+            self._recorder, self._recording = None, "idle"
             return None
-        self._last_recorded = recorder.steps
+        keep = f"the {recorder.steps} recorded steps are kept: stop again to store them"
         counts = recorder.sources()
         operator_counts = [(k, n) for k, n in counts.most_common() if k != POLICY_SOURCE]
         device = self._recording_device or (operator_counts or counts.most_common(1))[0][0]
@@ -562,11 +576,9 @@ class Session:
         if scene_id is None:  # a random VR scene: keep it, so the demo can be replayed
             blob = self._start.to_bytes()
             scene_id = "vr-" + hashlib.sha256(blob).hexdigest()[:24]
-            self.store.put_scene(
-                blob,
-                {"source": "twin", "mode": "vr", "target": int(self._start.target)},
-                scene_id=scene_id,
-            )
+            meta = {"source": "twin", "mode": "vr", "target": int(self._start.target)}
+            with storing("store the recording's scene", keep):
+                self.store.put_scene(blob, meta, scene_id=scene_id)
         episode = recorder.episode(
             mode=self.mode,
             operator=self.operator,
@@ -577,7 +589,9 @@ class Session:
             policy_version=self._recorded_policy,
             extra={"session_id": self.id, **recorder.takeover_extra()},
         )
-        self.store.put(episode)
+        with storing("store the recording", keep):
+            self.store.put(episode)
+        self._recorder, self._last_recorded = None, recorder.steps
         self._last_episode_id = episode.id
         self._recording = "review"
         return episode.id
