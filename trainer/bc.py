@@ -8,16 +8,19 @@ shuffled demo steps in minibatches of `batch_size`.
 Action spaces. Demo actions come in the env's action space. The loss compares them with policy
 actions *in the space the policy's distribution lives in* (`policy_space_actions`):
 
-- PPO (unsquashed Gaussian): SB3 only clips the sample to the Box before `env.step`, so inside
+- PPO (unsquashed Gaussian): SB3 only clips the action to the Box before `env.step`, so inside
   the Box the Gaussian's space *is* the env space and demo actions are used as they are. The MSE
-  is taken on the raw (unclipped) sample, which pulls samples outside the Box back in, where they
+  is taken on the raw (unclipped) mean, which pulls means outside the Box back in, where they
   agree with what the env executes.
 - SAC (tanh-squashed): the policy acts in [-1, 1] and SB3 rescales to the Box, so demo actions
-  are mapped with `policy.scale_action`. The MSE compares the squashed sample.
+  are mapped with `policy.scale_action`. The MSE compares the squashed mean.
 
-`loss="mse"` is ML-Agents' loss: mean squared error between a reparameterized sample and the
-demo action (it also shrinks the policy's std). `loss="nll"` is −log π(a_demo | s); for squashed
-policies demo actions are pulled in to ±(1 − 1e-3) so atanh stays finite.
+`loss="mse"` is the mean squared error between the policy's *mean* action and the demo action
+(ML-Agents takes it on a reparameterized sample, which also shrinks the policy's σ whatever the
+fit: measured σ 0.37 -> 0.039 in the twin while held-out demo MSE rose; issue 14, item 3).
+`loss="nll"` is −log π(a_demo | s); for squashed policies demo actions are pulled in to
+±(1 − 1e-3) so atanh stays finite. The algorithms keep log σ out of BC's optimizer either way,
+so the exploration noise is the RL algorithm's alone.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ class BCSettings:
 
     :param strength: multiplier of the base learning rate (ML-Agents `strength`)
     :param steps: env step at which the BC learning rate reaches 0; 0 keeps it constant
-    :param loss: "mse" on a reparameterized policy sample, or "nll" of the demo action
+    :param loss: "mse" on the policy's mean action, or "nll" of the demo action
     :param num_epoch: passes over the demo sample per update
     :param batch_size: demo steps per minibatch
     :param samples_per_update: demo steps drawn per epoch; 0 = every demo step
@@ -70,7 +73,7 @@ class BehavioralCloning:
     """A separate Adam that pulls the actor towards demo actions, with a decaying rate.
 
     :param parameters: the actor's parameters (never the critic's)
-    :param sample_fn: obs → reparameterized action sample in policy space (for "mse")
+    :param sample_fn: obs → the policy's mean action in policy space, differentiable (for "mse")
     :param log_prob_fn: (obs, actions) → log π(actions | obs) per sample (for "nll")
     :param obs: demo observations (N, ...) on the policy's device
     :param actions: demo actions in policy space (see `policy_space_actions`)
@@ -102,6 +105,8 @@ class BehavioralCloning:
         self.optimizer = th.optim.Adam(self.parameters, lr=self.learning_rate(0))
         self.generator = th.Generator().manual_seed(int(seed))
         self.n_updates = 0
+        self._order: th.Tensor | None = None  # the running pass of `update(n_steps=...)`
+        self._cursor = 0
 
     def learning_rate(self, num_timesteps: int) -> float:
         """strength × base_lr, linearly down to exactly 0 at `steps` (constant if steps == 0)."""
@@ -118,8 +123,9 @@ class BehavioralCloning:
             per_sample = -self.log_prob_fn(obs, actions)
         return (per_sample * weights).mean()
 
-    def update(self, num_timesteps: int) -> dict[str, float]:
-        """Run the BC epochs for this RL update; nothing to do once the rate is 0."""
+    def update(self, num_timesteps: int, n_steps: int | None = None) -> dict[str, float]:
+        """Run the BC epochs for this RL update (or exactly ``n_steps`` minibatches, drawn
+        without replacement across calls); nothing to do once the rate is 0."""
         lr = self.learning_rate(num_timesteps)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
@@ -128,19 +134,31 @@ class BehavioralCloning:
         n = len(self.obs)
         per_epoch = min(n, self.settings.samples_per_update or n)
         batch = min(self.settings.batch_size, per_epoch)
-        n_batches = per_epoch // batch
+        if n_steps is None:
+            batches = []
+            for _ in range(self.settings.num_epoch):
+                order = th.randperm(n, generator=self.generator).to(self.obs.device)
+                batches += [order[i * batch : (i + 1) * batch] for i in range(per_epoch // batch)]
+        else:
+            batches = [self._next_batch(batch) for _ in range(n_steps)]
         losses = []
-        for _ in range(self.settings.num_epoch):
-            order = th.randperm(n, generator=self.generator).to(self.obs.device)
-            for i in range(n_batches):
-                idx = order[i * batch : (i + 1) * batch]
-                loss = self.loss(self.obs[idx], self.actions[idx], self.weights[idx])
-                self.optimizer.zero_grad()
-                loss.backward()
-                self.optimizer.step()
-                losses.append(loss.item())
+        for idx in batches:
+            loss = self.loss(self.obs[idx], self.actions[idx], self.weights[idx])
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+            losses.append(loss.item())
         self.n_updates += 1
         return {"bc/loss": float(np.mean(losses)), "bc/lr": lr, "bc/n_updates": self.n_updates}
+
+    def _next_batch(self, batch: int) -> th.Tensor:
+        """The next ``batch`` demo indices of a shuffled pass, reshuffled when it runs out."""
+        if self._order is None or self._cursor + batch > len(self._order):
+            self._order = th.randperm(len(self.obs), generator=self.generator).to(self.obs.device)
+            self._cursor = 0
+        idx = self._order[self._cursor : self._cursor + batch]
+        self._cursor += batch
+        return idx
 
     def state_dict(self) -> dict[str, Any]:
         """What a checkpoint needs to resume BC exactly (optimizer moments, shuffling RNG)."""
@@ -148,6 +166,8 @@ class BehavioralCloning:
             "optimizer": self.optimizer.state_dict(),
             "generator": self.generator.get_state(),
             "n_updates": self.n_updates,
+            "order": None if self._order is None else self._order.cpu(),
+            "cursor": self._cursor,
         }
 
     def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> None:
@@ -155,3 +175,6 @@ class BehavioralCloning:
         self.optimizer.load_state_dict(state["optimizer"])
         self.generator.set_state(state["generator"])
         self.n_updates = int(state["n_updates"])
+        order = state.get("order")  # absent in checkpoints from before bounded updates
+        self._order = None if order is None else order.to(self.obs.device)
+        self._cursor = int(state.get("cursor", 0))

@@ -28,12 +28,19 @@ class HybridRolloutBuffer(RolloutBuffer):
 
 
 def actor_parameters(policy: ActorCriticPolicy) -> list[th.nn.Parameter]:
-    """Every policy parameter that is not the value function's (what BC may move)."""
+    """What BC may move: every policy parameter but the value function's and log σ.
+
+    log σ is PPO's exploration noise; BC fits the mean action, and an Adam that held log σ
+    would shrink it by about its learning rate per step whatever the fit (issue 14, item 3).
+    """
     value_modules = [policy.value_net, policy.mlp_extractor.value_net]
     if not policy.share_features_extractor:
         value_modules.append(policy.vf_features_extractor)
-    value_ids = {id(p) for m in value_modules for p in m.parameters()}
-    return [p for p in policy.parameters() if id(p) not in value_ids]
+    excluded = {id(p) for m in value_modules for p in m.parameters()}
+    log_std = getattr(policy, "log_std", None)
+    if isinstance(log_std, th.nn.Parameter):
+        excluded.add(id(log_std))
+    return [p for p in policy.parameters() if id(p) not in excluded]
 
 
 class HybridPPO(HybridMixin, PPO):
@@ -47,8 +54,9 @@ class HybridPPO(HybridMixin, PPO):
       `num_epoch × ceil(n_steps × n_envs / batch_size)` steps) on the rollout just used.
     - **Behavioral cloning** (`behavioral_cloning`): after PPO's epochs, a separate Adam on the
       actor runs `num_epoch` passes over the demos with learning rate `strength × lr` annealed
-      to 0 at `steps` (see `trainer.bc`). The Gaussian's raw sample is compared with the demo
-      action: SB3 only clips that sample to the Box, so both live in the env's action space.
+      to 0 at `steps` (see `trainer.bc`). The Gaussian's mean is compared with the demo
+      action (SB3 only clips actions to the Box, so both live in the env's action space); log σ
+      is not in BC's optimizer, so BC leaves the exploration noise to PPO.
 
     Logged each rollout: `reward/extrinsic` (mean per-step env reward before GAIL, with SB3's
     timeout bootstrap), `gail/reward`, `gail/loss`, `gail/bce`, `gail/grad_penalty`,
@@ -100,7 +108,8 @@ class HybridPPO(HybridMixin, PPO):
             )
 
     def _bc_sample(self, obs: th.Tensor) -> th.Tensor:
-        return self.policy.get_distribution(obs).get_actions(deterministic=False)
+        """The mean action (BC's "mse" fits the mean, not a noisy sample)."""
+        return self.policy.get_distribution(obs).get_actions(deterministic=True)
 
     def _bc_log_prob(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.policy.get_distribution(obs).log_prob(actions)

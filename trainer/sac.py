@@ -52,8 +52,9 @@ class HybridSAC(HybridMixin, SAC):
       stale reward). Each `train` call then takes one discriminator step per gradient step on
       fresh replay samples.
     - **Behavioral cloning** (`behavioral_cloning`): after SAC's gradient steps, a separate Adam
-      on the actor runs the BC epochs (keep `samples_per_update` small: `train` runs every
-      `train_freq` env steps). The actor's tanh-squashed sample is compared with the demo
+      on the actor (its log σ head left out) takes one BC minibatch of `batch_size` demo steps
+      per gradient step: `train` runs every `train_freq` env steps, so whole epochs there would
+      be ~100 Adam steps per env step. The actor's tanh-squashed mean is compared with the demo
       action scaled to [-1, 1] (`policy.scale_action`), the space SAC's actor acts in.
 
     Every other argument is SAC's. Without both terms this is exactly SAC.
@@ -86,7 +87,8 @@ class HybridSAC(HybridMixin, SAC):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._gail_rewards: list[float] = []
-        self._setup_imitation(self.actor.parameters(), self._bc_sample, self._bc_log_prob)
+        bc_params = [p for n, p in self.actor.named_parameters() if not n.startswith("log_std")]
+        self._setup_imitation(bc_params, self._bc_sample, self._bc_log_prob)
         if self.gail_settings is not None and not isinstance(
             self.replay_buffer, HybridReplayBuffer
         ):
@@ -95,7 +97,8 @@ class HybridSAC(HybridMixin, SAC):
             self.replay_buffer.reward_fn = self._gail_reward if self.gail is not None else None
 
     def _bc_sample(self, obs: th.Tensor) -> th.Tensor:
-        return self.actor(obs, deterministic=False)
+        """The squashed mean action (BC fits the mean; SAC's entropy term owns the noise)."""
+        return self.actor(obs, deterministic=True)
 
     def _bc_log_prob(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         mean, log_std, kwargs = self.actor.get_action_dist_params(obs)
@@ -125,5 +128,5 @@ class HybridSAC(HybridMixin, SAC):
             self.logger.record("reward/extrinsic", data.rewards.mean().item())
             self.logger.record("gail/reward", float(np.mean(self._gail_rewards)))
             self._gail_rewards = []
-        if self.bc is not None:
-            self._record(self.bc.update(self.num_timesteps))
+        if self.bc is not None:  # one BC minibatch per gradient step, never whole epochs
+            self._record(self.bc.update(self.num_timesteps, n_steps=gradient_steps))

@@ -129,3 +129,35 @@ def test_demos_in_another_action_scale_are_refused(demos):
         check_demos(short, env.observation_space, env.action_space)
     with pytest.raises(ValueError, match="lack field"):
         check_demos(SimpleNamespace(obs=demos.obs), env.observation_space, env.action_space)
+
+
+def _mean_action_mse(model, demos) -> float:
+    obs = th.as_tensor(np.asarray(demos.obs, np.float32))
+    with th.no_grad():
+        mean = model.policy.get_distribution(obs).get_actions(deterministic=True)
+    return float(((mean - th.as_tensor(np.asarray(demos.actions, np.float32))) ** 2).mean())
+
+
+def test_bc_moves_the_mean_towards_the_demos_and_leaves_log_std_alone(demos):
+    """BC fits the mean action; PPO's exploration noise log σ is not in BC's optimizer."""
+    model = _bc_only(HybridPPO, demos)
+    log_std = model.policy.log_std.detach().clone()
+    assert all(p is not model.policy.log_std for p in model.bc.parameters)
+    before = _mean_action_mse(model, demos)
+    for _ in range(10):
+        model.bc.update(num_timesteps=0)
+    assert th.equal(model.policy.log_std.detach(), log_std)
+    assert _mean_action_mse(model, demos) < 0.5 * before
+
+
+def test_sac_bc_takes_one_minibatch_per_gradient_step(demos):
+    """Not whole epochs at every `train` call (one call per env step with train_freq=1)."""
+    model = _bc_only(HybridSAC, demos)
+    in_bc = {id(p) for p in model.bc.parameters}
+    names = [n for n, p in model.actor.named_parameters() if id(p) in in_bc]
+    assert names and not any(n.startswith("log_std") for n in names)
+    model.learn(total_timesteps=30)
+    first = model.bc.parameters[0]
+    assert model._n_updates > 10
+    assert int(model.bc.optimizer.state[first]["step"]) == model._n_updates
+    assert model.bc.n_updates == model._n_updates  # one update call per train call (1 step)
