@@ -11,7 +11,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from server import errors, storage_errors, xr
+from server import errors, openapi_docs, storage_errors, xr
 from server.gate import AuthGate
 from server.limits import BodyLimit
 from server.routes import demos, faults, health, inference, policies, scenes, sessions, train
@@ -20,7 +20,8 @@ from server.studio import VERSION, Studio
 DESCRIPTION = """\
 REST API of AV Studio. Reads (GET) are open; every mutating call needs
 `Authorization: Bearer <token>` (the token `avstudio serve` printed, or `<data-dir>/token`).
-Errors are `{"detail": "..."}` with 401/403/404/409/413/422. The contract: `docs/api.md`.
+Errors are `{"detail": "..."}` with 400/401/403/404/409/413/422/503, each route listing its
+own. The contract: `docs/api.md`.
 """
 
 
@@ -44,6 +45,7 @@ def create_app(studio: Studio) -> FastAPI:
     app.state.studio = studio
     errors.install(app)
     storage_errors.install(app)  # a refused disk write: 507/503, never 500
+    openapi_docs.install(app)  # our error schema in the OpenAPI; full Allow on a 405
 
     async def validation(request, exc: RequestValidationError) -> JSONResponse:
         return JSONResponse(
