@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import struct
-import zlib
 
 import numpy as np
 import open3d as o3d
@@ -11,6 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from tests.security.hostile_files import bomb_png
 from twin.perception import PerceptionError
 from twin.perception.cloud_files import MAX_POINTS, lzf_decompress, parse_cloud
 from twin.perception.io import MAX_DEPTH_PIXELS, load_cloud, load_depth, save_cloud_ply
@@ -188,26 +188,6 @@ def test_the_hand_made_compressed_pcd_reads_back():
 
 
 # -- depth PNGs ------------------------------------------------------------------------------
-def bomb_png(width: int, height: int, *, rows: int | None = None) -> bytes:
-    """A valid 16-bit greyscale PNG of zeros (its IDAT streamed; ``rows`` cuts it short)."""
-
-    def chunk(kind: bytes, body: bytes) -> bytes:
-        return (
-            struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
-        )
-
-    comp = zlib.compressobj(9)
-    row = bytes(1 + 2 * width)
-    idat = b"".join(comp.compress(row) for _ in range(height if rows is None else rows))
-    ihdr = struct.pack(">IIBBBBB", width, height, 16, 0, 0, 0, 0)
-    return (
-        b"\x89PNG\r\n\x1a\n"
-        + chunk(b"IHDR", ihdr)
-        + chunk(b"IDAT", idat + comp.flush())
-        + chunk(b"IEND", b"")
-    )
-
-
 def test_a_9000_square_png_is_refused_from_its_header():
     png = bomb_png(9000, 9000)
     assert len(png) < 300_000
