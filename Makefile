@@ -10,7 +10,7 @@ WEBUI_STAMP := webui/node_modules/.stamp-npm
 APT_PACKAGES ?= libusb-1.0-0 chromium
 NPM_PACKAGES := $(shell command -v npm >/dev/null 2>&1 || echo nodejs npm)
 
-.PHONY: run test install lint format bench clean system-deps
+.PHONY: run test install lint format bench fuzz clean system-deps
 
 run: install
 	$(BIN)/avstudio serve --data-dir data
@@ -53,6 +53,10 @@ format:
 
 bench: install
 	$(BIN)/python bench/twin_step.py
+
+# schemathesis against a fresh `avstudio serve`: all checks, with and without the token.
+fuzz: install
+	$(BIN)/python bench/fuzz_api.py --examples $(or $(EXAMPLES),50)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
