@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 
 from twin.env import BinPickingEnv, _unit_clip
-from twin.grasping import GraspTarget, candidate_grasps
+from twin.grasping import CollisionProbe, GraspTarget, candidate_grasps
 from twin.lift_check import LiftCheck, LiftResult
 from twin.rotations import quat_axes, quat_mul, quat_to_mat, rotvec_quat
 from twin.scene import CATEGORY_NAMES, GRIPPER, PART
@@ -37,7 +37,7 @@ class BinPickingEnvV2(BinPickingEnv):
     | 0-2 | TCP (fingertip) position | bin |
     | 3-5, 6-8 | TCP x axis (closing), TCP z axis (approach) | bin |
     | 9-11, 12-14, 15-17 | estimated target origin, its x axis, its z axis | bin |
-    | 18-20 | vector TCP -> goal grasp point (v2: 7 mm deeper, see below) | bin |
+    | 18-20 | vector TCP -> goal grasp point (v2: 3-7 mm deeper, see below) | bin |
     | 21-23 | rotation vector TCP -> goal orientation (or its 180° twin) | bin |
     | 24, 25 | norms of 18-20 (m) and 21-23 (rad) | - |
     | 26-30 | TCP clearance to the walls -x, +x, -y, +y and the floor | m |
@@ -47,8 +47,10 @@ class BinPickingEnvV2(BinPickingEnv):
     | 63-65 | TCP offset from the goal's approach line | bin |
     | 66-68 | approach axis of the goal grasp | bin |
 
-    The goal grasp point is the planned grasp pushed the middle of ``grasp_depth`` (7 mm) along
-    the approach: there the part's cross-section sits between the finger pads.
+    The goal grasp point is the planned grasp pushed along the approach so that the part's
+    cross-section sits between the finger pads: the middle of ``grasp_depth`` (7 mm), or 4.5
+    or 3 mm where the open gripper would touch something deeper (checked once per episode on
+    the true scene, as the planner's approach check is).
 
     ## Rewards
     :meth:`_reward` returns the terms; ``info["reward_terms"]`` reports them every step:
@@ -107,7 +109,7 @@ class BinPickingEnvV2(BinPickingEnv):
     v0: first version, 60 observations. v1: observations 60-68 (the planned approach).
     v2: success is a held grasp (cross-section between the pads, close-and-lift physics check),
     collision along the motion, potential-based shaping with ``gamma`` and ``phi = 0`` at
-    terminals, the goal grasp point 7 mm deeper, reward terms in ``info``.
+    terminals, the goal grasp point 3-7 mm deeper, reward terms in ``info``.
     """
 
     def __init__(
@@ -134,15 +136,17 @@ class BinPickingEnvV2(BinPickingEnv):
             (lo, hi),
             sweep_resolution,
         )
+        self._probe: CollisionProbe | None = None
         super().__init__(config, render_mode, **overrides)
+        self._probe = CollisionProbe(self.scene)
         self.lift_check = LiftCheck(self.config.scene)
         self._reach = _gripper_reach(self.model, self.scene.gripper_geoms, self.scene.gripper_body)
         self._margin = -1.0
 
     @property
     def goal_depth(self) -> float:
-        """m past the grasp centre the goal puts the fingertips (the middle of ``grasp_depth``)."""
-        return 0.5 * (self.grasp_depth[0] + self.grasp_depth[1])
+        """m past the grasp centre this episode's goal puts the fingertips."""
+        return self._goal_depth
 
     # -- gymnasium API ---------------------------------------------------------------------
     def step(self, action):
@@ -167,21 +171,31 @@ class BinPickingEnvV2(BinPickingEnv):
         self._p, self._q, self._tcp_axes = p1, q1, axes
         self._t += 1
         collision = self._sweep(p0, q0, p1, rotvec)
-        grasp, depth = False, self._depth()[0]
-        if collision is None:
-            grasp = self._at_grasp_pose()
+        dist, depth, lateral, angle = self._grasp_error()
+        area, (lo, hi) = self._area, self.grasp_depth
+        grasp = (
+            collision is None
+            and lo <= depth <= hi
+            and lateral <= area.position_tolerance
+            and angle <= area.angle_tolerance
+        )
         lift = self._lift() if grasp else None
+        held = lift is not None and lift.held
         terminated = grasp or collision is not None
         obs = self._observe()
         terms = self._reward(collision, grasp, lift, terminated)
         truncated = not terminated and self._t >= self.config.max_steps
-        info = self._info(collision, bool(lift and lift.held))
-        info.update(
-            grasp_pose=grasp,
-            lift=None if lift is None else vars(lift).copy(),
-            depth=depth,
-            reward_terms=terms,
-        )
+        info = {
+            "is_success": held,
+            "collision": collision,
+            "distance": dist,
+            "angle_error": angle,
+            "target": self._target,
+            "grasp_pose": grasp,
+            "lift": None if lift is None else vars(lift).copy(),
+            "depth": depth,
+            "reward_terms": terms,
+        }
         return obs, float(sum(terms.values())), terminated, truncated, info
 
     # -- reward ----------------------------------------------------------------------------
@@ -203,32 +217,45 @@ class BinPickingEnvV2(BinPickingEnv):
     # -- internals -------------------------------------------------------------------------
     def _start_episode(self, fill, target, est_pos, est_rot, tcp_pos, tcp_quat, t) -> None:
         super()._start_episode(fill, target, est_pos, est_rot, tcp_pos, tcp_quat, t)
-        # the goal: the planned grasp (or the most natural one), the fingertips at mid depth
-        planned = None
+        # The goal: the planned grasp (or the most natural one) with the fingertips past the
+        # grasp centre, as deep as the grasp window allows without touching anything there.
         if fill.clearance[target] > 0:
-            local = fill.grasp[target]
-            planned = (
-                self._est_pos + self._est_rot @ local[:3],
-                self._est_rot @ quat_to_mat(local[3:]),
-            )
+            local_p, local_r = fill.grasp[target, :3], quat_to_mat(fill.grasp[target, 3:])
         else:
-            cands = candidate_grasps(self._area, self._est_g_pos, self._est_g_rot)
-            planned = cands[0] if cands else (self._est_g_pos, self._est_g_rot)
-        goal = (np.asarray(planned[0]) + np.asarray(planned[1])[:, 2] * self.goal_depth, planned[1])
+            cands = candidate_grasps(self._area, self._true_g_pos, self._true_g_rot)
+            pos, rot = cands[0] if cands else (self._true_g_pos, self._true_g_rot)
+            local_p = self._true_rot.T @ (pos - self._true_pos)
+            local_r = self._true_rot.T @ rot
+        true_p, true_r = self._true_pos + self._true_rot @ local_p, self._true_rot @ local_r
+        self._goal_depth = self._free_depth(fill, true_p, true_r)
+        est_r = self._est_rot @ local_r
+        goal = (self._est_pos + self._est_rot @ local_p + est_r[:, 2] * self._goal_depth, est_r)
         self._est_target = GraspTarget(self._area, self._est_g_pos, self._est_g_rot, goal)
         self._approach = self._est_target.approach
         self._observe()
         self._last_potential = self._potential()
 
+    def _free_depth(self, fill, pos: np.ndarray, rot: np.ndarray) -> float:
+        """The deepest of a few depths in the grasp window where the open gripper at the
+        grasp touches nothing (the fill's plan checked the approach down to depth 0)."""
+        lo, hi = self.grasp_depth
+        depths = (0.5 * (lo + hi), 0.25 * (3 * lo + hi), lo + 0.1 * (hi - lo))
+        self._probe.load(fill.qpos)
+        for depth in depths:
+            if not self._probe.collides(pos + rot[:, 2] * depth, rot):
+                return depth
+        return depths[0]
+
     def _move(self, a: list[float]):
         """The clipped TCP position after an action, and the rotation vector to apply (or None)."""
         cfg = self.config
         mt, mr = cfg.max_translation, cfg.max_rotation
-        d = [_unit_clip(v) * mt for v in a[:3]]
-        n2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        dx, dy, dz = _unit_clip(a[0]) * mt, _unit_clip(a[1]) * mt, _unit_clip(a[2]) * mt
+        n2 = dx * dx + dy * dy + dz * dz
         if n2 > mt * mt:
             scale = mt / math.sqrt(n2)
-            d = [v * scale for v in d]
+            dx, dy, dz = dx * scale, dy * scale, dz * scale
+        d = (dx, dy, dz)
         hx, hy, p = self._hx, self._hy, self._p
         x, y, z = p[0] + d[0], p[1] + d[1], p[2] + d[2]
         p1 = [min(hx, max(-hx, x)), min(hy, max(-hy, y)), min(0.35, max(-0.02, z))]
@@ -241,7 +268,7 @@ class BinPickingEnvV2(BinPickingEnv):
     def _sweep(self, p0, q0, p1, rotvec) -> str | None:
         """The most telling contact along the motion p0,q0 -> p1 (rotated by rotvec), or None."""
         dp = [p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]]
-        angle = math.sqrt(sum(v * v for v in rotvec)) if rotvec else 0.0
+        angle = math.sqrt(rotvec[0] ** 2 + rotvec[1] ** 2 + rotvec[2] ** 2) if rotvec else 0.0
         travel = math.sqrt(dp[0] ** 2 + dp[1] ** 2 + dp[2] ** 2) + angle * self._reach
         stack = [(0.0, 1.0)]
         refined = False
@@ -296,23 +323,14 @@ class BinPickingEnvV2(BinPickingEnv):
     def _collide(self) -> str | None:
         return self._contacts(self._p, self._q, 0.0)[0]
 
-    def _depth(self) -> tuple[float, float, float]:
-        """(m the fingertips are past the grasp segment, m across it, angle error), true pose."""
+    def _grasp_error(self) -> tuple[float, float, float, float]:
+        """Against the true grasp segment: (distance, m the fingertips are past it along the
+        approach, m across it, angle error)."""
         _, ty, tz = self._tcp_axes
-        e, _, _, angle = self._true_target.error(self._p, ty, tz)
+        e, dist, _, angle = self._true_target.error(self._p, ty, tz)
         depth = -(e[0] * tz[0] + e[1] * tz[1] + e[2] * tz[2])
-        lateral = [e[i] + tz[i] * depth for i in range(3)]
-        return depth, math.sqrt(sum(v * v for v in lateral)), angle
-
-    def _at_grasp_pose(self) -> bool:
-        depth, lateral, angle = self._depth()
-        area = self._area
-        lo, hi = self.grasp_depth
-        return (
-            lo <= depth <= hi
-            and lateral <= area.position_tolerance
-            and angle <= area.angle_tolerance
-        )
+        lx, ly, lz = e[0] + tz[0] * depth, e[1] + tz[1] * depth, e[2] + tz[2] * depth
+        return dist, depth, math.sqrt(lx * lx + ly * ly + lz * lz), angle
 
     def _lift(self) -> LiftResult:
         fill = self._fill
