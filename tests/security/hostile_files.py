@@ -60,7 +60,7 @@ def npy_header(shape: tuple[int, ...], descr: str = "<f8") -> bytes:
 
 
 def with_zero_member(snapshot_blob: bytes, member: str = "mj_state", nbytes: int = GIB) -> bytes:
-    """A valid snapshot npz whose ``member`` is replaced by ``nbytes`` of float64 zeros (≈ 1 MB)."""
+    """A valid snapshot npz whose ``member`` is ``nbytes`` of float64 zeros (about 1 MB)."""
     out = io.BytesIO()
     with (
         zipfile.ZipFile(io.BytesIO(snapshot_blob)) as src,

@@ -105,6 +105,13 @@ def test_a_ply_header_declaring_20m_vertices_allocates_nothing(warm):
         _assert_refused(_upload(warm, "short.ply", within + bytes(12)), "holds only")
 
 
+def test_one_20_mb_text_row_is_refused_before_numpy_tokenizes_it(warm):
+    head = long_header_ply(0).split(b"end_header\n")[0] + b"end_header\n"
+    data = head + b"0 " * 10_000_000 + b"\n"  # numpy's reader took +280 MB for this row
+    with refused(warm):
+        _assert_refused(_upload(warm, "wide.ply", data), "row is over 4096 bytes")
+
+
 def test_an_npz_holding_a_1_gib_zero_array_is_refused_before_it_is_inflated(warm, snapshot_blob):
     data = with_zero_member(snapshot_blob, "mj_state", GIB)
     assert len(data) < 2_000_000  # about 1 MB on the wire

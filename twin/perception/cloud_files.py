@@ -26,6 +26,7 @@ MAX_HEADER_BYTES = 64 * 1024
 MAX_HEADER_LINE = 1024  # bytes; RPly aborted the process on ~1,030
 MAX_PROPERTIES = 256  # per PLY element / PCD fields
 MAX_ELEMENTS = 64  # PLY elements
+MAX_TEXT_ROW = 4096  # bytes of one text row (ASCII PLY/PCD, XYZ)
 
 PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -33,7 +34,8 @@ PLY_TYPES = {
     "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
     "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
 }  # fmt: skip
-PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", **{(k, s): f"{k.lower()}{s}" for k in "IU" for s in (1, 2, 4, 8)}}  # fmt: skip  # noqa: E501
+PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8"}
+PCD_TYPES.update({(k, s): f"{k.lower()}{s}" for k in "IU" for s in (1, 2, 4, 8)})
 _COUNT = re.compile(r"[0-9]{1,12}")
 
 
@@ -102,8 +104,26 @@ def _xyz_columns(records: np.ndarray, fields: tuple[str, str, str]) -> np.ndarra
     return out
 
 
+def _longest_row(data: bytes, offset: int, chunk: int = 1 << 24) -> int:
+    """The longest line from ``offset`` on, in bytes (scanned in chunks: no copy of ``data``)."""
+    view = np.frombuffer(data, np.uint8)
+    longest, line_start = 0, offset
+    for at in range(offset, len(data), chunk):
+        ends = np.flatnonzero(view[at : at + chunk] == 10) + at
+        if len(ends):
+            longest = max(longest, int(ends[0]) - line_start, int(np.diff(ends).max(initial=1)) - 1)
+            line_start = int(ends[-1]) + 1
+    return max(longest, len(data) - line_start)
+
+
 def _loadtxt(data: bytes, offset: int, rows: int, cols: tuple[int, int, int], name: str):
-    """``rows`` text rows from ``offset`` (at most), columns ``cols``, as float64 (M, 3)."""
+    """``rows`` text rows from ``offset`` (at most), columns ``cols``, as float64 (M, 3).
+
+    Rows over ``MAX_TEXT_ROW`` bytes are refused first: numpy's text reader keeps every field
+    of a row, so one 20 MB row would cost 280 MB.
+    """
+    if _longest_row(data, offset) > MAX_TEXT_ROW:
+        raise PerceptionError(f"{name}: a point row is over {MAX_TEXT_ROW} bytes")
     stream = io.BytesIO(data)
     stream.seek(offset)
     text = io.TextIOWrapper(stream, encoding="ascii", errors="strict")

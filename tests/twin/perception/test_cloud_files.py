@@ -106,7 +106,10 @@ def test_malformed_ply_headers_are_refused_with_the_reason(header, why):
 
 
 def test_pcd_counts_are_checked_against_the_bytes():
-    head = "VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\nDATA {mode}\n"  # noqa: E501
+    head = (
+        "VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\n"
+        "POINTS {n}\nDATA {mode}\n"
+    )
     with pytest.raises(PerceptionError, match=f"at most {MAX_POINTS:,}"):
         parse_cloud(head.format(n=10**9, mode="binary").encode(), ".pcd", "big.pcd")
     with pytest.raises(PerceptionError, match="holds only 24 bytes"):
@@ -124,6 +127,14 @@ def test_lzf_overruns_are_refused():
     for bad in (b"\x05ab", b"\x20\x05", b"\x02abc\xe0"):
         with pytest.raises(PerceptionError, match="corrupt"):
             lzf_decompress(bad, 6, "x")
+
+
+def test_a_text_row_over_the_limit_is_refused_before_numpy_reads_it():
+    head = f"ply\nformat ascii 1.0\nelement vertex 1\n{XYZ}end_header\n"
+    with pytest.raises(PerceptionError, match="row is over 4096 bytes"):
+        parse_cloud(head.encode() + b"0 " * 1_000_000 + b"\n", ".ply", "wide.ply")
+    with pytest.raises(PerceptionError, match="row is over 4096 bytes"):
+        parse_cloud(b"1 2 3\n" + b"4" * 5000, ".xyz", "wide.xyz")
 
 
 def test_xyz_rows_must_be_numbers():
@@ -160,7 +171,7 @@ def test_mutated_valid_files_give_points_or_a_perception_error(at, junk, which):
 
 def _ascii_ply() -> bytes:
     rows = "".join(f"{x} {y} {z}\n" for x, y, z in PTS[:20])
-    head = "ply\nformat ascii 1.0\nelement vertex 20\nproperty float x\nproperty float y\nproperty float z\nend_header\n"  # noqa: E501
+    head = "ply\nformat ascii 1.0\nelement vertex 20\n" + XYZ + "end_header\n"
     return head.encode() + rows.encode()
 
 
