@@ -91,7 +91,21 @@ _V1 = [
     """CREATE TABLE sync_cursors (source TEXT PRIMARY KEY, seq INTEGER NOT NULL)""",
 ]
 
-MIGRATIONS: list[list[str]] = [_V1]
+# v2: the outbox of accepted episodes not yet sent to a subscriber (demos_store.outbox)
+_V2 = [
+    """CREATE TABLE outbox (
+        episode_id TEXT PRIMARY KEY,
+        queued_at REAL NOT NULL,
+        published_at REAL
+    )""",
+    "CREATE INDEX outbox_pending ON outbox (published_at, queued_at)",
+    # a store from before the outbox: its own accepted episodes may never have gone out
+    """INSERT OR IGNORE INTO outbox
+       SELECT id, COALESCE(reviewed_at, stored_at), NULL FROM episodes
+       WHERE status = 'accepted' AND source IS NULL""",
+]
+
+MIGRATIONS: list[list[str]] = [_V1, _V2]
 
 
 def current_version() -> int:

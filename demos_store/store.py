@@ -21,7 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from demos_store import blobs, faults, recovery, scenes
+from demos_store import blobs, faults, outbox, recovery, scenes
 from demos_store.db import Database
 from demos_store.episode import STATUSES, Episode, blob_checksum, check_envelope, decode, encode
 from demos_store.errors import BlobError, ConflictError, InvalidTransitionError, NotFoundError
@@ -294,6 +294,7 @@ class DemoStore(Database):
                 (status, reviewer, now, note, self._next_seq(conn), episode_id),
             )
             faults.resolve_for_episode(conn, episode_id, now)
+            outbox.enqueue(conn, episode_id, now)  # with the review: a kill cannot lose the put
         return self.info(episode_id)
 
     def accept(self, episode_id: str, *, reviewer: str, note: str | None = None) -> EpisodeRecord:

@@ -10,6 +10,11 @@ publisher's SQLite store is the history. Keys (``{p}`` is the prefix, default ``
 * ``{p}/@demos/{source}/index?after=N;limit=M``: queryable, JSON list of changes after seq N.
 * ``{p}/@demos/{source}/episodes?ids=a,b``: queryable, one reply per stored blob.
 
+Accepted episodes go out at least once: an accept queues the episode in the store's outbox
+(`demos_store.outbox`) in the same transaction, and the publisher puts what is queued whenever a
+subscriber matches ``{p}/demos/**`` (on start, on each review, when the bus comes back), with
+the episode's real review status in the blob's own metadata.
+
 The subscriber ingests live samples and, whenever a source's token appears (its own start,
 the publisher's restart, a healed link) and every ``resync_s``, walks that source's index from
 the cursor it keeps in its own store and fetches what it lacks. Ingestion is idempotent (the
@@ -28,6 +33,7 @@ from typing import Any
 
 import zenoh
 
+from demos_store import outbox
 from demos_store.bus import DEFAULT_PREFIX, check_prefix, episode_key, review_key, source_key
 from demos_store.episode import ID_RE, MODES, Episode, encode
 from demos_store.errors import ConflictError, EpisodeFormatError
@@ -46,7 +52,8 @@ def _json(payload: Any) -> dict[str, Any]:
 
 
 class EpisodePublisher:
-    """Puts finished episodes on the bus; with a store it also serves catch-up queries."""
+    """Puts finished episodes on the bus; with a store it also serves catch-up queries and
+    delivers the store's outbox (see the module docstring; `flush()` does it now)."""
 
     def __init__(
         self,
@@ -54,10 +61,12 @@ class EpisodePublisher:
         store: DemoStore | None = None,
         *,
         prefix: str = DEFAULT_PREFIX,
+        requeue_s: float = 30.0,
     ) -> None:
         self.session, self.store, self.prefix = session, store, check_prefix(prefix)
         self.source = store.uid if store is not None else None
         self._entities: list[Any] = []
+        self._delivery: outbox.Delivery | None = None
         if store is not None:
             base = source_key(prefix, store.uid)
             self._entities += [
@@ -65,6 +74,7 @@ class EpisodePublisher:
                 session.declare_queryable(f"{base}/episodes", self._on_episodes, complete=True),
                 session.liveliness().declare_token(base),
             ]
+            self._delivery = outbox.Delivery(self, requeue_s)  # flushes what is queued now
 
     def publish(self, episode: Episode) -> str:
         """Store (if we have a store) and put one episode; returns its key."""
@@ -77,11 +87,20 @@ class EpisodePublisher:
         return episode_key(self.prefix, episode.mode, episode.id)
 
     def publish_stored(self, episode_id: str) -> None:
-        """(Re)put an episode that is already in the store, with its current review."""
-        assert self.store is not None, "publish_stored needs a store"
+        """(Re)put an episode that is already in the store, with its current review; its
+        outbox entry counts as delivered if a subscriber matched before and after the put."""
+        assert self.store is not None and self._delivery is not None, "needs a store"
+        matched = self._delivery.matching
         record = self.store.info(episode_id)
-        blob = self.store.get_bytes(episode_id)
+        blob = outbox.wire_blob(self.store, record)
         self._put(record.mode, episode_id, blob, self._attachment(record))
+        if matched and self._delivery.matching:
+            outbox.mark_published(self.store, episode_id)
+
+    def flush(self) -> int:
+        """Put every queued episode now, if a subscriber matches; returns how many."""
+        assert self._delivery is not None, "flush needs a store"
+        return self._delivery.flush()
 
     def publish_review(self, episode_id: str) -> None:
         """Tell subscribers about an accept/reject made in our store."""
@@ -133,6 +152,8 @@ class EpisodePublisher:
             query.reply(query.key_expr, blob, encoding=ENCODING, attachment=att)
 
     def close(self) -> None:
+        if self._delivery is not None:
+            self._delivery.close()
         for entity in self._entities:
             entity.undeclare()
         self._entities.clear()

@@ -203,7 +203,7 @@ def test_migrations_run_in_order(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
     with DemoStore(tmp_path) as store:
         version = store._conn().execute("PRAGMA user_version").fetchone()[0]
         columns = [r[1] for r in store._conn().execute("PRAGMA table_info(episodes)")]
-    assert version == 2 and "note2" in columns
+    assert version == schema.current_version() == 3 and "note2" in columns
 
 
 def test_changes_index_orders_puts_and_reviews(store: DemoStore) -> None:
