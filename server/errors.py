@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Request, WebSocket
 from fastapi.responses import JSONResponse
 
 from demos_store import (
@@ -115,7 +115,7 @@ def install(app: FastAPI) -> None:
     # it gets ECONNRESET). `CatchAll` (added by create_app, outermost) answers and swallows.
 
 
-def public_detail(request: Request, detail: str) -> str:
+def public_detail(request: Request | WebSocket, detail: str) -> str:
     """``detail`` without the server's absolute paths: the data dir reads ``<data-dir>``.
 
     Messages of the store and the twin name files for the CLI's sake; over HTTP the layout

@@ -314,7 +314,7 @@ class DemoSelectionModel(Strict):
     mode: Literal["vr", "av", "rollout"]
     status: Literal["pending", "accepted", "rejected"] = "accepted"
     fault: bool | None = None
-    limit: int | None = Field(default=None, ge=1)
+    limit: int | None = Field(default=None, ge=1, le=10**9)
 
 
 class TrainRequest(Strict):

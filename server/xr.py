@@ -20,7 +20,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 
 from server.auth import token_ok
-from server.errors import StudioError
+from server.errors import StudioError, public_detail
 from server.teleop import TeleopError, XrClutch
 
 router = APIRouter(tags=["xr"])
@@ -129,7 +129,7 @@ async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = N
                 elif was_engaged:
                     session.clear_target()
             except (XrMessageError, TeleopError, StudioError) as exc:
-                await outbox.put({"type": "error", "detail": str(exc)})
+                await outbox.put({"type": "error", "detail": public_detail(websocket, str(exc))})
             except Exception as exc:  # a bad message must never close the socket
                 log.exception("xr socket of session %s: message failed", session.id)
                 detail = f"the message failed ({type(exc).__name__}); the server log has details"
