@@ -27,6 +27,7 @@ MAX_HEADER_LINE = 1024  # bytes; RPly aborted the process on ~1,030
 MAX_PROPERTIES = 256  # per PLY element / PCD fields
 MAX_ELEMENTS = 64  # PLY elements
 MAX_TEXT_ROW = 4096  # bytes of one text row (ASCII PLY/PCD, XYZ)
+LZF_MAX_RATIO = 90  # LZF expands at most 264 bytes from 3
 
 PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -298,6 +299,8 @@ def _pcd_compressed(data, body, n, fields, types, sizes, counts, name) -> np.nda
         raise _unreadable(name, "PCD", f"{raw} uncompressed bytes do not fit {n} points")
     if body + 8 + packed > len(data):
         raise _short(name, n, "points", packed, len(data) - body - 8)
+    if raw > LZF_MAX_RATIO * packed + 64:  # a 3-byte back reference copies at most 264 bytes
+        raise _unreadable(name, "PCD", f"{packed} compressed bytes cannot hold {raw} bytes")
     flat = lzf_decompress(data[body + 8 : body + 8 + packed], raw, name)
     out = np.empty((n, 3), np.float64)
     starts = np.cumsum([0, *widths[:-1]]) * n

@@ -117,6 +117,9 @@ def test_pcd_counts_are_checked_against_the_bytes():
     lie = head.format(n=10, mode="binary_compressed").encode() + struct.pack("<II", 5, 10**8)
     with pytest.raises(PerceptionError, match="do not fit 10 points"):
         parse_cloud(lie + bytes(5), ".pcd", "lie.pcd")
+    packed = head.format(n=1000, mode="binary_compressed").encode()
+    with pytest.raises(PerceptionError, match="cannot hold 12000 bytes"):
+        parse_cloud(packed + struct.pack("<II", 20, 12000) + bytes(20), ".pcd", "ratio.pcd")
     wrong = head.format(n=1, mode="binary").replace("WIDTH 1", "WIDTH 7").encode()
     with pytest.raises(PerceptionError, match="POINTS"):
         parse_cloud(wrong + bytes(12), ".pcd", "wh.pcd")
