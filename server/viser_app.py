@@ -32,7 +32,7 @@ from server import geometry
 from server.errors import Conflict, StudioError
 from server.preview import PolicyCache
 from server.takeover import add_viser_controls
-from server.teleop import KEYMAP, RECORD_KEY
+from server.teleop import KEYMAP, RECORD_KEY, TeleopError
 from server.viser_training import TrainingPanel
 
 log = logging.getLogger("avstudio.viser")
@@ -162,7 +162,7 @@ class ClientView:
         rot = geometry.quat_matrix(handle.wxyz)
         try:
             self.session.set_target(np.asarray(handle.position), rot, "mouse")
-        except StudioError as exc:
+        except (StudioError, TeleopError) as exc:  # e.g. dragged farther than MAX_COORDINATE_M
             self.notify("Target refused", str(exc), "red")
 
     # -- GUI -----------------------------------------------------------------------------
