@@ -85,9 +85,10 @@ async def upload(
         Form(description="NAME=builtin or NAME=<file in <data-dir>/models/>, repeatable"),
     ] = None,
 ):
-    suffix = Path(file.filename or "").suffix.lower()
+    shown = "".join(c for c in Path(file.filename or "").name if c.isprintable())[:128]
+    suffix = Path(shown).suffix.lower()
     if suffix not in CLOUD_SUFFIXES:
-        raise Invalid(f"file {file.filename!r}: upload one of {', '.join(CLOUD_SUFFIXES)}")
+        raise Invalid(f"file {shown!r}: upload one of {', '.join(CLOUD_SUFFIXES)}")
     data = await file.read()
     if not data:
         raise Invalid("the uploaded file is empty")
@@ -99,7 +100,7 @@ async def upload(
         snapshot = await run_in_threadpool(load_snapshot, data)  # SnapshotError → 422
         check_scene(snapshot)  # an unknown carrier / part / option → 422
         scene_id = store.put_scene(
-            data, {"source": "upload", "filename": file.filename, "target": snapshot.target}
+            data, {"source": "upload", "filename": shown, "target": snapshot.target}
         )
     else:
         name = f"upload{suffix}"
