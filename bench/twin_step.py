@@ -6,6 +6,11 @@ Measures env steps/s (``gymnasium.make`` env, all wrappers) with random actions 
 scripted demonstrator's actions, resets/s from a warm fill pool, the cost of settling a fresh
 fill and the amortized reset cost of a training run, and the bare-loop MuJoCo baseline: write
 the gripper pose + ``mj_kinematics`` + ``mj_collision`` on the same model. Ratio = env / raw.
+
+Twin v2 is measured in the same run, beside the same raw baseline (``v2`` in the JSON): its
+steps include the swept collision test (``collision_queries_per_step``) and, at each grasp,
+the close-and-lift physics check (``lift_check_ms``). ``raw_mujoco_v2_work_steps_per_s`` is
+what raw MuJoCo would do doing v2's work: that many queries per step plus the lift checks.
 """
 
 from __future__ import annotations
@@ -95,6 +100,35 @@ def env_demonstrator(env, steps: int) -> tuple[float, float, float]:
     return n / step_time, n / loop, successes / max(episodes, 1)
 
 
+def v2_figures(steps: int, raw: float) -> dict:
+    """Twin v2 on the same core, random and demonstrator actions, with its MuJoCo work."""
+    env = gym.make(twin.ENV_ID_V2, fill_cache_dir=None, pool_size=64)
+    base = env.unwrapped
+    for i in range(base.pool.size):
+        base.pool.get(i)
+    out = {}
+    for name, run in (("random", env_random), ("demonstrator", env_demonstrator)):
+        base.counters.update(steps=0, collision_queries=0, lift_checks=0, lift_s=0.0)
+        n = steps if name == "random" else steps // 2
+        figures = run(env, n)
+        c = dict(base.counters)
+        queries = c["collision_queries"] / c["steps"]
+        lift_per_step = c["lift_s"] / c["steps"]
+        raw_work = 1.0 / (queries / raw + lift_per_step)
+        out[name] = {
+            "env_steps_per_s": figures[0],
+            "ratio_env_to_raw": figures[0] / raw,
+            "collision_queries_per_step": queries,
+            "lift_checks": c["lift_checks"],
+            "lift_check_ms": 1000 * c["lift_s"] / max(c["lift_checks"], 1),
+            "raw_mujoco_v2_work_steps_per_s": raw_work,
+            "ratio_env_to_raw_v2_work": figures[0] / raw_work,
+        }
+        if name == "demonstrator":
+            out[name]["demonstrator_success_in_bench"] = figures[2]
+    return out
+
+
 def resets(env, count: int) -> float:
     t0 = time.perf_counter()
     for i in range(count):
@@ -143,6 +177,7 @@ def main() -> None:
         "pool_64_build_s": pool_time,
         "reset_ms_amortized_30k_resets": amortized_ms,
         "random_episodes": rand_resets,
+        "v2": v2_figures(args.steps, raw),
     }
     if args.json:
         print(json.dumps(result))
@@ -160,6 +195,13 @@ def main() -> None:
     print(f"  reset from warm pool:                       {reset_ms:>10.3f} ms")
     print(f"  settle a fresh fill:                        {fill_ms:>10.1f} ms")
     print(f"  reset amortized over 30k resets (64 fills): {amortized_ms:>10.3f} ms")
+    for name, v2 in result["v2"].items():
+        print(
+            f"  v2, {name + ' actions:':<39} {v2['env_steps_per_s']:>10,.0f} steps/s "
+            f"({v2['ratio_env_to_raw']:.2f} x raw); {v2['collision_queries_per_step']:.2f} "
+            f"queries/step, {v2['lift_checks']} lift checks of {v2['lift_check_ms']:.1f} ms; "
+            f"raw doing v2's work {v2['raw_mujoco_v2_work_steps_per_s']:,.0f}/s"
+        )
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import mujoco
@@ -142,6 +143,8 @@ class BinPickingEnvV2(BinPickingEnv):
         self.lift_check = LiftCheck(self.config.scene)
         self._reach = _gripper_reach(self.model, self.scene.gripper_geoms, self.scene.gripper_body)
         self._margin = -1.0
+        # what the MuJoCo work of a step was (bench/twin_step.py reads these)
+        self.counters = {"steps": 0, "collision_queries": 0, "lift_checks": 0, "lift_s": 0.0}
 
     @property
     def goal_depth(self) -> float:
@@ -170,6 +173,7 @@ class BinPickingEnvV2(BinPickingEnv):
                 rotvec, axes = None, self._tcp_axes
         self._p, self._q, self._tcp_axes = p1, q1, axes
         self._t += 1
+        self.counters["steps"] += 1
         collision = self._sweep(p0, q0, p1, rotvec)
         dist, depth, lateral, angle = self._grasp_error()
         area, (lo, hi) = self._area, self.grasp_depth
@@ -291,6 +295,7 @@ class BinPickingEnvV2(BinPickingEnv):
     def _contacts(self, p, q, margin: float) -> tuple[str | None, bool]:
         """(most telling penetrating contact or None, any contact within ``margin``)."""
         m, d = self.model, self.data
+        self.counters["collision_queries"] += 1
         if margin != self._margin:
             m.geom_margin[self.scene.gripper_geoms] = margin
             self._margin = margin
@@ -333,10 +338,13 @@ class BinPickingEnvV2(BinPickingEnv):
         return dist, depth, math.sqrt(lx * lx + ly * ly + lz * lz), angle
 
     def _lift(self) -> LiftResult:
-        fill = self._fill
-        return self.lift_check.check(
+        fill, t0 = self._fill, time.perf_counter()
+        result = self.lift_check.check(
             fill.qpos, fill.in_bin, self._target, np.array(self._p), np.array(self._q)
         )
+        self.counters["lift_checks"] += 1
+        self.counters["lift_s"] += time.perf_counter() - t0
+        return result
 
 
 def _gripper_reach(model: mujoco.MjModel, geoms: np.ndarray, body: int) -> float:

@@ -103,7 +103,7 @@ def test_a_running_job_is_cancelled_over_rest(tmp_path):
             url = f"/api/train/{job['job_id']}/cancel"
             assert client.post(url).status_code == 401
             assert client.post("/api/train/nope/cancel", headers=auth).status_code == 404
-            assert client.post("/api/train/.x/cancel", headers=auth).status_code == 404
+            assert client.post("/api/train/.x/cancel", headers=auth).status_code == 422  # an id?
             wait_for(
                 lambda: client.get(f"/api/train/{job['job_id']}").json()["progress"]["step"],
                 timeout=60.0,

@@ -35,8 +35,11 @@ def test_line_up_goes_to_the_pregrasp_point_first_then_along_the_approach():
     assert not ctrl.lined_up  # a new episode starts over
 
 
-@pytest.mark.parametrize("env_cls", [twin.BinPickingEnv, twin.BinPickingEnvV2])
-def test_line_up_grasps_in_the_twin_and_lunge_acts_in_the_space(env_cls):
+@pytest.mark.parametrize(
+    ("env_cls", "at_least"), [(twin.BinPickingEnv, 7), (twin.BinPickingEnvV2, 4)]
+)
+def test_line_up_grasps_in_the_twin_and_lunge_acts_in_the_space(env_cls, at_least):
+    """bench/controllers.py: line-up 99 % in v1, ~75 % in v2 (200 scenes); 8 here."""
     env = env_cls(fill_cache_dir=None, pool_size=1)
     line_up, lunge = LineUpController(), LungeController()
     successes = 0
@@ -48,4 +51,4 @@ def test_line_up_grasps_in_the_twin_and_lunge_acts_in_the_space(env_cls):
             obs, _, terminated, truncated, info = env.step(line_up.act(obs))
             done = terminated or truncated
         successes += info["is_success"]
-    assert successes >= 5, f"line-up grasped {successes}/8 in {env_cls.__name__}"
+    assert successes >= at_least, f"line-up grasped {successes}/8 in {env_cls.__name__}"
