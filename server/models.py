@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from server.teleop import MAX_COORDINATE_M
+from server.teleop import KEYMAP, MAX_COORDINATE_M, RECORD_KEY
 
 ID_PATTERN = r"^[A-Za-z0-9_-]{1,128}$"
 VERSION_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$"  # policy versions (may hold dots)
@@ -93,7 +93,32 @@ class Health(BaseModel):
 InputDevice = Literal["keyboard", "mouse", "webxr", "api"]
 
 
+_GIVEN = {"not": {"type": "null"}}
+SESSION_MODES = {  # the rules `Studio.create_session` enforces, for the OpenAPI
+    "oneOf": [
+        {
+            "properties": {
+                "mode": {"const": "vr"},
+                "fault_id": {"type": "null"},
+                "claim_token": {"type": "null"},
+            }
+        },
+        {
+            "properties": {"mode": {"const": "av"}},
+            "anyOf": [
+                {"required": ["fault_id"], "properties": {"fault_id": _GIVEN}},
+                {"required": ["scene_id"], "properties": {"scene_id": _GIVEN}},
+            ],
+        },
+    ]
+}
+
+
 class SessionCreate(Strict):
+    """VR: a random twin scene (no fault); AV: a fault's scene (``fault_id``) or a scene."""
+
+    model_config = ConfigDict(json_schema_extra=SESSION_MODES)
+
     mode: Literal["vr", "av"]
     operator: str = Field(min_length=1, max_length=128)
     input_device: InputDevice = "keyboard"
@@ -173,11 +198,34 @@ class RecordingCommand(Strict):
     action: Literal["start", "stop", "accept", "discard"]
 
 
+def _exactly_one(*names: str) -> dict[str, Any]:
+    """JSON Schema for "exactly one of these fields is given (not null)", for the OpenAPI."""
+    return {
+        "oneOf": [
+            {
+                "required": [name],
+                "properties": {n: _GIVEN if n == name else {"type": "null"} for n in names},
+            }
+            for name in names
+        ]
+    }
+
+
+TELEOP_KEYS = [k for key in (*KEYMAP, RECORD_KEY) for k in (key, key.lower())]
+
+
 class Teleop(Strict):
     """Exactly one of ``key``, ``action`` or ``target``."""
 
-    key: str | None = Field(default=None, min_length=1, max_length=1)
-    action: list[float] | None = None
+    model_config = ConfigDict(json_schema_extra=_exactly_one("key", "action", "target"))
+
+    key: str | None = Field(
+        default=None, min_length=1, max_length=1, json_schema_extra={"enum": [*TELEOP_KEYS, None]}
+    )
+    action: list[float] | None = Field(  # the env's action space; `_action` checks it
+        default=None,
+        json_schema_extra={"minItems": 6, "maxItems": 6, "items": {"minimum": -1, "maximum": 1}},
+    )
     target: Pose | None = None
 
     @field_validator("action")

@@ -7,9 +7,10 @@ which statuses they can return with ``responses=errors(...)``, e.g.
 
 `install` makes the served schema match what the server does: FastAPI's default 422 schema
 (``HTTPValidationError``, whose ``detail`` is a list) is replaced by ours wherever a route did
-not name 422, and a 405 answers with an ``Allow`` header listing every method the schema
-documents for the path (Starlette lists those of the first route that matched: the web
-pages' mount at ``/``, so ``GET, HEAD`` for any API path).
+not name 422, and a wrong method on an API path is a 405 whose ``Allow`` lists every method
+the schema documents for the path. (The web pages' mount at ``/`` matches every path, so
+Starlette would answer ``GET /api/login`` 404 and ``OPTIONS /api/sessions/x`` 405 with
+``Allow: GET, HEAD``.)
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import re
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, HTTPException, Request
 from fastapi.responses import JSONResponse
 from starlette.routing import compile_path
 
@@ -82,20 +83,31 @@ def install(app: FastAPI) -> None:
 
     app.openapi = openapi  # type: ignore[method-assign]
 
-    allow: list[tuple[re.Pattern[str], str]] = []  # (path regex, Allow), from the schema
+    allow: list[tuple[re.Pattern[str], set[str]]] = []  # (path regex, methods), from the schema
 
-    async def method_not_allowed(request: Request, exc: Exception) -> JSONResponse:
+    def methods_of(path: str) -> set[str] | None:
+        """The methods the schema documents for ``path`` (None: not an API path)."""
         if not allow:
             for template, ops in app.openapi()["paths"].items():
                 methods = {m.upper() for m in ops} | ({"HEAD"} if "get" in ops else set())
-                allow.append((compile_path(template)[0], ", ".join(sorted(methods))))
-        path = request.url.path  # the full path: a 405 may come from inside the "/" mount
-        headers = getattr(exc, "headers", None) or {}
-        listed = next((m for regex, m in allow if regex.match(path)), headers.get("Allow", ""))
+                allow.append((compile_path(template)[0], methods))
+        return next((methods for regex, methods in allow if regex.match(path)), None)
+
+    async def wrong_method(request: Request, exc: HTTPException) -> JSONResponse:
+        """405 with the full ``Allow``; also for a path the web pages' mount answered 404."""
+        path = request.url.path  # the full path: the answer may come from inside the "/" mount
+        methods = methods_of(path)
+        if methods is None or request.method in methods:
+            if exc.status_code == 405:
+                methods = set((exc.headers or {}).get("Allow", "").split(", ")) - {""}
+            else:
+                return JSONResponse({"detail": exc.detail}, exc.status_code, exc.headers)
+        listed = ", ".join(sorted(methods))
         return JSONResponse(
             {"detail": f"{request.method} is not allowed on {path} (use {listed})"},
             status_code=405,
             headers={"Allow": listed},
         )
 
-    app.add_exception_handler(405, method_not_allowed)
+    app.add_exception_handler(404, wrong_method)
+    app.add_exception_handler(405, wrong_method)
