@@ -120,10 +120,18 @@ class DirLock:
     because another writer may have renamed a blob and not yet committed its row.
     """
 
-    def __init__(self, path: Path) -> None:
-        self._fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+    def __init__(self, path: Path, *, read_only: bool = False) -> None:
+        if not read_only:
+            self._fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+            return
+        try:  # a reader takes the shared lock where it can, and goes without where it cannot
+            self._fd = os.open(path, os.O_RDONLY)
+        except OSError:
+            self._fd = -1
 
     def try_exclusive(self) -> bool:
+        if self._fd < 0:
+            return False
         try:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -131,7 +139,8 @@ class DirLock:
         return True
 
     def shared(self) -> None:
-        fcntl.flock(self._fd, fcntl.LOCK_SH)
+        if self._fd >= 0:
+            fcntl.flock(self._fd, fcntl.LOCK_SH)
 
     def close(self) -> None:
         if self._fd >= 0:

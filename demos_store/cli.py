@@ -2,12 +2,15 @@
 
 Every command takes ``--data DIR`` (env ``AVSTUDIO_DATA``, default ``data``) and ``--json``
 for machine-readable output. Errors print one line saying what to do and exit with status 1
-(2 for bad arguments, as typer does).
+(2 for bad arguments, as typer does). `list`, `show` and `export` open the store read-only (a
+backup or a read-only mount works, and nothing is written); `check` repairs where it can write
+and only reports where it cannot.
 """
 
 from __future__ import annotations
 
 import json
+import sqlite3
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -40,12 +43,18 @@ _console = Console()
 
 
 @contextmanager
-def _open(data: Path, as_json: bool) -> Iterator[DemoStore]:
-    """Open the store; turn every store error into one actionable line and exit 1."""
+def _open(data: Path, as_json: bool, read_only: bool | None = False) -> Iterator[DemoStore]:
+    """Open the store (``read_only=None``: writable if it can be, else read-only); turn every
+    store error into one actionable line and exit 1."""
     try:
-        store = DemoStore(data, create=False)
-    except (StoreError, OSError) as exc:
-        _fail(f"cannot open the store: {exc}", as_json)
+        store = DemoStore(data, create=False, read_only=bool(read_only))
+    except (StoreError, OSError, sqlite3.OperationalError) as exc:
+        if read_only is not None or isinstance(exc, StoreError):
+            _fail(f"cannot open the store: {exc}", as_json)
+        try:  # not writable (a backup, a read-only mount): report without repairing
+            store = DemoStore(data, read_only=True)
+        except (StoreError, OSError, sqlite3.OperationalError) as again:
+            _fail(f"cannot open the store: {again}", as_json)
     try:
         yield store
     except (StoreError, ValueError) as exc:
@@ -100,7 +109,7 @@ def demos_list(
     as_json: AsJson = False,
 ) -> None:
     """List episodes, newest first."""
-    with _open(data, as_json) as store:
+    with _open(data, as_json, read_only=True) as store:
         flt = EpisodeFilter(mode=mode, status=status, fault_id=fault, operator=operator)
         rows = [r.as_dict() for r in store.list(flt, limit=limit, newest_first=True)]
     columns = ["id", "mode", "status", "operator", "n_steps", "return", "success", "created_at"]
@@ -110,7 +119,7 @@ def demos_list(
 @demos_app.command("show")
 def demos_show(episode_id: str, data: DataDir = Path("data"), as_json: AsJson = False) -> None:
     """Show one episode's metadata and per-array summary."""
-    with _open(data, as_json) as store:
+    with _open(data, as_json, read_only=True) as store:
         record = store.info(episode_id).as_dict()
         episode = store.get(episode_id)
         arrays = {
@@ -185,7 +194,7 @@ def demos_export(
         _fail(f"unknown export format {fmt!r}: use --format minari", as_json)
     from demos_store.export import export_minari
 
-    with _open(data, as_json) as store:
+    with _open(data, as_json, read_only=True) as store:
         summary = export_minari(
             store, out_dir, parts=parse_selection(select), dataset_id=dataset_id
         )
@@ -197,9 +206,10 @@ def demos_export(
 @demos_app.command("check")
 def demos_check(data: DataDir = Path("data"), as_json: AsJson = False) -> None:
     """Re-check every blob's checksum; exit 1 if anything is missing or corrupt."""
-    with _open(data, as_json) as store:
+    with _open(data, as_json, read_only=None) as store:
         report = store.verify()
         value = {"recovery_on_open": store.recovery.as_dict(), "verify": report.as_dict()}
+        value["read_only"] = store.read_only
     _emit(value, as_json, lambda v: _console.print(v))
     if report.missing or report.corrupt:
         raise typer.Exit(1)

@@ -33,6 +33,10 @@ class BlobError(StoreError):
     """A committed blob file is missing or does not match its recorded checksum."""
 
 
+class ReadOnlyStoreError(StoreError):
+    """A write to a store opened read-only (a backup, a read-only mount, `avstudio demos list`)."""
+
+
 class SchemaVersionError(StoreError):
     """The data directory was written by a newer, unknown version of the store."""
 

@@ -25,7 +25,8 @@ if TYPE_CHECKING:
 def recover(store: DemoStore, *, exclusive: bool, verify: str) -> blobs.RecoveryReport:
     """Clean up after interrupted writes; ``verify`` is 'none', 'quick' (sizes) or 'full'."""
     report = blobs.RecoveryReport(exclusive=exclusive)
-    for directory in (store.episodes_dir, store.scenes_dir):
+    writable = not store.read_only  # a read-only store is only reported on, never repaired
+    for directory in (store.episodes_dir, store.scenes_dir) if writable else ():
         for tmp in blobs.stale_tmp_files(directory, exclusive=exclusive):
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
@@ -48,7 +49,7 @@ def recover(store: DemoStore, *, exclusive: bool, verify: str) -> blobs.Recovery
                 report.missing.append(item_id)
             elif state == "corrupt":
                 report.corrupt.append(item_id)
-            if state != health and (verify == "full" or state != "ok"):
+            if writable and state != health and (verify == "full" or state != "ok"):
                 with store._tx() as c:
                     c.execute(f"UPDATE {table} SET health = ? WHERE id = ?", (state, item_id))
     return report

@@ -113,6 +113,17 @@ def current_version() -> int:
     return len(MIGRATIONS)
 
 
+def check_version(conn: sqlite3.Connection) -> int:
+    """A read-only open: refuse a database from the future; an older one is read as it is."""
+    version = conn.execute("PRAGMA user_version").fetchone()[0]
+    if version > current_version():
+        raise SchemaVersionError(
+            f"store schema version {version} is newer than this build's "
+            f"{current_version()}: upgrade avstudio to open it"
+        )
+    return version
+
+
 def migrate(conn: sqlite3.Connection) -> int:
     """Bring the database to the current version; refuse databases from the future."""
     conn.execute("BEGIN IMMEDIATE")

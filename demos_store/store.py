@@ -26,7 +26,7 @@ from demos_store.db import Database
 from demos_store.episode import STATUSES, Episode, blob_checksum, check_envelope, decode, encode
 from demos_store.errors import BlobError, ConflictError, InvalidTransitionError, NotFoundError
 from demos_store.records import EPISODE_COLUMNS, EpisodeFilter, EpisodeRecord
-from demos_store.schema import migrate
+from demos_store.schema import check_version, migrate
 
 EPISODE_SUFFIX = ".ep"
 _COLUMNS = ", ".join(f"e.{c}" for c in EPISODE_COLUMNS)
@@ -39,6 +39,8 @@ class DemoStore(Database):
 
     ``verify``: on open, 'quick' checks every blob's size, 'full' also its checksum, 'none'
     skips the check. ``durable=False`` drops the fsyncs (tests, scratch stores only).
+    ``read_only=True`` opens an existing store without writing anything (a backup, a read-only
+    mount): no repair, no migration, and every write raises `ReadOnlyStoreError`.
     """
 
     def __init__(
@@ -49,33 +51,38 @@ class DemoStore(Database):
         durable: bool = True,
         create: bool = True,
         clock: Callable[[], float] = time.time,
+        read_only: bool = False,
     ) -> None:
         if verify not in ("none", "quick", "full"):
             raise ValueError("verify must be 'none', 'quick' or 'full'")
         self.path = Path(path)
-        if not create and not (self.path / "store.sqlite").exists():
+        if (read_only or not create) and not (self.path / "store.sqlite").exists():
             raise NotFoundError(f"no store at {self.path} (wrong --data / AVSTUDIO_DATA?)")
         self.durable = durable
         self.clock = clock
         self.episodes_dir = self.path / "episodes"
         self.scenes_dir = self.path / "scenes"
         self.orphans_dir = self.path / "orphans"
-        for d in (self.path, self.episodes_dir, self.scenes_dir, self.orphans_dir):
-            d.mkdir(mode=0o700, parents=True, exist_ok=True)  # the operator's data: owner only
         db_file = self.path / "store.sqlite"
-        if not db_file.exists():  # SQLite gives its -wal and -shm files the database's mode
-            os.close(os.open(db_file, os.O_WRONLY | os.O_CREAT, 0o600))
-        Database.__init__(self, db_file, durable=durable)
-        self._dir_lock = blobs.DirLock(self.path / ".lock")
-        exclusive = self._dir_lock.try_exclusive()
+        if not read_only:
+            for d in (self.path, self.episodes_dir, self.scenes_dir, self.orphans_dir):
+                d.mkdir(mode=0o700, parents=True, exist_ok=True)  # the operator's data only
+            if not db_file.exists():  # SQLite gives its -wal and -shm files the database's mode
+                os.close(os.open(db_file, os.O_WRONLY | os.O_CREAT, 0o600))
+        Database.__init__(self, db_file, durable=durable, read_only=read_only)
+        self._dir_lock = blobs.DirLock(self.path / ".lock", read_only=read_only)
+        exclusive = not read_only and self._dir_lock.try_exclusive()
         if not exclusive:
             self._dir_lock.shared()
         conn = self._conn()
-        conn.execute("PRAGMA journal_mode=WAL")
-        migrate(conn)
-        with self._tx() as c:
-            c.execute("INSERT OR IGNORE INTO store_info VALUES ('uid', ?)", (uuid.uuid4().hex,))
-            c.execute("INSERT OR IGNORE INTO store_info VALUES ('seq', '0')")
+        if read_only:
+            check_version(conn)
+        else:
+            conn.execute("PRAGMA journal_mode=WAL")
+            migrate(conn)
+            with self._tx() as c:
+                c.execute("INSERT OR IGNORE INTO store_info VALUES ('uid', ?)", (uuid.uuid4().hex,))
+                c.execute("INSERT OR IGNORE INTO store_info VALUES ('seq', '0')")
         self.uid: str = conn.execute("SELECT value FROM store_info WHERE key='uid'").fetchone()[0]
         self.recovery = recovery.recover(self, exclusive=exclusive, verify=verify)
         if exclusive:
@@ -143,6 +150,7 @@ class DemoStore(Database):
     ) -> bool:
         if status not in STATUSES:
             raise InvalidTransitionError(f"unknown status {status!r}")
+        self.check_writable()  # before the blob file: a read-only store gets nothing
         if self._already_stored(ep, blob):
             return False
         name = blobs.blob_name(ep.id, secrets.token_hex(8), EPISODE_SUFFIX)
@@ -362,6 +370,7 @@ class DemoStore(Database):
     # -- scenes (opaque blobs, see scenes.py) -----------------------------------------------
     def put_scene(self, blob: bytes, meta: dict[str, Any], scene_id: str | None = None) -> str:
         """Store an opaque scene snapshot with JSON metadata; same id + same bytes is a no-op."""
+        self.check_writable()
         return scenes.put_scene(self, blob, meta, scene_id)
 
     def get_scene(self, scene_id: str) -> tuple[bytes, dict[str, Any]]:

@@ -12,8 +12,11 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import os
 import sqlite3
+import tempfile
 from collections.abc import Iterator
+from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
@@ -87,3 +90,19 @@ def install(app: FastAPI) -> None:
 
     app.add_exception_handler(sqlite3.OperationalError, handler)
     app.add_exception_handler(OSError, handler)
+
+
+def unwritable_reason(data_dir: Path) -> str | None:
+    """Why the studio cannot write `data_dir` (created if missing), or None: a probe file is
+    created and removed, so a read-only mount or a full disk shows before anything starts."""
+    try:
+        data_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-probe-", dir=data_dir)
+        try:
+            os.write(fd, b"probe")
+        finally:
+            os.close(fd)
+            os.unlink(probe)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
