@@ -11,7 +11,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from server import errors, openapi_docs, storage_errors, xr
+from server import errors, openapi_docs, storage_errors, viser_proxy, xr
 from server.gate import AuthGate
 from server.limits import BodyLimit
 from server.routes import demos, faults, health, inference, policies, scenes, sessions, train
@@ -57,6 +57,7 @@ def create_app(studio: Studio) -> FastAPI:
     for module in (health, sessions, demos, scenes, faults, train, policies, inference):
         app.include_router(module.router, prefix="/api")
     app.include_router(xr.router, prefix="/api")
+    app.include_router(viser_proxy.router)  # /api/login and viser under /viser/
     # Outermost last: CatchAll (a JSON 500, connection kept) → AuthGate (token from the
     # headers, before any body) → BodyLimit (413 before a full read) → the routes.
     app.add_middleware(BodyLimit, upload_limit=int(studio.config.max_upload_mb * 2**20))

@@ -25,7 +25,13 @@ def serve_command(
         str, typer.Option(help="Interface to bind; 0.0.0.0 for headsets on the LAN.")
     ] = "127.0.0.1",
     api_port: Annotated[int, typer.Option(help="REST API, web pages and XR socket.")] = 8000,
-    viser_port: Annotated[int, typer.Option(help="viser operator page.")] = 8080,
+    viser_port: Annotated[
+        int,
+        typer.Option(
+            help="viser's internal port, on 127.0.0.1 only; browsers open viser through the API "
+            "port at /viser/ (behind the token)."
+        ),
+    ] = 8080,
     data_dir: Annotated[
         Path, typer.Option(envvar="AVSTUDIO_DATA", help="Store, token, certificate, policies.")
     ] = Path("data"),
@@ -134,7 +140,9 @@ def serve_command(
             _attach_bus(studio, bus, zenoh_wait)
         if handoff_key:
             _attach_handoff(studio, handoff_key, handoff_frame)
-        ViserFrontend(studio, host=host, port=viser_port)
+        # viser has no auth and no Origin check: loopback only, whatever --host says; the API
+        # port relays it behind the token cookie (server/viser_proxy.py)
+        ViserFrontend(studio, host="127.0.0.1", port=viser_port)
         app = create_app(studio)
         _banner(studio)
         uvicorn.Server(
@@ -226,7 +234,7 @@ def _banner(studio) -> None:
         "AV Studio is running",
         f"  studio (web UI):   {api}/" + (f"#token={studio.token}" if studio.token_is_new else ""),
         f"  fault queue:       {api}/queue.html",
-        f"  viser scene:       {studio.viser_url()}",
+        f"  viser scene:       {studio.viser_url()} (opens after the studio link)",
         f"  REST API docs:     {api}/api/docs",
         f"  data directory:    {studio.data_dir.resolve()}",
     ]

@@ -41,7 +41,7 @@ class StudioConfig:
     data_dir: Path = Path("data")
     host: str = "127.0.0.1"
     api_port: int = 8000
-    viser_port: int | None = 8080  # None: no viser server (API-only, tests)
+    viser_port: int | None = 8080  # viser's internal port on 127.0.0.1; None: no viser
     token: str | None = None
     tls: bool = False
     cert: Path | None = None
@@ -111,9 +111,11 @@ class Studio:
         return f"{scheme}://{self.url_host}:{self.config.api_port}"
 
     def viser_url(self, session_id: str | None = None) -> str | None:
+        """viser's page as the API port serves it (``server.viser_proxy``: behind the token
+        cookie); viser itself listens on 127.0.0.1:``viser_port`` only."""
         if self.viser_port is None:
             return None
-        base = f"http://{self.url_host}:{self.viser_port}/"
+        base = f"{self.api_url}/viser/"
         return f"{base}?session={session_id}" if session_id else base
 
     def xr_url(self, session_id: str) -> str:

@@ -1,9 +1,12 @@
 """The viser operator page: one scene and GUI per browser tab, bound to a studio session.
 
-A tab opened at ``http://HOST:VISER_PORT/?session=ID`` is bound to that session; a tab without
-one gets a new VR session of its own (closed when the tab goes). viser's WebSocket URL drops the
-query string, so on connect the server asks the page for ``location.search`` (a one-line
-script writes it to localStorage under a one-time key, which the server then reads back).
+viser listens on 127.0.0.1 only; browsers reach it through the API port at ``/viser/`` behind
+the token cookie (`server.viser_proxy`), and a client that did not come through that relay is
+closed at connect (`server.viser_gate`). A tab opened at ``/viser/?session=ID`` is bound to
+that session; a tab without one gets a new VR session of its own (closed when the tab goes).
+viser's WebSocket URL drops the query string, so on connect the server asks the page for
+``location.search`` (a one-line script writes it to localStorage under a one-time key, which
+the server then reads back).
 
 Per tab (``client.scene``/``client.gui``, so tabs never see each other's nodes): the bin and
 parts as meshes (target in orange), the target's grasp area (green), the gripper at the TCP, a
@@ -17,6 +20,7 @@ sits under ``/scene``; a demo replay hides it and plays under ``/replay``.
 from __future__ import annotations
 
 import contextlib
+import io
 import logging
 import threading
 import time
@@ -28,7 +32,7 @@ import numpy as np
 import viser
 from viser import _messages as viser_messages
 
-from server import geometry
+from server import geometry, viser_gate
 from server.errors import Conflict, StudioError
 from server.preview import PolicyCache
 from server.takeover import add_viser_controls
@@ -330,7 +334,10 @@ class ViserFrontend:
 
     def __init__(self, studio, host: str = "127.0.0.1", port: int = 8080) -> None:
         self.studio = studio
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        with contextlib.redirect_stdout(io.StringIO()):  # its banner names the internal port
+            self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.relay_secret = viser_gate.new_relay_secret()
+        viser_gate.disable_share_tunnel(self.server)
         self.server.gui.configure_theme(titlebar_content=None)
         # viser's default camera stands 5 m off: frame the bin (world = bin frame, z up, metres)
         self.server.initial_camera.position = INITIAL_CAMERA_POSITION
@@ -358,7 +365,15 @@ class ViserFrontend:
         client.local_storage.remove_item(key)
         return value or ""
 
+    @property
+    def relay_headers(self) -> dict[str, str]:
+        """What a client sends to be let in (the relay does; tests speaking to viser too)."""
+        return {viser_gate.RELAY_HEADER: self.relay_secret}
+
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        if not viser_gate.from_relay(self.server, client, self.relay_secret):
+            viser_gate.refuse(self.server, client)
+            return
         search = self._page_search(client)
         wanted = urllib.parse.parse_qs(search.lstrip("?")).get("session", [None])[0]
         session = self.studio.sessions.get(wanted) if wanted else None

@@ -47,11 +47,23 @@ def decode_batch(raw: bytes) -> list[dict[str, Any]]:
 
 
 class ViserProtocolClient:
-    def __init__(self, port: int, search: str = "", host: str = "127.0.0.1") -> None:
+    def __init__(
+        self,
+        port: int,
+        search: str = "",
+        host: str = "127.0.0.1",
+        *,
+        path: str = "",
+        headers: dict[str, str] | None = None,
+        scheme: str = "ws",
+    ) -> None:
+        """``path="/viser"`` and ``headers`` (``Cookie``, ``Origin``) speak through the studio's
+        proxy on the API port (server.viser_proxy); the defaults speak to viser itself."""
         self.search = search
         self.ws = connect(
-            f"ws://{host}:{port}",
+            f"{scheme}://{host}:{port}{path}",
             subprotocols=[f"viser-v{viser.__version__}"],
+            additional_headers=headers,
             max_size=None,
             compression=None,
         )

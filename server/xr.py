@@ -19,7 +19,7 @@ from typing import Any
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 
-from server.auth import token_ok
+from server.auth import token_ok, websocket_origin_ok
 from server.errors import StudioError, public_detail
 from server.teleop import TeleopError, XrClutch
 
@@ -69,6 +69,9 @@ def parse_pose(raw: str) -> dict[str, Any]:
 async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = None):
     studio = websocket.app.state.studio
     await websocket.accept()
+    if not websocket_origin_ok(websocket):  # a page of another site, even with the token
+        await websocket.close(code=4403, reason="Origin refused: open the XR page from the studio")
+        return
     if not token_ok(token, studio.token):
         await websocket.close(code=4403, reason="missing or wrong token (?token=...)")
         return

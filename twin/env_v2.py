@@ -76,7 +76,7 @@ class BinPickingEnvV2(BinPickingEnv):
 
     ## Lift check
     On reaching the grasp pose the episode terminates and :class:`twin.lift_check.LiftCheck`
-    runs MuJoCo physics from the settled fill: the fingers close with 30 N each, the hand rises
+    runs MuJoCo physics from the settled fill: the fingers close with 60 N each, the hand rises
     5 cm, and the part must follow within 1 cm with both fingers on it (``info["lift"]``).
     ``is_success`` is that verdict.
 

@@ -33,9 +33,9 @@ FINGER_MASS = 0.25  # kg per jaw
 class LiftSettings:
     """Timing and forces of the close-and-lift check."""
 
-    timestep: float = 0.004  # s per physics step (2 ms gives the same verdicts at twice the cost)
-
-    grip_force: float = 30.0  # N per finger (a small pneumatic parallel gripper: 50-150 N)
+    timestep: float = 0.004  # s per physics step (2 ms: nearly the same verdicts, twice the cost)
+    grip_force: float = 60.0  # N per jaw (small pneumatic parallel grippers: 100-300 N in all;
+    # 30 N let off-centre rods turn out of the jaws, 150 N is past what 4 ms steps resolve)
     close_steps: int = 50  # at most 0.2 s to close (the jaws stop early once they grip)
     lift_steps: int = 20  # 0.08 s ramp up to LIFT_HEIGHT
     hold_steps: int = 8  # 0.03 s at the top before the part is judged

@@ -15,7 +15,7 @@ from fastapi import APIRouter, Depends, Response
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from server.auth import require_token
+from server.auth import require_token, require_token_to_read
 from server.inference_stats import stats_png
 from server.models import Strict
 from server.openapi_docs import GATED, WRITE, errors
@@ -162,7 +162,10 @@ def stop_run(studio: StudioDep, run_id: Id):
 
 
 @router.get(
-    "/sessions/{session_id}/autopilot", response_model=AutopilotModel, responses=errors(404, 422)
+    "/sessions/{session_id}/autopilot",
+    response_model=AutopilotModel,
+    dependencies=[Depends(require_token_to_read)],  # a session's sub-resource: token holders
+    responses=errors(401, 403, 404, 422),
 )
 def get_autopilot(studio: StudioDep, session_id: Id):
     return studio.get_session(session_id).autopilot_state()

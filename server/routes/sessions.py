@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Response
 from fastapi.concurrency import run_in_threadpool
 
-from server.auth import require_token
+from server.auth import require_token, require_token_to_read
 from server.errors import Conflict, Invalid, NotFound
 from server.geometry import cloud_points, scene_geometry
 from server.models import (
@@ -23,6 +23,7 @@ from server.views import session_view
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 auth = [Depends(require_token)]
+read_auth = [Depends(require_token_to_read)]  # session ids are capabilities
 TELEOP_TIMEOUT_S = 5.0
 
 
@@ -38,12 +39,19 @@ def create_session(studio: StudioDep, body: SessionCreate):
     return session_view(studio, session)
 
 
-@router.get("", response_model=list[SessionModel])
+@router.get(
+    "", response_model=list[SessionModel], dependencies=read_auth, responses=errors(401, 403)
+)
 def list_sessions(studio: StudioDep):
     return [session_view(studio, s) for s in list(studio.sessions.values())]
 
 
-@router.get("/{session_id}", response_model=SessionModel, responses=errors(404, 422))
+@router.get(
+    "/{session_id}",
+    response_model=SessionModel,
+    dependencies=read_auth,
+    responses=errors(401, 403, 404, 422),
+)
 def get_session(studio: StudioDep, session_id: Id):
     return session_view(studio, studio.get_session(session_id))
 
@@ -114,7 +122,12 @@ async def teleop(studio: StudioDep, session_id: Id, body: Teleop):
     return session_view(studio, session)
 
 
-@router.get("/{session_id}/scene", response_model=SceneGeometry, responses=errors(404, 422))
+@router.get(
+    "/{session_id}/scene",
+    response_model=SceneGeometry,
+    dependencies=read_auth,
+    responses=errors(401, 403, 404, 422),
+)
 def scene(studio: StudioDep, session_id: Id):
     session = studio.get_session(session_id)
     cloud_url = f"/api/sessions/{session_id}/cloud"
@@ -125,7 +138,8 @@ def scene(studio: StudioDep, session_id: Id):
 @router.get(
     "/{session_id}/cloud",
     response_class=Response,
-    responses={200: {"content": {"application/octet-stream": {}}}, **errors(404, 422)},
+    dependencies=read_auth,
+    responses={200: {"content": {"application/octet-stream": {}}}, **errors(401, 403, 404, 422)},
 )
 def cloud(studio: StudioDep, session_id: Id):
     """The AV point cloud: float32 little-endian N×3 in the world frame."""

@@ -43,6 +43,7 @@ class Studio:
     data_dir: Path
     log_path: Path
     process: subprocess.Popen
+    viser_port: int = 0  # viser's internal port (127.0.0.1 only; browsers use /viser/)
     client: httpx.Client = field(init=False)
 
     def __post_init__(self) -> None:
@@ -69,6 +70,21 @@ class Studio:
     def session(self, session_id: str) -> dict[str, Any]:
         return self.get(f"/api/sessions/{session_id}")
 
+    @property
+    def api_port(self) -> int:
+        return int(self.base_url.rsplit(":", 1)[1])
+
+    def viser_cookie(self) -> dict[str, str]:
+        """The viser cookie `POST /api/login` gives a browser, as a name → value dict."""
+        res = self.client.post("/api/login")
+        assert res.status_code == 204, res.text
+        return dict(res.cookies)
+
+    def viser_headers(self, origin: str | None = None) -> dict[str, str]:
+        """What a browser tab of this studio sends on viser's WebSocket: its cookie and Origin."""
+        cookie = "; ".join(f"{k}={v}" for k, v in self.viser_cookie().items())
+        return {"Cookie": cookie, "Origin": origin or self.base_url}
+
     def wait_for(self, what: str, fn, timeout: float = 20.0, every: float = 0.1) -> Any:
         """Poll ``fn()`` until it returns something truthy; fail with ``what`` on timeout."""
         return wait_for(fn, timeout, every, what)
@@ -89,8 +105,8 @@ class Studio:
             return "(no log)"
 
 
-def start_studio(tmp: Path, token: str = "e2e-token") -> Studio:
-    """Start `avstudio serve` and wait until `GET /api/health` answers."""
+def start_studio(tmp: Path, token: str = "e2e-token", host: str = "127.0.0.1") -> Studio:
+    """Start `avstudio serve` and wait until `GET /api/health` answers (on 127.0.0.1)."""
     api_port, viser_port = free_port(), free_port()
     data_dir = tmp / "data"
     log_path = tmp / "serve.log"
@@ -102,7 +118,7 @@ def start_studio(tmp: Path, token: str = "e2e-token") -> Studio:
         "server.cli",
         "serve",
         "--host",
-        "127.0.0.1",
+        host,
         "--api-port",
         str(api_port),
         "--viser-port",
@@ -118,7 +134,7 @@ def start_studio(tmp: Path, token: str = "e2e-token") -> Studio:
     process = subprocess.Popen(
         cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
     )
-    studio = Studio(f"http://127.0.0.1:{api_port}", token, data_dir, log_path, process)
+    studio = Studio(f"http://127.0.0.1:{api_port}", token, data_dir, log_path, process, viser_port)
     deadline = time.monotonic() + START_TIMEOUT_S
     while time.monotonic() < deadline:
         if process.poll() is not None:

@@ -156,7 +156,7 @@ def test_statistics_per_version_a_plot_and_a_fused_fault_scene(client, auth, stu
         headers=auth,
     )
     assert av.status_code == 201, av.text
-    assert client.get(f"/api/sessions/{av.json()['id']}/cloud").status_code == 200
+    assert client.get(f"/api/sessions/{av.json()['id']}/cloud", headers=auth).status_code == 200
 
 
 def test_a_continuous_run_goes_until_stopped_and_only_one_at_a_time(client, auth, studio):

@@ -42,15 +42,17 @@ def test_an_uploaded_scan_becomes_an_av_session_with_estimates_and_cloud(client,
     )
     assert s.status_code == 201, s.text
     sid = s.json()["id"]
-    geometry = client.get(f"/api/sessions/{sid}/scene").json()
+    geometry = client.get(f"/api/sessions/{sid}/scene", headers=auth).json()
     assert len(geometry["estimates"]) >= n_parts - 1
     assert all(
         e["class"] == "shifting_rod" and 0 <= e["confidence"] <= 1 for e in geometry["estimates"]
     )
-    cloud = np.frombuffer(client.get(f"/api/sessions/{sid}/cloud").content, dtype="<f4")
+    cloud = np.frombuffer(
+        client.get(f"/api/sessions/{sid}/cloud", headers=auth).content, dtype="<f4"
+    )
     assert cloud.size > 10_000 and cloud.size % 3 == 0
     # the rebuilt twin is a working physics scene: the operator drives the TCP up in it
-    before = client.get(f"/api/sessions/{sid}").json()["state"]
+    before = client.get(f"/api/sessions/{sid}", headers=auth).json()["state"]
     up = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
     after = client.post(f"/api/sessions/{sid}/teleop", json={"action": up}, headers=auth).json()
     assert after["state"]["step"] == before["step"] + 1

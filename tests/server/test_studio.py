@@ -124,7 +124,9 @@ def test_replay_plays_a_demo_in_the_sessions_tab(studio):
             body = {"session_id": session.id, "speed": 1.0}
             refused = client.post(f"/api/demos/{episode_id}/replay", json=body, headers=auth)
             assert refused.status_code == 409  # no tab open on that session yet
-            tab = ViserProtocolClient(front.port, search=f"?session={session.id}")
+            tab = ViserProtocolClient(
+                front.port, search=f"?session={session.id}", headers=front.relay_headers
+            )
             try:
                 tab.wait_for(lambda x: x["type"] == "TransformControlsMessage")
                 mark = tab.mark()

@@ -65,7 +65,7 @@ def test_autopilot_needs_an_active_policy(rig):
     sid = sid.json()["id"]
     response = client.post(f"/api/sessions/{sid}/autopilot", json={"on": True}, headers=auth)
     assert response.status_code == 409 and "activate a policy first" in response.json()["detail"]
-    assert client.get(f"/api/sessions/{sid}/autopilot").json()["on"] is False
+    assert client.get(f"/api/sessions/{sid}/autopilot", headers=auth).json()["on"] is False
     assert client.post(f"/api/sessions/{sid}/autopilot", json={}, headers=auth).status_code == 422
     assert (
         client.post("/api/sessions/nope/autopilot", json={"on": True}, headers=auth).status_code
@@ -102,7 +102,7 @@ def test_takeover_and_hand_back_label_the_recorded_episode(rig):
         client.post(f"/api/sessions/{sid}/teleop", json={"key": key}, headers=auth)
     session.submit_action([0, 0, 0.2, 0, 0, 0], "api").result(5)
     assert steps.count("policy") == policy_before  # the policy did not step meanwhile
-    assert client.get(f"/api/sessions/{sid}/autopilot").json()["takeovers"] == 1
+    assert client.get(f"/api/sessions/{sid}/autopilot", headers=auth).json()["takeovers"] == 1
 
     back = client.post(f"/api/sessions/{sid}/autopilot", json={"on": True}, headers=auth).json()
     assert back["driver"] == "policy" and back["handbacks"] == 1  # hand back
@@ -218,7 +218,9 @@ def test_the_viser_tab_lets_the_policy_drive_takes_over_on_a_key_and_hands_back(
         add_policy(studio)
         session = studio.create_session(mode="vr", operator="o", seed=SEED)
         steps = Steps(session)
-        client = ViserProtocolClient(front.port, search=f"?session={session.id}")
+        client = ViserProtocolClient(
+            front.port, search=f"?session={session.id}", headers=front.relay_headers
+        )
         box = client.wait_for(
             lambda x: x["type"] == "GuiCheckboxMessage" and x["props"]["label"] == "Policy drives"
         )

@@ -190,7 +190,9 @@ def test_a_viser_tab_shows_the_ghost_once_a_policy_is_active(studio, tmp_path):
 
     frontend = ViserFrontend(studio, host="127.0.0.1", port=0)
     session = studio.create_session(mode="vr", operator="ann", seed=1)
-    client = ViserProtocolClient(frontend.port, search=f"?session={session.id}")
+    client = ViserProtocolClient(
+        frontend.port, search=f"?session={session.id}", headers=frontend.relay_headers
+    )
     try:
         client.wait_for(lambda x: x.get("name") == "/scene/ghost/gripper")
         mark = client.mark()

@@ -1,36 +1,76 @@
-"""viser operator tabs through a protocol-level client: binding, scene, hotkeys, buttons."""
+"""viser operator tabs through a protocol-level client: binding, scene, hotkeys, buttons.
+
+The tabs speak to viser as a browser does: through the studio's relay on the API port
+(``/viser``, a real uvicorn here) with the viser cookie and the studio's own Origin; the relay's
+refusals and the loopback port's own check are tested at the end.
+"""
 
 from __future__ import annotations
 
 import math
+import threading
 import time
+from collections.abc import Iterator
+from dataclasses import dataclass
 
+import httpx
 import pytest
+import uvicorn
+from websockets.exceptions import ConnectionClosed, InvalidStatus
+from websockets.sync.client import connect
 
+from server.app import create_app
+from server.auth import viser_cookie_name, viser_cookie_value
 from server.viser_app import ViserFrontend
 from server.viser_protocol import ViserProtocolClient
+from tests.e2e.studio import free_port
+from tests.polling import wait_for
+
+
+@dataclass
+class Served:
+    """A studio's app under a real uvicorn with its viser frontend on loopback."""
+
+    port: int
+    front: ViserFrontend
+    cookie: str  # the Cookie header a signed-in browser sends
+
+    @property
+    def origin(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def tab(self, search: str = "", **headers: str) -> ViserProtocolClient:
+        """A tab through the relay, signed in, from the studio's own page (or ``headers``)."""
+        sent = {"Cookie": self.cookie, "Origin": self.origin, **headers}
+        return ViserProtocolClient(self.port, search=search, path="/viser", headers=sent)
 
 
 @pytest.fixture
-def frontend(studio):
+def frontend(studio) -> Iterator[Served]:
+    port = free_port()
+    studio.config.api_port = port
     front = ViserFrontend(studio, host="127.0.0.1", port=0)
-    yield front
+    server = uvicorn.Server(
+        uvicorn.Config(create_app(studio), host="127.0.0.1", port=port, log_level="warning")
+    )
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    wait_for(lambda: server.started, 30.0, 0.05, "uvicorn to start")
+    cookie = f"{viser_cookie_name(port)}={viser_cookie_value(studio.token)}"
+    yield Served(port, front, cookie)
+    server.should_exit = True
+    thread.join(timeout=10)
     studio.viser = None
     front.stop()
 
 
 def _wait(predicate, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.02)
-    raise TimeoutError("condition not met")
+    wait_for(predicate, timeout, 0.02)
 
 
 def test_tab_binds_to_its_session_and_hotkeys_step_the_env(studio, frontend):
     session = studio.create_session(mode="vr", operator="ann", input_device="keyboard")
-    client = ViserProtocolClient(frontend.port, search=f"?session={session.id}")
+    client = frontend.tab(search=f"?session={session.id}")
     try:
         part = client.wait_for(
             lambda x: x["type"] == "MeshMessage" and x["name"].startswith("/scene/parts/")
@@ -55,7 +95,7 @@ def test_tab_binds_to_its_session_and_hotkeys_step_the_env(studio, frontend):
 
 def test_buttons_record_a_keyboard_demo_into_the_store(studio, frontend):
     session = studio.create_session(mode="vr", operator="ann")
-    client = ViserProtocolClient(frontend.port, search=f"?session={session.id}")
+    client = frontend.tab(search=f"?session={session.id}")
     try:
         client.click("Start recording")
         _wait(lambda: session.recording == "recording")
@@ -75,7 +115,7 @@ def test_buttons_record_a_keyboard_demo_into_the_store(studio, frontend):
 
 
 def test_tab_without_a_session_gets_its_own_vr_session(studio, frontend):
-    client = ViserProtocolClient(frontend.port, search="")
+    client = frontend.tab(search="")
     try:
         _wait(lambda: len(studio.sessions) == 1)
         (session,) = studio.sessions.values()
@@ -108,7 +148,7 @@ def test_av_tab_shows_the_cloud_and_estimates(studio, frontend):
     ]
     scene_id = studio.store.put_scene(snap.to_bytes(), {"source": "test"})
     session = studio.create_session(mode="av", operator="bo", scene_id=scene_id)
-    client = ViserProtocolClient(frontend.port, search=f"?session={session.id}")
+    client = frontend.tab(search=f"?session={session.id}")
     try:
         cloud = client.wait_for(lambda x: x["type"] == "PointCloudMessage")
         points = cloud["props"]["points"]
@@ -123,7 +163,7 @@ def test_gizmo_drag_servos_the_tcp(studio, frontend):
     from viser import _messages as m
 
     session = studio.create_session(mode="vr", operator="ann")
-    client = ViserProtocolClient(frontend.port, search=f"?session={session.id}")
+    client = frontend.tab(search=f"?session={session.id}")
     try:
         gizmo = client.wait_for(lambda x: x["type"] == "TransformControlsMessage")
         tcp = session.state()["tcp"]
@@ -142,3 +182,78 @@ def test_gizmo_drag_servos_the_tcp(studio, frontend):
         assert session.state()["step"] == 3
     finally:
         client.close()
+
+
+# -- the relay and the loopback port: who is let in ---------------------------------------------
+def _refused_status(frontend: Served, headers: dict[str, str]) -> int:
+    with pytest.raises(InvalidStatus) as refused:
+        ViserProtocolClient(frontend.port, path="/viser", headers=headers)
+    return refused.value.response.status_code
+
+
+def test_relay_refuses_a_tab_without_the_cookie_or_from_another_origin(studio, frontend):
+    victim = studio.create_session(mode="vr", operator="ann")
+    origin = {"Origin": frontend.origin}
+    assert _refused_status(frontend, origin) == 401
+    assert _refused_status(frontend, {**origin, "Cookie": f"{frontend.cookie[:-4]}beef"}) == 401
+    evil = {"Cookie": frontend.cookie, "Origin": "http://evil.example"}
+    assert _refused_status(frontend, evil) == 403
+    other_port = {"Cookie": frontend.cookie, "Origin": f"http://127.0.0.1:{frontend.port + 1}"}
+    assert _refused_status(frontend, other_port) == 403  # same site, other origin: refused too
+    assert list(studio.sessions) == [victim.id]  # no tab was made, none bound
+    assert victim.state()["step"] == 0
+    assert frontend.front.views == {}
+
+
+def test_relay_passes_the_subprotocol_and_the_close_code(frontend):
+    # no viser-v{version} subprotocol: viser closes with 1002, and the page must see that code
+    ws = connect(
+        f"ws://127.0.0.1:{frontend.port}/viser",
+        additional_headers={"Cookie": frontend.cookie, "Origin": frontend.origin},
+    )
+    assert ws.subprotocol is None
+    with pytest.raises(ConnectionClosed):
+        ws.recv(timeout=10)
+    assert ws.close_code == 1002
+    assert "Version mismatch" in (ws.close_reason or "")
+    tab = frontend.tab()
+    try:
+        assert tab.ws.subprotocol.startswith("viser-v")
+        assert tab.wait_for(lambda x: x["type"] == "RegisterCommandMessage")
+    finally:
+        tab.close()
+
+
+def test_the_loopback_port_closes_clients_that_bypass_the_relay(studio, frontend):
+    victim = studio.create_session(mode="vr", operator="ann")
+    bare = ViserProtocolClient(frontend.front.port, search=f"?session={victim.id}")
+    try:
+        _wait(lambda: bare._closed, timeout=20)
+        assert bare.ws.close_code == 4401
+        kinds = {m["type"] for m in bare.messages}
+        assert "ThemeConfigurationMessage" in kinds  # it did reach viser...
+        assert not kinds & {"RegisterCommandMessage", "GuiButtonMessage", "MeshMessage"}
+    finally:
+        bare.close()
+    assert list(studio.sessions) == [victim.id]  # ...and got no session, no GUI, no binding
+    assert frontend.front.views == {}
+
+
+def test_viser_page_needs_the_cookie(studio, frontend):
+    base = f"http://127.0.0.1:{frontend.port}"
+    bare = httpx.get(f"{base}/viser/?session=abc")
+    assert bare.status_code == 401
+    assert "viser needs the studio token" in bare.text  # webui/viser-signin.html
+    assert httpx.get(f"{base}/viser", follow_redirects=False).headers["location"] == "/viser/"
+    login = httpx.post(f"{base}/api/login", headers={"Authorization": f"Bearer {studio.token}"})
+    assert login.status_code == 204
+    set_cookie = login.headers["set-cookie"].lower()
+    for part in ("httponly", "samesite=strict", "path=/viser"):
+        assert part in set_cookie
+    assert studio.token not in login.headers["set-cookie"]  # the cookie is not the API token
+    page = httpx.get(f"{base}/viser/", cookies=login.cookies)
+    assert page.status_code == 200
+    assert "<title>Viser</title>" in page.text
+    assert httpx.post(f"{base}/api/login").status_code == 401
+    wrong = httpx.post(f"{base}/api/login", headers={"Authorization": "Bearer nope"})
+    assert wrong.status_code == 403 and "set-cookie" not in wrong.headers
