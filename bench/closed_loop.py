@@ -25,6 +25,7 @@ from server.handoff import TcpTargetPublisher
 from trainer.policies import PolicyRegistry
 from trainer.service import TrainerService
 from trainer.service_client import TrainingClient
+from trainer.signing import new_keypair
 
 ENV = "tests.trainer.reach_env:avstudio-test/Reach-v0"
 SMALL = {"env.id": ENV, "env.n_envs": 2, "hyperparameters.n_steps": 256,
@@ -59,12 +60,13 @@ def handoff_rate(a, b, n: int = 5000) -> dict:
 
 def job_timeline(a, b, steps: int) -> dict:
     data = Path(tempfile.mkdtemp())
-    service = TrainerService(b, data / "trainer", resync_s=None, tick_s=0.05)
+    private, public = new_keypair()  # what demos_store.credentials makes for a real pair
+    service = TrainerService(b, data / "trainer", resync_s=None, tick_s=0.05, signing_key=private)
     client = TrainingClient(a)
     studio = PolicyRegistry(data / "studio")
     marks: dict[str, float] = {}
     client.on_status(lambda s: marks.setdefault(s["status"], time.perf_counter()))
-    client.follow_into(studio)
+    client.follow_into(studio, public_key=public)
     t0 = time.perf_counter()
     job_id = client.submit({"method": "rl", "steps": steps, "overrides": SMALL})
     accepted = time.perf_counter()
@@ -75,7 +77,7 @@ def job_timeline(a, b, steps: int) -> dict:
     info = studio.active()
     service.close()
     client.close()
-    bundle = len(PolicyRegistry(data / "trainer" / "policies").bundle(info.version))
+    bundle = len(PolicyRegistry(data / "trainer" / "policies").bundle(info.version, private))
     return {
         "submit_ack_ms": round((accepted - t0) * 1e3, 1),
         "to_running_s": round(marks.get("running", float("nan")) - t0, 2),

@@ -3,7 +3,8 @@
     .venv/bin/python bench/refinement.py [--steps 300000] [--policy RUN_DIR] [--json]
 
 1. **policy**: PPO with `configs/rl.yaml` for `--steps` (or `--policy RUN_DIR`, a finished
-   `trainer.train` run: `policy.zip` + `config.yaml`), added to a studio's registry, active;
+   `trainer.train` run: `policy.safetensors` or `policy.zip` + `config.yaml`), added to a
+   studio's registry, active;
 2. **faults**: the studio's inference runner (`server.inference`, its own thread, fault-search
    seeds from 2,000,000) runs it until `--faults` failed grasps are in the queue;
 3. **clearance**: the simulated operator (the scripted demonstrator,
@@ -34,6 +35,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from safetensors.torch import load_file  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
 from server.studio import Studio, StudioConfig  # noqa: E402
@@ -53,9 +55,13 @@ def log(message: str) -> None:
 class StartFrom(BaseCallback):
     """Load a trained policy's weights (actor, critic, log std) when training starts."""
 
-    def __init__(self, policy_zip: Path) -> None:
+    def __init__(self, run_dir: Path) -> None:
         super().__init__()
-        self.state = load_model(policy_zip).policy.state_dict()
+        weights = run_dir / "policy.safetensors"
+        if weights.exists():
+            self.state = load_file(weights)
+        else:  # a run from before policy.safetensors: its zip is this user's own file
+            self.state = load_model(run_dir / "policy.zip").policy.state_dict()
 
     def _on_training_start(self) -> None:
         self.model.policy.load_state_dict(self.state)
@@ -73,7 +79,7 @@ def fine_tune(config, old_run: Path, extra: int, out: Path, demos=None):
         demos=demos,
         progress_bar=False,
         torch_threads=1,
-        callbacks=[StartFrom(old_run / "policy.zip")],
+        callbacks=[StartFrom(old_run)],
     )
 
 

@@ -6,6 +6,7 @@ from demos_store.cli import demos_app, faults_app
 from server.bus_cli import bus_app
 from server.serve import serve_command
 from trainer.cli import experiment_command, train_command
+from trainer.policy_convert import policies_app
 from trainer.service_cli import trainer_service_command
 from twin.cli import app as twin_app
 from twin.perception.cli import perceive_command
@@ -24,6 +25,7 @@ app.command("perceive")(perceive_command)
 app.command("serve")(serve_command)
 app.command("trainer-service")(trainer_service_command)
 app.add_typer(bus_app, name="bus")
+app.add_typer(policies_app, name="policies")
 
 if __name__ == "__main__":
     app()

@@ -10,8 +10,9 @@ z ∈ [-0.02, 0.35] m, and a rotation refused when it would tilt the approach ax
 `PolicyPreview` runs the policy off the control thread: `request(session)` (called from a
 session listener, i.e. on the control thread) only copies the observation and the TCP pose
 (a few microseconds) and wakes the preview's own thread, which loads the active policy once
-per version (`PolicyRegistry.load`), computes `act(obs)` and the proposed pose and hands it
-to `on_pose(position, wxyz, version)`; requests that pile up meanwhile collapse to the newest.
+per version (`PolicyRegistry.load`: tensors into a rebuilt network, nothing unpickled),
+computes `act(obs)` and the proposed pose and hands it to `on_pose(position, wxyz, version)`;
+requests that pile up meanwhile collapse to the newest.
 """
 
 from __future__ import annotations
@@ -95,6 +96,10 @@ class PolicyCache:
                 try:
                     self._loaded = self.registry.load(active.version)
                     self._failed = None
+                except ValueError as exc:  # a PolicyError: legacy zip, damaged files ...
+                    log.warning("preview: cannot load policy %s: %s", active.version, exc)
+                    self._failed, self._loaded = active.version, None
+                    return None
                 except Exception:
                     log.exception("preview: cannot load policy %s", active.version)
                     self._failed, self._loaded = active.version, None

@@ -131,9 +131,23 @@ class Studio:
         self.publisher = EpisodePublisher(session, self.store, prefix=prefix)
         self.training = TrainingClient(session, prefix, timeout_s=self.config.train_timeout_s)
         self.jobs.follow(self.training)
-        if self.policies is not None:
-            self.training.follow_into(self.policies)  # hot reload: add + activate newer ones
+        if self.policies is not None:  # hot reload: add + activate newer ones, if trainer-signed
+            self.training.follow_into(self.policies, public_key=self._policy_public_key())
             self.training.on_policy(lambda _bundle, _meta: self.policy_changed())
+
+    def _policy_public_key(self) -> bytes | None:
+        """The trainer's policy signing key (``credentials/policy-signing.pub``), or None:
+        then no policy from the bus is accepted (``follow_into`` logs that once)."""
+        from trainer.signing import PUBLIC_KEY_FILE, SigningError, load_public_key
+
+        path = self.data_dir / PUBLIC_KEY_FILE
+        if not path.exists():
+            return None
+        try:
+            return load_public_key(path)
+        except SigningError as exc:
+            log.warning("policy signing key unusable: %s", exc)
+            return None
 
     def on_review(self, episode_id: str, status: str) -> None:
         """After an accept/reject in the studio: tell the bus (accepted demos go out whole)."""

@@ -192,11 +192,10 @@ def untrained_policy(registry, tmp: Path, seed: int = 0):
     venv = build_vec_env(config.env.id, 1, seed, config.env.vec_env, config.env.kwargs)
     try:
         model = build_model(config, venv)
-        model.save(tmp / "policy.zip")
     finally:
         venv.close()
-    return registry.add_bytes(
-        (tmp / "policy.zip").read_bytes(),
+    return registry.add_model(
+        model,
         yaml.safe_dump(config.model_dump(mode="json")),
         {"num_timesteps": 0, "curve": []},
         {"source": {"test": "untrained"}},

@@ -1,27 +1,38 @@
 """Policy versions on disk: what the trainer service publishes and the studio loads and runs.
 
-A `PolicyRegistry(root)` keeps one folder per version::
+A `PolicyRegistry(root)` keeps one folder per version, data only (nothing that unpickles)::
 
-    <root>/<version>/policy.zip     SB3 model (HybridPPO / HybridSAC)
-    <root>/<version>/config.yaml    the method config it trained with (env id and kwargs)
-    <root>/<version>/metrics.json   training curve (see trainer.callbacks.TrainingMetrics)
-    <root>/<version>/meta.json      version, method, created_at, source, metrics summary, sha256
-    <root>/active.json              {"version": ...}: the active policy, survives restarts
+    <root>/<version>/policy.safetensors  the SB3 policy's tensors (see trainer.policy_model)
+    <root>/<version>/policy.json         policy class + observation / action spaces
+    <root>/<version>/config.yaml         the method config it trained with (network, env)
+    <root>/<version>/metrics.json        training curve (see trainer.callbacks.TrainingMetrics)
+    <root>/<version>/meta.json           version, method, created_at, source, metrics, sha256
+    <root>/active.json                   {"version": ...}: the active policy, survives restarts
 
 Versions are `v<seq:04d>-<method>-<sha8>`: sortable (the sequence number grows with every
 version the registry adds), unique (the hash is the weights'), readable ("v0003-ref-1a2b3c4d").
 Versions made elsewhere (by the trainer service, arriving over Zenoh) keep their name.
 
+`load(version=None)` rebuilds the network from `config.yaml` and `policy.json` and loads the
+tensors into it (`trainer.policy_model.rebuild`): a `LoadedPolicy` whose `act(obs)` is the
+deterministic action, with the env id and kwargs it trained with (`make_env()` builds it).
+
 Adding is atomic (files are written to a hidden temp folder, then renamed) and idempotent: the
 same weights under the same version are accepted again without change, other weights under an
-existing version are refused. Every problem raises a `PolicyError` subclass whose message says
-what to do: `PolicyNotFoundError`, `PolicyDamagedError`, `PolicyConflictError`.
+existing version are refused. `add_run` takes a local run directory (`policy.safetensors`, or
+the user's own SB3 `policy.zip`, converted), `add_model` an SB3 model in this process.
 
-`bundle(version)` / `add_bundle(data)` turn a version into one blob and back (a zip of the four
-files): the form it takes on the bus.
+`bundle(version, signing_key)` / `add_bundle(data, public_key)` are the wire form
+(`trainer.policy_bundle`): the five files in one zip, Ed25519-signed by the trainer service;
+`add_bundle` refuses a bundle that is unsigned, signed by another key, changed, oversized or
+carries code, before it parses anything.
 
-`load(version=None)` returns a `LoadedPolicy` (default: the active version) whose `act(obs)` is
-the deterministic action, with the env id and kwargs it trained with (`make_env()` builds it).
+Versions written before this format hold an SB3 `policy.zip` (pickled code): they are listed,
+but `load` / `activate` / `bundle` refuse them with `PolicyLegacyError`, whose message names
+`avstudio policies convert`, which rewrites them once (`trainer.policy_convert`).
+
+Every problem raises a `PolicyError` subclass whose message says what to do (see
+`trainer.policy_errors`).
 """
 
 from __future__ import annotations
@@ -29,155 +40,54 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import hashlib
-import io
 import json
-import math
 import os
-import re
 import shutil
 import tempfile
 import time
-import zipfile
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
-FILES = ("policy.zip", "config.yaml", "metrics.json", "meta.json")
-VERSION_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
-_SEQ_RE = re.compile(r"^v(\d+)-")
-MAX_BUNDLE_BYTES = 512 * 1024 * 1024
+from trainer import policy_bundle
+from trainer.policy_errors import (
+    CONVERT_COMMAND,
+    PolicyBundleError,
+    PolicyConflictError,
+    PolicyDamagedError,
+    PolicyError,
+    PolicyLegacyError,
+    PolicyNotFoundError,
+    PolicySignatureError,
+)
+from trainer.policy_info import (
+    VERSION_RE,
+    PolicyInfo,
+    check_version,
+    seq_of,
+    slug,
+    sort_key,
+    summarize_metrics,
+)
 
-
-class PolicyError(ValueError):
-    """Base of every registry problem; the message says what to do."""
-
-
-class PolicyNotFoundError(PolicyError, KeyError):
-    """No such version (or no active version)."""
-
-    def __str__(self) -> str:  # KeyError would repr() the message
-        return str(self.args[0]) if self.args else "policy not found"
-
-
-class PolicyDamagedError(PolicyError):
-    """A version's files are missing, unreadable, or not what its meta.json says."""
-
-
-class PolicyConflictError(PolicyError):
-    """A version name already holds other weights."""
-
-
-@dataclass(frozen=True)
-class PolicyInfo:
-    """One version as listed: what `meta.json` holds, plus whether it is active."""
-
-    version: str
-    method: str
-    created_at: str
-    sha256: str
-    metrics: dict[str, Any] = field(default_factory=dict)
-    source: dict[str, Any] = field(default_factory=dict)
-    env_id: str | None = None
-    active: bool = False
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-def seq_of(version: str) -> int:
-    """The sequence number of a `v<seq>-...` version, else -1 (sorts first)."""
-    match = _SEQ_RE.match(version)
-    return int(match.group(1)) if match else -1
-
-
-def sort_key(version: str) -> tuple[int, str]:
-    return seq_of(version), version
-
-
-def check_version(version: str) -> str:
-    if not isinstance(version, str) or not VERSION_RE.match(version):
-        raise PolicyError(
-            f"invalid policy version {version!r}: use letters, digits, '.', '_' and '-' "
-            "(at most 128 characters, not starting with a dot or dash)"
-        )
-    return version
-
-
-def _slug(method: str) -> str:
-    slug = re.sub(r"[^a-z0-9_]+", "_", str(method).lower()).strip("_")
-    return slug[:32] or "policy"
-
-
-def _finite(value: Any) -> float | None:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        return None
-    return value if math.isfinite(value) else None
-
-
-def summarize_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
-    """The few numbers a list of policies shows: final success / reward / length, steps."""
-    from trainer.evaluate import final_value
-
-    summary: dict[str, Any] = {"num_timesteps": int(metrics.get("num_timesteps") or 0)}
-    for key, name in (
-        ("success_rate", "final_success"),
-        ("reward_mean", "final_reward"),
-        ("length_mean", "final_length"),
-    ):
-        try:
-            summary[name] = _finite(final_value(metrics, key))
-        except (KeyError, TypeError, ValueError):
-            summary[name] = None
-    for key in ("wall_time_s", "fps"):
-        if key in metrics:
-            summary[key] = _finite(metrics[key])
-    return summary
-
-
-class LoadedPolicy:
-    """A version ready to act: `act(obs)` is the policy's deterministic (mean) action."""
-
-    def __init__(self, info: PolicyInfo, model: Any, config: Any, path: Path) -> None:
-        self.info, self.model, self.config, self.path = info, model, config, path
-        self.version = info.version
-        self.env_id: str = config.env.id
-        self.env_kwargs: dict[str, Any] = dict(config.env.kwargs)
-        self.observation_shape = tuple(model.observation_space.shape or ())
-        self.action_space = model.action_space
-
-    def act(self, obs: Any) -> np.ndarray:
-        """The action for one observation (or a batch of them), in the env's action space."""
-        obs = np.asarray(obs, dtype=np.float32)
-        if obs.shape != self.observation_shape and obs.shape[1:] != self.observation_shape:
-            raise PolicyError(
-                f"policy {self.version} observes shape {self.observation_shape}, got {obs.shape}"
-            )
-        action, _ = self.model.predict(obs, deterministic=True)
-        return np.asarray(action, dtype=np.float32)
-
-    def make_env(self, dense_reward: bool = False) -> Any:
-        """The env this policy trained in (its config's id and kwargs), shaping off by default."""
-        import gymnasium
-
-        from trainer.train import make_env
-
-        try:
-            env = make_env(self.env_id, dict(self.env_kwargs))
-        except gymnasium.error.Error as exc:  # e.g. trained in a twin version no longer here
-            raise PolicyError(
-                f"policy {self.version} acts in {self.env_id}, which cannot be made here "
-                f"({exc}): train a new version"
-            ) from None
-        if hasattr(env.unwrapped, "set_dense_reward"):
-            env.unwrapped.set_dense_reward(dense_reward)
-        return env
+# trainer.policy_model (torch, SB3) is imported where a network is built, not here: the studio
+# imports this module for its error types and lists without paying for torch.
+FILES = policy_bundle.FILES
+WEIGHTS, SPEC, LEGACY = "policy.safetensors", "policy.json", "policy.zip"
+__all__ = [
+    "PolicyBundleError",
+    "PolicyConflictError",
+    "PolicyDamagedError",
+    "PolicyError",
+    "PolicyInfo",
+    "PolicyLegacyError",
+    "PolicyNotFoundError",
+    "PolicyRegistry",
+    "PolicySignatureError",
+]
 
 
 class PolicyRegistry:
@@ -279,25 +189,35 @@ class PolicyRegistry:
             _write_atomic(self.root / "active.json", json.dumps({"version": version}).encode())
         return self.get(version)
 
+    def is_legacy(self, version: str) -> bool:
+        """Whether a version still holds the old SB3 `policy.zip` instead of safetensors."""
+        folder = self._dir(version)
+        return (folder / LEGACY).is_file() and not (folder / WEIGHTS).is_file()
+
     def verify(self, version: str) -> dict[str, Any]:
         """Check a version's files against its meta.json; returns the meta."""
         meta = self._meta(version)
         folder = self._dir(version)
+        if self.is_legacy(version):
+            raise PolicyLegacyError(
+                f"policy {version} is stored as an SB3 policy.zip (pickled code), which is "
+                f"not loaded any more: convert it once with `{CONVERT_COMMAND}`"
+            )
         for name in FILES:
             if not (folder / name).is_file():
                 raise PolicyDamagedError(f"policy {version}: {name} is missing")
-        digest = hashlib.sha256((folder / "policy.zip").read_bytes()).hexdigest()
+        digest = hashlib.sha256((folder / WEIGHTS).read_bytes()).hexdigest()
         if digest != meta.get("sha256"):
             raise PolicyDamagedError(
-                f"policy {version}: policy.zip does not match its sha256 (damaged or replaced); "
+                f"policy {version}: {WEIGHTS} does not match its sha256 (damaged or replaced); "
                 "re-add it from its run directory or the trainer service"
             )
         return meta
 
-    def load(self, version: str | None = None, device: str = "cpu") -> LoadedPolicy:
-        """Load a version (default: the active one) for inference."""
+    def load(self, version: str | None = None, device: str = "cpu") -> Any:
+        """Load a version (default: the active one) for inference: a `LoadedPolicy`."""
         from trainer.config import ConfigError, load_config
-        from trainer.train import ensure_registered, load_model
+        from trainer.policy_model import LoadedPolicy, rebuild
 
         if version is None:
             version = self._active_version()
@@ -310,60 +230,88 @@ class PolicyRegistry:
         except ConfigError as exc:
             raise PolicyDamagedError(f"policy {version}: config.yaml is invalid: {exc}") from None
         try:
-            ensure_registered(config.env.id)
-            model = load_model(folder / "policy.zip", device=device)
-        except Exception as exc:  # SB3 raises many kinds on a bad zip
-            raise PolicyDamagedError(f"policy {version}: cannot load policy.zip: {exc}") from None
+            spec = (folder / SPEC).read_text()
+            model = rebuild((folder / WEIGHTS).read_bytes(), json.loads(spec), config, device)
+        except (OSError, ValueError) as exc:
+            raise PolicyDamagedError(f"policy {version}: {exc}") from None
         return LoadedPolicy(self._info(meta, self._active_version()), model, config, folder)
 
     def path(self, version: str) -> Path:
-        """The folder of a version (its `policy.zip` is what `load_model` reads)."""
+        """The folder of a version."""
         self._meta(version)
         return self._dir(version)
 
     # -- adding -------------------------------------------------------------------------------
     def next_version(self, method: str, sha256: str) -> str:
         seq = max((seq_of(v) for v in self.versions()), default=0) + 1
-        return f"v{seq:04d}-{_slug(method)}-{sha256[:8]}"
+        return f"v{seq:04d}-{slug(method)}-{sha256[:8]}"
 
     def add_run(
         self, run_dir: str | Path, version: str | None = None, meta: dict[str, Any] | None = None
     ) -> PolicyInfo:
-        """Add the result of `trainer.train.train` (its `policy.zip`, config, metrics)."""
+        """Add the result of `trainer.train.train`: its `policy.safetensors` + `policy.json`
+        (or, from a run made before them, its `policy.zip`: the user's own file), config and
+        metrics."""
+        from trainer.policy_model import from_sb3_zip
+
         run = Path(run_dir)
         try:
-            policy = (run / "policy.zip").read_bytes()
+            if (run / WEIGHTS).is_file():
+                weights, spec = (run / WEIGHTS).read_bytes(), (run / SPEC).read_text()
+            else:
+                weights, spec = from_sb3_zip(run / LEGACY) if (run / LEGACY).is_file() else ((), "")
             config = (run / "config.yaml").read_text()
             metrics = json.loads((run / "metrics.json").read_text())
         except (OSError, ValueError) as exc:
             raise PolicyError(f"{run} is not a finished training run: {exc}") from None
+        if not weights:
+            raise PolicyError(f"{run} is not a finished training run: it has no {WEIGHTS}")
         source = {"run_dir": str(run), **((meta or {}).get("source") or {})}
-        return self.add_bytes(policy, config, metrics, {**(meta or {}), "source": source}, version)
+        return self.add_files(
+            weights, spec, config, metrics, {**(meta or {}), "source": source}, version
+        )
 
-    def add_bytes(
+    def add_model(
         self,
-        policy: bytes,
+        model: Any,
         config: str,
         metrics: dict[str, Any] | str,
         meta: dict[str, Any] | None = None,
         version: str | None = None,
     ) -> PolicyInfo:
-        """Add a version from its pieces (weights zip, config YAML text, metrics).
+        """Add an SB3 model (or policy) living in this process, with its config YAML text."""
+        from trainer.policy_model import policy_files
+
+        weights, spec = policy_files(model)
+        return self.add_files(weights, spec, config, metrics, meta, version)
+
+    def add_files(
+        self,
+        weights: bytes,
+        spec: dict[str, Any] | str,
+        config: str,
+        metrics: dict[str, Any] | str,
+        meta: dict[str, Any] | None = None,
+        version: str | None = None,
+    ) -> PolicyInfo:
+        """Add a version from its pieces (safetensors bytes, policy.json, config YAML, metrics).
 
         `meta` may carry `method`, `source` (e.g. `{"job": id}`), `created_at` and anything
         else to keep; `version` keeps a name given elsewhere, else the next one is made.
         """
         from trainer.config import ConfigError, validate_config
 
-        if not isinstance(policy, bytes | bytearray) or not zipfile.is_zipfile(io.BytesIO(policy)):
-            raise PolicyDamagedError("policy weights are not a zip file (an SB3 policy.zip)")
+        if not isinstance(weights, bytes | bytearray) or not _looks_like_safetensors(weights):
+            raise PolicyDamagedError(f"policy weights are not {WEIGHTS} (safetensors)")
         try:
+            spec_text = spec if isinstance(spec, str) else json.dumps(spec)
+            _check_spec(spec_text)
             metrics = json.loads(metrics) if isinstance(metrics, str) else dict(metrics)
             parsed = validate_config(yaml.safe_load(config), source="config.yaml")
         except (ValueError, TypeError, yaml.YAMLError, ConfigError) as exc:
-            raise PolicyDamagedError(f"policy config or metrics are invalid: {exc}") from None
+            raise PolicyDamagedError(f"policy spec, config or metrics are invalid: {exc}") from None
         meta = dict(meta or {})
-        sha = hashlib.sha256(policy).hexdigest()
+        sha = hashlib.sha256(weights).hexdigest()
         method = str(meta.get("method") or parsed.method)
         with self._locked():
             if version is None:
@@ -373,8 +321,7 @@ class PolicyRegistry:
                 version = self.next_version(method, sha)
             check_version(version)
             if (self._dir(version) / "meta.json").exists():
-                old = self._meta(version)
-                if old.get("sha256") != sha:
+                if self._meta(version).get("sha256") != sha:
                     raise PolicyConflictError(
                         f"policy version {version} already exists with other weights"
                     )
@@ -390,58 +337,71 @@ class PolicyRegistry:
                 "metrics": meta.get("metrics") or summarize_metrics(metrics),
                 "sha256": sha,
             }
-            tmp = Path(tempfile.mkdtemp(prefix=".add-", dir=self.root))
-            try:
-                (tmp / "policy.zip").write_bytes(bytes(policy))
-                (tmp / "config.yaml").write_text(config)
-                (tmp / "metrics.json").write_text(json.dumps(metrics))
-                (tmp / "meta.json").write_text(json.dumps(full, indent=1))
-                for name in FILES:
-                    _fsync(tmp / name)
-                os.rename(tmp, self._dir(version))
-            except BaseException:
-                shutil.rmtree(tmp, ignore_errors=True)
-                raise
+            files = {
+                WEIGHTS: bytes(weights),
+                SPEC: spec_text.encode(),
+                "config.yaml": config.encode(),
+                "metrics.json": json.dumps(metrics).encode(),
+                "meta.json": json.dumps(full, indent=1).encode(),
+            }
+            self._write_version(version, files)
         return self.get(version)
 
-    # -- one blob for the wire ------------------------------------------------------------------
-    def bundle(self, version: str) -> bytes:
-        """A version's four files as one zip blob (what `add_bundle` takes)."""
+    def _write_version(self, version: str, files: dict[str, bytes]) -> None:
+        """Write a version's folder atomically (a temp folder renamed into place)."""
+        tmp = Path(tempfile.mkdtemp(prefix=".add-", dir=self.root))
+        try:
+            for name, data in files.items():
+                (tmp / name).write_bytes(data)
+                _fsync(tmp / name)
+            os.rename(tmp, self._dir(version))
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+    def rewrite(self, version: str, files: dict[str, bytes]) -> PolicyInfo:
+        """Replace an existing version's files at once, keeping its name (for conversions)."""
+        folder = self.path(version)
+        with self._locked():
+            old = folder.with_name(f".old-{version}-{time.monotonic_ns()}")
+            os.rename(folder, old)
+            try:
+                self._write_version(version, files)
+            except BaseException:
+                os.rename(old, folder)
+                raise
+            shutil.rmtree(old, ignore_errors=True)
+        return self.get(version)
+
+    def legacy_versions(self) -> list[str]:
+        """Versions still stored as SB3 `policy.zip` (see `trainer.policy_convert`)."""
+        return [v for v in self.versions() if self.is_legacy(v)]
+
+    # -- one signed blob for the wire ---------------------------------------------------------
+    def bundle(self, version: str, signing_key: bytes) -> bytes:
+        """A version's five files as one bundle, signed with the raw Ed25519 `signing_key`."""
         self.verify(version)
         folder = self._dir(version)
-        out = io.BytesIO()
-        with zipfile.ZipFile(out, "w", zipfile.ZIP_STORED) as archive:
-            for name in FILES:
-                archive.write(folder / name, name)
-        return out.getvalue()
+        return policy_bundle.pack({n: (folder / n).read_bytes() for n in FILES}, signing_key)
 
-    def add_bundle(self, data: bytes) -> PolicyInfo:
-        """Add a version received as a `bundle` blob, under the version its meta.json names."""
-        return self.add_bytes(**unpack_bundle(data))
+    def add_bundle(self, data: bytes, public_key: bytes) -> PolicyInfo:
+        """Add a version received as a bundle, under the version its meta.json names, if its
+        signature verifies under `public_key` (`PolicySignatureError`, `PolicyBundleError`)."""
+        return self.add_files(**policy_bundle.read_version(data, public_key))
 
 
-def unpack_bundle(data: bytes) -> dict[str, Any]:
-    """The pieces of a bundle as `add_bytes` keyword arguments; `PolicyDamagedError` if bad."""
-    if not isinstance(data, bytes | bytearray) or len(data) > MAX_BUNDLE_BYTES:
-        raise PolicyDamagedError("a policy bundle must be bytes of at most 512 MiB")
-    try:
-        with zipfile.ZipFile(io.BytesIO(data)) as archive:
-            names = set(archive.namelist())
-            if not set(FILES) <= names:
-                raise PolicyDamagedError(f"policy bundle lacks {sorted(set(FILES) - names)}")
-            meta = json.loads(archive.read("meta.json"))
-            pieces = {
-                "policy": archive.read("policy.zip"),
-                "config": archive.read("config.yaml").decode(),
-                "metrics": json.loads(archive.read("metrics.json")),
-            }
-    except (zipfile.BadZipFile, ValueError, UnicodeDecodeError, KeyError) as exc:
-        raise PolicyDamagedError(f"not a policy bundle: {exc}") from None
-    if not isinstance(meta, dict) or not isinstance(meta.get("version"), str):
-        raise PolicyDamagedError("policy bundle: meta.json names no version")
-    if hashlib.sha256(pieces["policy"]).hexdigest() != meta.get("sha256"):
-        raise PolicyDamagedError("policy bundle: weights do not match their sha256")
-    return {**pieces, "meta": meta, "version": check_version(meta["version"])}
+def _looks_like_safetensors(data: bytes) -> bool:
+    """A safetensors header: 8 bytes little-endian length, then a JSON object."""
+    if len(data) < 10:
+        return False
+    size = int.from_bytes(data[:8], "little")
+    return 2 <= size <= len(data) - 8 and data[8:9] == b"{"
+
+
+def _check_spec(text: str) -> None:
+    spec = json.loads(text)
+    if not isinstance(spec, dict) or spec.get("kind") != "avstudio-policy-spec":
+        raise ValueError(f"{SPEC} is not an avstudio-policy-spec")
 
 
 def _now() -> str:

@@ -14,10 +14,13 @@ once: a bad job gets a `failed` status with the reason, never a crash. Valid job
 and run one at a time (`workers`) in worker processes (`trainer.worker_process`), so the
 service keeps answering while it trains. Each status change is written to SQLite first and then
 put on `{prefix}/train/progress/{id}`; a finished job's policy is added to the registry and put
-on `{prefix}/policy/{version}`. Puts to nobody are lost, so the same keys are also queryables
-served from disk: a client that starts late (or after a restart of either side) asks for the
-newest policy and the latest status of its jobs. A get on `{prefix}/train/cancel/{id}` cancels a
-queued or running job: its worker is ended, the job is `cancelled` for good, no policy.
+on `{prefix}/policy/{version}` as a bundle signed with the service's Ed25519 `signing_key`
+(`trainer.policy_bundle`; without a key the service trains and keeps policies but publishes
+none, and says so in its log: studios refuse unsigned bundles anyway). Puts to nobody are
+lost, so the same keys are also queryables served from disk: a client that starts late (or
+after a restart of either side) asks for the newest policy and the latest status of its jobs. A
+get on `{prefix}/train/cancel/{id}` cancels a queued or running job: its worker is ended, the
+job is `cancelled` for good, no policy.
 
 On start, any worker a dead service left behind is killed first (`end_stray_workers`), then a
 job left `running` by a crash is resumed from its newest checkpoint (or from the
@@ -85,9 +88,17 @@ class TrainerService:
         resync_s: float | None = 10.0,
         torch_threads: int = 1,
         tick_s: float = 0.2,
+        signing_key: bytes | None = None,
     ) -> None:
         self.session, self.prefix = session, check_prefix(prefix)
         self.data = Path(data_dir)
+        self.signing_key = _checked_key(signing_key)
+        if self.signing_key is None:
+            log.warning(
+                "trainer service: no policy signing key: trained policies are kept in %s but "
+                "never published (studios refuse unsigned ones); start with --credentials FILE",
+                self.data / "policies",
+            )
         self.data.mkdir(parents=True, exist_ok=True)
         self.configs_dir = Path(configs_dir)
         self.workers, self.max_attempts = workers, max_attempts
@@ -205,9 +216,12 @@ class TrainerService:
         )  # fmt: skip
 
     def _publish_policy(self, version: str) -> None:
+        if self.signing_key is None:  # see __init__: an unsigned bundle is refused anyway
+            log.warning("policy %s not published: this service has no signing key", version)
+            return
         info = self.registry.get(version)
         self.session.put(
-            policy_key(self.prefix, version), self.registry.bundle(version),
+            policy_key(self.prefix, version), self.registry.bundle(version, self.signing_key),
             encoding=POLICY_ENCODING, attachment=dumps(info.to_dict()),
             congestion_control=zenoh.CongestionControl.BLOCK,
         )  # fmt: skip
@@ -223,6 +237,9 @@ class TrainerService:
             query.reply_err(dumps({"error": str(exc)}))
 
     def _on_policy_query(self, query: zenoh.Query) -> None:
+        if self.signing_key is None:
+            query.reply_err(dumps({"error": "this trainer service has no policy signing key"}))
+            return
         try:
             newest = max(1, min(int(query.parameters.get("newest") or 1), 100))
             infos = [
@@ -232,7 +249,8 @@ class TrainerService:
             ]
             for info in infos[-newest:]:
                 query.reply(
-                    policy_key(self.prefix, info.version), self.registry.bundle(info.version),
+                    policy_key(self.prefix, info.version),
+                    self.registry.bundle(info.version, self.signing_key),
                     encoding=POLICY_ENCODING, attachment=dumps(info.to_dict()),
                 )  # fmt: skip
         except Exception as exc:
@@ -378,6 +396,13 @@ class TrainerService:
         self._running.clear()
         self.jobs.close()
         self.store.close()
+
+
+def _checked_key(key: bytes | None) -> bytes | None:
+    """The raw Ed25519 private key that signs every published bundle (None: publish none)."""
+    if key is not None and (not isinstance(key, bytes | bytearray) or len(key) != 32):
+        raise ValueError("signing_key must be the raw 32-byte Ed25519 private key")
+    return None if key is None else bytes(key)
 
 
 def _text(payload: Any) -> str:

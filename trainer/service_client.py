@@ -4,7 +4,7 @@
     job_id = client.submit({"method": "ref", "steps": 200_000})   # JobRejectedError if refused
     client.progress(job_id)        # latest status dict (see trainer.service_wire), or None
     client.cancel(job_id)          # its `cancelled` status (JobNotFoundError, JobEndedError)
-    client.on_policy(lambda bundle, meta: registry.add_bundle(bundle))
+    client.follow_into(registry, public_key=trainer_public_key)   # verified, then active
 
 `submit` asks the service with a Zenoh query (the job rides as its payload) and returns once
 the service has stored the job, so a job is never put into the void: with no service running
@@ -14,6 +14,8 @@ client has seen on `{prefix}/train/progress/*`, asking the service when it has n
 newest one the service holds whenever the service (re)appears, so a studio that starts after
 the training finished still gets it. Callbacks run on one client thread, never on a Zenoh
 thread; an exception in a callback is logged and the version may be offered again later.
+`follow_into` adds only bundles signed by the trainer's key (`trainer.policy_bundle`); a refused
+one is logged as a warning (one line, no traceback) and never added or made active.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import zenoh
 
 from demos_store.bus import DEFAULT_PREFIX, check_prefix
 from trainer.jobs import JOB_ID_RE, JobSpec, new_job_id
+from trainer.policy_errors import PolicyError
 from trainer.service_wire import (
     CANCEL_ENDED,
     CANCEL_UNKNOWN,
@@ -225,13 +228,26 @@ class TrainingClient:
             self._entities.append(self._policy_sub)
         self._submit(self._fetch_newest)
 
-    def follow_into(self, registry: Any, activate: bool = True) -> None:
-        """Hot reload: add every published policy to `registry` (a `PolicyRegistry`) and, with
-        `activate`, make a version newer than the active one active at once."""
+    def follow_into(
+        self, registry: Any, activate: bool = True, public_key: bytes | None = None
+    ) -> None:
+        """Hot reload: add every published policy whose signature verifies under `public_key`
+        (the trainer service's raw Ed25519 public key) to `registry` (a `PolicyRegistry`) and,
+        with `activate`, make a version newer than the active one active at once.
+
+        Without a key no policy from the bus is ever accepted (a warning says so, once).
+        """
         from trainer.policies import sort_key
 
+        if public_key is None:
+            log.warning(
+                "training client: no trusted policy signing key (credentials/policy-signing.pub"
+                " in the data folder): policies from the bus are refused"
+            )
+            return
+
         def add(bundle: bytes, meta: dict[str, Any]) -> None:
-            info = registry.add_bundle(bundle)
+            info = registry.add_bundle(bundle, public_key)
             active = registry.active()
             if activate and (active is None or sort_key(info.version) > sort_key(active.version)):
                 registry.activate(info.version)
@@ -275,6 +291,11 @@ class TrainingClient:
         for callback in list(self._policy_callbacks):
             try:
                 callback(bundle, meta)
+            except PolicyError as exc:  # refused (unsigned, foreign key, changed, code ...)
+                ok = False
+                log.warning(
+                    "training client: policy %r from the bus refused: %s", key[0][:128], exc
+                )
             except Exception:
                 ok = False
                 log.exception("training client: policy callback failed for %s", key[0])

@@ -2,7 +2,9 @@
 
 `train(config, env, steps, seed, out_dir, demos)` writes into `out_dir`:
 
-- `policy.zip`: the final model (load with `load_model`, or `HybridPPO.load` / `HybridSAC.load`)
+- `policy.safetensors` + `policy.json`: the final policy as data (tensors, class and spaces;
+  see `trainer.policy_model`): what `PolicyRegistry.add_run` reads and what travels
+- `policy.zip`: the final SB3 model, for this machine only (`load_model` unpickles it)
 - `config.yaml`: the config as run (steps, seed, env and n_envs overrides applied)
 - `metrics.json`: per-rollout training reward / length / success curve (see `TrainingMetrics`)
 - `checkpoints/step_<N>.zip`: rotating checkpoints, for `resume=True`
@@ -38,6 +40,7 @@ from trainer.callbacks import (
 from trainer.config import PPOHyperparameters, TrainerConfig, dump_config, load_config
 from trainer.demos import load_npz
 from trainer.hybrid import HybridMixin
+from trainer.policy_model import save_policy
 from trainer.ppo import HybridPPO
 from trainer.sac import HybridSAC
 
@@ -155,6 +158,9 @@ def load_model(
 ) -> HybridMixin:
     """Load a `policy.zip` / checkpoint of either algorithm; without demos, for inference only.
 
+    This unpickles the zip: only for files this machine wrote (resuming, local evaluation).
+    Anything that crosses a process or network boundary goes through `trainer.policy_model`.
+
     `changes` replace saved attributes before the model is rebuilt (e.g. `bc_settings=...`).
     """
     data, _, _ = load_from_zip_file(path, device=device, load_data=True)
@@ -267,6 +273,7 @@ def train(
     elapsed = time.monotonic() - started
     policy_path = out / "policy.zip"
     model.save(policy_path)
+    save_policy(model, out)
     dump_config(config, out / "config.yaml")
     metrics.meta |= {
         "wall_time_s": round(elapsed, 3),

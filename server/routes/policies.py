@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends
 
 from server.auth import require_token
-from server.errors import NotFound
+from server.errors import Conflict, NotFound
 from server.models import PolicyModel
 from server.openapi_docs import GATED, errors
 from server.routes import StudioDep, Version
@@ -39,9 +39,13 @@ def activate(studio: StudioDep, version: Version):
     registry = studio.policies
     if registry is None:
         raise NotFound("this studio has no policy registry (trainer not installed)")
+    from trainer.policy_errors import PolicyDamagedError, PolicyLegacyError
+
     try:
         info = registry.activate(version)
-    except ValueError as exc:  # a malformed version name
+    except (PolicyLegacyError, PolicyDamagedError) as exc:  # its files: the message says why
+        raise Conflict(str(exc)) from None
+    except ValueError as exc:  # a malformed or unknown version name
         raise NotFound(str(exc)) from None
     studio.policy_changed()  # viser previews switch to it
     return _view(info)
