@@ -26,6 +26,7 @@ from server.teleop import TeleopError, XrClutch
 router = APIRouter(tags=["xr"])
 log = logging.getLogger("avstudio.xr")
 MAX_MESSAGE = 64 * 1024
+MAX_CLOSE_REASON = 123  # bytes: a close frame's payload is at most 125, 2 of them the code
 
 
 class XrMessageError(ValueError):
@@ -65,6 +66,11 @@ def parse_pose(raw: str) -> dict[str, Any]:
     return msg
 
 
+def close_reason(text: str) -> str:
+    """``text`` cut to what a close frame holds (123 bytes of UTF-8; longer fails the close)."""
+    return text.encode()[:MAX_CLOSE_REASON].decode(errors="ignore")
+
+
 @router.websocket("/sessions/{session_id}/xr")
 async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = None):
     studio = websocket.app.state.studio
@@ -77,7 +83,7 @@ async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = N
         return
     session = studio.sessions.get(session_id)
     if session is None:
-        await websocket.close(code=4404, reason=f"no session {session_id}")
+        await websocket.close(code=4404, reason=close_reason(f"no session {session_id}"))
         return
     loop = asyncio.get_running_loop()
     outbox: asyncio.Queue = asyncio.Queue()

@@ -283,6 +283,24 @@ def test_the_xr_socket_answers_every_hostile_frame_and_stays_open(studio, sessio
     assert_healthy(studio)
 
 
+async def _close_code(url: str) -> int | None:
+    try:
+        async with websockets.connect(url) as ws:
+            await asyncio.wait_for(ws.recv(), 30)
+    except websockets.ConnectionClosed as closed:
+        return closed.rcvd.code if closed.rcvd else None
+    return None
+
+
+@pytest.mark.parametrize("sid", ["nope", "x" * 300, "\u00e9" * 100])
+def test_an_unknown_xr_session_is_a_4404_close_whatever_its_length(studio, sid):
+    """The close reason names the id, cut to what a close frame holds (not a failed close)."""
+    host, port = _address(studio)
+    url = f"ws://{host}:{port}/api/sessions/{sid}/xr?token={studio.token}"
+    assert asyncio.run(_close_code(url)) == 4404
+    assert_healthy(studio)
+
+
 # -- item 10: operator names, file modes, the banner ---------------------------------------------
 @pytest.mark.parametrize(
     "name", ["ann\x00", "ann\nINFO forged log line", "evil\u202etxt.exe", "\u200b\u200b", "a" * 500]
