@@ -40,7 +40,7 @@ from server.teleop import KEYMAP, RECORD_KEY, TeleopError
 from server.viser_training import TrainingPanel
 
 log = logging.getLogger("avstudio.viser")
-BIND_TIMEOUT_S = 3.0
+BIND_TIMEOUT_S = 10.0  # the page answers through the relay; a busy machine is slow
 TARGET_COLOUR, PART_COLOUR, BIN_COLOUR = (240, 140, 40), (185, 188, 196), (41, 82, 158)
 GRIPPER_COLOUR, AREA_COLOUR, CLOUD_COLOUR = (220, 110, 30), (60, 210, 90), (90, 200, 140)
 
