@@ -33,7 +33,10 @@ def serve_command(
         ),
     ] = 8080,
     data_dir: Annotated[
-        Path, typer.Option(envvar="AVSTUDIO_DATA", help="Store, token, certificate, policies.")
+        Path,
+        typer.Option(
+            envvar="AVSTUDIO_DATA", help="Store, token, certificate, policies, bus credentials."
+        ),
     ] = Path("data"),
     token: Annotated[
         str | None,
@@ -67,7 +70,8 @@ def serve_command(
         str | None,
         typer.Option(
             "--zenoh-mode",
-            help="peer or client (behind a router); default: AVSTUDIO_ZENOH_MODE, else peer.",
+            help="peer or client (behind a router); default: AVSTUDIO_ZENOH_MODE, else client "
+            "when only --zenoh-connect is given, else peer.",
         ),
     ] = None,
     zenoh_wait: Annotated[
@@ -136,8 +140,9 @@ def serve_command(
                     f"first start: default scene {made.get('scene_id')}, example fault "
                     f"{made.get('fault_id', '(none)')}"
                 )
+        credentials = _credentials(data_dir / "credentials")  # the studio reads the .pub there
         if bus is not None:
-            _attach_bus(studio, bus, zenoh_wait)
+            _attach_bus(studio, bus, zenoh_wait, credentials)
         if handoff_key:
             _attach_handoff(studio, handoff_key, handoff_frame)
         # viser has no auth and no Origin check: loopback only, whatever --host says; the API
@@ -154,44 +159,35 @@ def serve_command(
             studio.bus.close()
 
 
-def _endpoints(values: list[str] | None) -> list[str] | None:
-    if values is None:
-        return None
-    return [e.strip() for v in values for e in v.split(",") if e.strip()]
-
-
 def bus_config(listen: list[str] | None, connect: list[str] | None, mode: str | None):
-    """The studio's Zenoh session: flags over ``AVSTUDIO_ZENOH_*`` over the defaults (a peer
-    listening on tcp/127.0.0.1:7447; a client listens on nothing). None: no bus ('off')."""
-    import os
+    """The studio's Zenoh session (`demos_store.bus.resolve_bus`; a peer listens on
+    tcp/127.0.0.1:7447 by default). None: no bus ('off'). Credentials are added later."""
+    from demos_store.bus import DEFAULT_ENDPOINT, resolve_bus
 
-    from demos_store.bus import DEFAULT_ENDPOINT, BusConfig
-
-    env_listen = os.environ.get("AVSTUDIO_ZENOH_LISTEN")
-    listen_values = _endpoints(listen)
-    if listen_values is None and env_listen is not None:
-        listen_values = _endpoints([env_listen])
-    if listen_values is not None and [v.lower() for v in listen_values] == ["off"]:
-        return None
     try:
-        bus = BusConfig.from_env()
-        values = dict(bus.__dict__)
-        if mode is not None:
-            values["mode"] = mode
-        if (endpoints := _endpoints(connect)) is not None:
-            values["connect"] = endpoints
-        if values["mode"] == "router":
-            raise ValueError("the studio is a peer or a client; run `avstudio bus router`")
-        if listen_values is None:
-            listen_values = [] if values["mode"] == "client" else [DEFAULT_ENDPOINT]
-        if values["mode"] == "client" and listen_values:
-            raise ValueError("a Zenoh client does not listen: drop --zenoh-listen or use peer")
-        if values["mode"] == "client" and not values["connect"]:
-            raise ValueError("a Zenoh client needs --zenoh-connect (a router's endpoint)")
-        values["listen"] = listen_values
-        return BusConfig(**values)  # type: ignore[arg-type]
+        return resolve_bus(
+            listen=listen, connect=connect, mode=mode, default_listen=(DEFAULT_ENDPOINT,)
+        )
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None
+
+
+def _credentials(folder: Path) -> Path:
+    """The bus credentials folder, made (and announced once) on first start."""
+    from demos_store import credentials
+
+    try:
+        made = credentials.make(folder)
+    except (credentials.CredentialsError, OSError) as exc:
+        typer.echo(f"error: bus credentials: {exc}", err=True)
+        raise typer.Exit(2) from None
+    if made:
+        trainer = folder / "trainer.json"
+        typer.echo(
+            f"first start: bus credentials made in {folder} (0700); give {trainer} to the "
+            f"trainer service: avstudio trainer-service --credentials {trainer}"
+        )
+    return folder
 
 
 def _attach_handoff(studio, key: str, frame_id: str) -> None:
@@ -206,13 +202,37 @@ def _attach_handoff(studio, key: str, frame_id: str) -> None:
     except Exception as exc:  # zenoh refuses a malformed key
         raise typer.BadParameter(f"--handoff-key {key!r}: {exc}") from None
     typer.echo(f"robot hand-off: session TCP poses on {key} (PoseStamped, frame {frame_id})")
+    if not key.startswith(f"{studio.prefix}/robot/"):
+        typer.echo(
+            f"warning: the bus's access control lets the robot user (robot.json) receive only "
+            f"{studio.prefix}/robot/**: {key} reaches no one",
+            err=True,
+        )
 
 
-def _attach_bus(studio, bus, wait_s: float) -> None:
+def _attach_bus(studio, bus, wait_s: float, credentials_dir: Path) -> None:
+    """Open the bus with the studio's login; where it listens, only the dictionary's users get
+    in, under the access control of demos_store/bus_acl.py."""
+    from dataclasses import replace
+
+    from demos_store import credentials
     from demos_store.bus import BusUnavailableError, open_session
 
     try:
-        session = open_session(bus, wait_s=wait_s, on_wait=lambda m: typer.echo(m, err=True))
+        login = credentials.load_login(credentials.login_file(credentials_dir, "studio"), "studio")
+    except credentials.CredentialsError as exc:
+        typer.echo(f"error: bus credentials: {exc}", err=True)
+        raise typer.Exit(2) from None
+    dictionary = str(credentials.dictionary_path(credentials_dir).resolve())
+    bus = replace(bus, login=login, dictionary_file=dictionary)
+    hint = (
+        f"the router must admit this studio's credentials: `avstudio bus router --credentials "
+        f"{credentials_dir}` (or, in compose, the shared credentials volume)"
+    )
+    try:
+        session = open_session(
+            bus, wait_s=wait_s, on_wait=lambda m: typer.echo(m, err=True), refused_hint=hint
+        )
     except BusUnavailableError as exc:  # asked for a router: running without it would mislead
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -225,6 +245,15 @@ def _attach_bus(studio, bus, wait_s: float) -> None:
         return
     studio.attach_bus(session, bus.prefix)
     studio.bus_config = bus
+    studio.bus_credentials = credentials_dir
+
+
+def _trainer_command(studio, bus) -> str:
+    """The trainer-service line for this studio: where to connect, which credentials."""
+    endpoint = (bus.connect if bus.mode == "client" else bus.listen or ["ENDPOINT"])[0]
+    endpoint = endpoint.replace("0.0.0.0", "<this host>").replace("[::]", "<this host>")
+    trainer = getattr(studio, "bus_credentials", Path("credentials")) / "trainer.json"
+    return f"avstudio trainer-service --zenoh-connect {endpoint} --credentials {trainer}"
 
 
 def _banner(studio) -> None:
@@ -245,6 +274,7 @@ def _banner(studio) -> None:
         lines.append(f"  Zenoh ({bus.mode}):".ljust(21) + f"listen {where}; connect {connect}")
         lines.append(f"  Zenoh demos:       {studio.prefix}/demos/** (accepted demos)")
         lines.append(f"  trainer service:   {studio.prefix}/train/** (POST /api/train)")
+        lines.append(f"  start the trainer: {_trainer_command(studio, bus)}")
     # The token is shown once, when it is made (in the link above); never again on a later
     # start, where logs and terminal scrollback would collect copies of it.
     kept = studio.data_dir / "token"

@@ -5,8 +5,9 @@
          TrainerProcess(tmp / "trainer", endpoint) as trainer:
         studio.post("/api/train", json={...})
 
-The studio listens (Zenoh peer on a free loopback port), the trainer service connects to it as
-a client: the same shape as docker-compose.yml with the studio standing in for the router.
+The studio listens (Zenoh peer on a free loopback port, admitting only its credentials' users),
+the trainer service connects to it as a client with the studio's ``credentials/trainer.json``:
+the same shape as docker-compose.yml with the studio standing in for the router.
 Both write their logs into their data folder's parent; `log_tail()` shows the end on failure.
 Also: `untrained_policy` puts an (untrained, real) BinPicking policy into a `PolicyRegistry`
 without training, for preview tests.
@@ -141,15 +142,21 @@ class StudioProcess(_Process):
         self.client.delete(f"/api/sessions/{sid}")
         return episode_id
 
+    @property
+    def credentials(self) -> Path:
+        """The studio's bus credentials folder (made on its first start)."""
+        return self.data_dir / "credentials"
+
     def stop(self, timeout: float = 20.0) -> None:
         self.client.close()
         super().stop(timeout)
 
 
 class TrainerProcess(_Process):
-    """`avstudio trainer-service` connected (client mode) to `endpoint`; `ready` is its line."""
+    """`avstudio trainer-service` connected (client mode) to `endpoint` with `credentials` (a
+    studio's trainer.json; None: none); `ready` is its line."""
 
-    def __init__(self, data_dir: Path, endpoint: str) -> None:
+    def __init__(self, data_dir: Path, endpoint: str, credentials: Path | None = None) -> None:
         self.data_dir = Path(data_dir)
         self.log_path = self.data_dir.parent / f"{self.data_dir.name}.log"
         self.data_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -158,6 +165,8 @@ class TrainerProcess(_Process):
             str(self.data_dir), "--zenoh-connect", endpoint, "--resync-s", "0.5",
             "--log-level", "WARNING",
         ]  # fmt: skip
+        if credentials is not None:
+            cmd += ["--credentials", str(credentials)]
         with self.log_path.open("wb") as log:
             self.process = subprocess.Popen(
                 cmd, cwd=REPO, env=_env(), stdout=subprocess.PIPE, stderr=log, text=True,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import signal
 import threading
 from pathlib import Path
@@ -12,13 +11,13 @@ from typing import Annotated
 
 import typer
 
-from demos_store.bus import CONNECT_WAIT_S, BusConfig, BusUnavailableError, open_session
+from demos_store import credentials as bus_credentials
+from demos_store.bus import CONNECT_WAIT_S, BusUnavailableError, open_session, resolve_bus
 
-
-def _endpoints(values: list[str] | None) -> list[str] | None:
-    if not values:
-        return None
-    return [e.strip() for v in values for e in v.split(",") if e.strip()]
+REFUSED_HINT = (
+    "give the studio's trainer credentials: --credentials <studio data>/credentials/trainer.json"
+    " (or AVSTUDIO_CREDENTIALS)"
+)
 
 
 def trainer_service_command(
@@ -65,6 +64,15 @@ def trainer_service_command(
             "--prefix", help="Zenoh key prefix (default: AVSTUDIO_ZENOH_PREFIX or avstudio)."
         ),
     ] = None,
+    credentials: Annotated[
+        Path | None,
+        typer.Option(
+            "--credentials",
+            envvar="AVSTUDIO_CREDENTIALS",
+            help="trainer.json from the studio's credentials folder (<data>/credentials/): the "
+            "Zenoh login and the key that signs published policies.",
+        ),
+    ] = None,
     configs: Annotated[
         Path | None,
         typer.Option(
@@ -102,25 +110,33 @@ def trainer_service_command(
     from trainer.service import DEFAULT_CONFIGS, TrainerService
 
     logging.basicConfig(level=log_level.upper(), format="%(asctime)s %(name)s %(message)s")
-    overrides: dict[str, object] = {}
-    if (connect := _endpoints(zenoh_connect)) is not None:
-        overrides["connect"] = connect
-    if (listen := _endpoints(zenoh_listen)) is not None:
-        overrides["listen"] = listen
-    if prefix is not None:
-        overrides["prefix"] = prefix
-    bus = BusConfig.from_env()
-    values = {**bus.__dict__, **overrides}
-    if zenoh_mode is not None:
-        values["mode"] = zenoh_mode
-    elif "AVSTUDIO_ZENOH_MODE" not in os.environ and values["connect"] and not values["listen"]:
-        values["mode"] = "client"
+    trainer = None
+    if credentials is not None:
+        try:
+            trainer = bus_credentials.load_trainer(credentials)
+        except bus_credentials.CredentialsError as exc:
+            typer.echo(f"error: --credentials: {exc}", err=True)
+            raise typer.Exit(2) from None
     try:
-        bus = BusConfig(**values)  # type: ignore[arg-type]
+        bus = resolve_bus(
+            listen=zenoh_listen,
+            connect=zenoh_connect,
+            mode=zenoh_mode,
+            prefix=prefix,
+            login=trainer.login if trainer is not None else None,
+            allow_router=True,
+        )
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None
+    if bus is None:
+        raise typer.BadParameter("the trainer service needs the bus: --zenoh-listen off is no use")
     try:
-        session = open_session(bus, wait_s=zenoh_wait, on_wait=lambda m: typer.echo(m, err=True))
+        session = open_session(
+            bus,
+            wait_s=zenoh_wait,
+            on_wait=lambda m: typer.echo(m, err=True),
+            refused_hint=REFUSED_HINT,
+        )
     except BusUnavailableError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -133,6 +149,7 @@ def trainer_service_command(
         max_attempts=max_attempts,
         resync_s=resync_s,
         torch_threads=torch_threads,
+        signing_key=trainer.signing_key if trainer is not None else None,
     )
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

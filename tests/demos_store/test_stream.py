@@ -8,7 +8,8 @@ import pytest
 import zenoh
 
 from demos_store import DemoStore
-from demos_store.bus import BusConfig, check_prefix, episode_key
+from demos_store.bus import BusConfig, check_prefix, episode_key, resolve_bus
+from demos_store.credentials import Login
 from demos_store.stream import EpisodePublisher, EpisodeSubscriber
 from demos_store.synthetic import synthetic_episode
 
@@ -125,3 +126,43 @@ def test_bus_config(monkeypatch: pytest.MonkeyPatch) -> None:
             check_prefix(bad)
     with pytest.raises(ValueError, match="mode"):
         BusConfig(mode="broker")
+
+
+def test_resolve_bus_one_set_of_rules_for_every_command() -> None:
+    env = {"AVSTUDIO_ZENOH_CONNECT": "tcp/r:7447", "AVSTUDIO_ZENOH_PREFIX": "site"}
+    bus = resolve_bus(env=env)
+    assert (bus.mode, bus.listen, bus.connect, bus.prefix) == ("client", [], ["tcp/r:7447"], "site")
+    bus = resolve_bus(connect=["tcp/a:1,tcp/b:2"], listen=["tcp/127.0.0.1:9"], env=env)
+    assert (bus.mode, bus.connect, bus.listen) == (
+        "peer",
+        ["tcp/a:1", "tcp/b:2"],
+        ["tcp/127.0.0.1:9"],
+    )
+    studio = resolve_bus(default_listen=("tcp/127.0.0.1:7447",), env={})
+    assert (studio.mode, studio.listen) == ("peer", ["tcp/127.0.0.1:7447"])
+    assert resolve_bus(listen=["off"], env={}) is None
+    assert resolve_bus(env={"AVSTUDIO_ZENOH_LISTEN": "off"}) is None
+    assert resolve_bus(mode="peer", prefix="x", env=env).prefix == "x"  # flags over env
+    with pytest.raises(ValueError, match="needs --zenoh-connect"):
+        resolve_bus(mode="client", env={})
+    with pytest.raises(ValueError, match="does not listen"):
+        resolve_bus(mode="client", listen=["tcp/127.0.0.1:9"], connect=["tcp/r:1"], env={})
+    with pytest.raises(ValueError, match="avstudio bus router"):
+        resolve_bus(mode="router", env={})
+    login = Login("trainer", "pw")
+    with pytest.raises(ValueError, match="would admit anyone"):
+        resolve_bus(mode="peer", login=login, env={})
+
+
+def test_credentials_in_the_zenoh_config() -> None:
+    login = Login("studio", "pw")
+    listening = BusConfig(listen=["tcp/127.0.0.1:9"], login=login, dictionary_file="/d")
+    config = listening.to_json()
+    assert config["transport"]["auth"]["usrpwd"] == {
+        "user": "studio", "password": "pw", "dictionary_file": "/d"
+    }  # fmt: skip
+    assert config["access_control"]["enabled"] is True and listening.authenticates
+    client = BusConfig(mode="client", connect=["tcp/r:1"], login=login, dictionary_file="/d")
+    assert client.to_json()["transport"]["auth"]["usrpwd"] == {"user": "studio", "password": "pw"}
+    assert "access_control" not in client.to_json() and not client.authenticates
+    assert "transport" not in BusConfig().to_json()
