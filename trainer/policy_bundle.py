@@ -6,11 +6,12 @@ A bundle is an uncompressed zip holding exactly::
     signature.json      {"alg": "ed25519", "key_id": "<16 hex>", "signature": "<base64>"}
 
 The signature covers `manifest(files)`: a format line and, for each of the five files in that
-order, its name and SHA-256. `unpack` checks, before it parses anything: the blob's size, that
-every member is one of those names (a `policy.zip`, a pickle or any other member is refused),
-stored uncompressed (so a member's declared size is its real size: no zip bomb) and within its
-size limit, and that the signature verifies under the trusted public key. Only then are the
-files handed on; `PolicyBundleError` / `PolicySignatureError` otherwise.
+order, its name and SHA-256. `unpack` checks, before it parses anything: the blob's size; that
+its zip directory holds at most 16 entries (read from the end record before `zipfile` builds
+one object per entry); that every member is one of those names (a `policy.zip`, a pickle or any
+other member is refused), stored uncompressed (so a member's declared size is its real size: no
+zip bomb) and within its size limit; and that the signature verifies under the trusted public
+key. Only then are the files handed on; `PolicyBundleError` / `PolicySignatureError` otherwise.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import binascii
 import hashlib
 import io
 import json
+import re
+import struct
 import zipfile
 from typing import Any
 
@@ -40,6 +43,9 @@ LIMITS = {  # bytes per member
 FILES = tuple(LIMITS)
 SIGNATURE_LIMIT = 4096
 MAX_BUNDLE_BYTES = sum(LIMITS.values()) + SIGNATURE_LIMIT + MiB  # + zip headers
+MAX_MEMBERS = 16  # six are needed; a directory of thousands is refused before it is parsed
+_EOCD = struct.Struct("<4s4H2LH")  # zip's end of central directory record
+_EOCD_SIG = b"PK\x05\x06"
 CODE_SUFFIXES = (".zip", ".pkl", ".pickle", ".pt", ".pth", ".bin", ".npy", ".npz", ".py")
 
 
@@ -66,6 +72,21 @@ def pack(files: dict[str, bytes], signing_key: bytes) -> bytes:
             archive.writestr(name, files[name])
         archive.writestr(SIGNATURE_FILE, json.dumps(signature))
     return out.getvalue()
+
+
+def _check_directory(data: bytes) -> None:
+    """Refuse a zip whose central directory is big before `zipfile` parses all of it: found
+    the way `zipfile` finds it, at most `MAX_MEMBERS` entries, no Zip64."""
+    end = len(data) - _EOCD.size
+    if not (end >= 0 and data[end : end + 4] == _EOCD_SIG and data[-2:] == b"\0\0"):
+        end = data.rfind(_EOCD_SIG, max(0, len(data) - _EOCD.size - 0xFFFF))
+    if end < 0 or end + _EOCD.size > len(data):
+        raise PolicyBundleError("not a policy bundle: no zip directory")
+    _, _, _, _, entries, size, _, _ = _EOCD.unpack_from(data, end)
+    if data[max(0, end - 20) : max(0, end - 20) + 4] == b"PK\x06\x07" or entries > MAX_MEMBERS:
+        raise PolicyBundleError(f"policy bundle refused: more than {MAX_MEMBERS} members")
+    if size > MAX_MEMBERS * 1024:
+        raise PolicyBundleError("policy bundle refused: its zip directory is too large")
 
 
 def _members(archive: zipfile.ZipFile) -> dict[str, zipfile.ZipInfo]:
@@ -115,7 +136,8 @@ def _signature(raw: bytes) -> tuple[bytes, str]:
         raise PolicySignatureError("policy bundle refused: its signature is unreadable") from None
     if not isinstance(record, dict) or record.get("alg") != "ed25519":
         raise PolicySignatureError("policy bundle refused: not an Ed25519 signature")
-    return value, str(record.get("key_id", "?"))[:64]
+    signer = re.sub(r"[^0-9a-f]", "", str(record.get("key_id", "")).lower())[:16]
+    return value, signer or "?"  # only hex reaches a log line
 
 
 def unpack(data: bytes, public_key: bytes) -> dict[str, bytes]:
@@ -126,6 +148,7 @@ def unpack(data: bytes, public_key: bytes) -> dict[str, bytes]:
         raise PolicyBundleError(
             f"policy bundle refused: {len(data)} bytes (at most {MAX_BUNDLE_BYTES})"
         )
+    _check_directory(data)
     try:
         with zipfile.ZipFile(io.BytesIO(data)) as archive:
             members = _members(archive)

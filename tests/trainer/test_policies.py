@@ -159,6 +159,11 @@ def test_bundles_that_are_unsigned_foreign_changed_or_carry_code_are_refused(
                                         stored)]),
             PolicyBundleError, "at most",
         ),
+        "many members": (
+            _rezip(good, lambda n, d: [(n, d, stored)] + [(f"x{i}", b"", stored)
+                                                        for i in range(50) if n == "meta.json"]),
+            PolicyBundleError, "more than 16 members",
+        ),
         "junk": (b"junk", PolicyBundleError, "not a policy bundle"),
     }  # fmt: skip
     studio_side = PolicyRegistry(tmp_path / "b")
