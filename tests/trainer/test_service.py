@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from demos_store import DemoStore
+from demos_store import credentials as bus_credentials
 from demos_store.bus import BusConfig, free_endpoint, open_session
 from demos_store.stream import EpisodePublisher
 from demos_store.synthetic import synthetic_episode
@@ -29,16 +30,27 @@ from trainer.service_client import (
     TrainerUnavailableError,
     TrainingClient,
 )
+from trainer.signing import load_public_key
 
 REPO = Path(__file__).resolve().parents[2]
 wait_for = functools.partial(_wait_for, timeout=60.0)  # a training job takes its time
 
 
 @pytest.fixture
-def studio(tmp_path):
-    """(session, demo publisher with its store, training client): the studio's side."""
+def creds(tmp_path) -> Path:
+    """A studio's bus credentials folder (logins, dictionary, the trainer's signing key)."""
+    folder = tmp_path / "studio-data" / "credentials"
+    bus_credentials.make(folder)
+    return folder
+
+
+@pytest.fixture
+def studio(tmp_path, creds):
+    """(session, demo publisher with its store, training client): the studio's side, a peer
+    that admits only the users of its credentials."""
     endpoint = free_endpoint()
-    session = open_session(BusConfig(listen=[endpoint]))
+    dictionary = str(bus_credentials.dictionary_path(creds))
+    session = open_session(BusConfig(listen=[endpoint], dictionary_file=dictionary))
     store = DemoStore(tmp_path / "studio", durable=False)
     publisher = EpisodePublisher(session, store)
     client = TrainingClient(session, timeout_s=5.0)
@@ -49,16 +61,26 @@ def studio(tmp_path):
     session.close()
 
 
+@pytest.fixture
+def signing(creds):
+    """(env naming the service's trainer.json, the trainer's public key for the studio)."""
+    env = {"AVSTUDIO_CREDENTIALS": str(creds / "trainer.json")}
+    return env, load_public_key(creds / "policy-signing.pub")
+
+
 def publish_demos(publisher: EpisodePublisher, seeds: range) -> list[str]:
     eps = [synthetic_episode(20, obs_dim=9, act_dim=3, seed=s, id=f"d{s}") for s in seeds]
     return [publisher.publish(e).rsplit("/", 1)[-1] for e in eps]
 
 
-def test_a_job_trains_in_the_service_and_its_policy_reaches_a_late_studio(studio, tmp_path):
+def test_a_job_trains_in_the_service_and_its_policy_reaches_a_late_studio(
+    studio, signing, creds, tmp_path
+):
     endpoint, session, _, client = studio
+    env, public = signing
     with pytest.raises(TrainerUnavailableError):
         TrainingClient(session, timeout_s=0.5).submit({"method": "rl"})
-    service = Service(tmp_path / "trainer", endpoint, tmp_path / "service.log")
+    service = Service(tmp_path / "trainer", endpoint, tmp_path / "service.log", **env)
     try:
         with pytest.raises(JobRejectedError, match="unknown method 'sac9'"):
             client.submit({"method": "sac9"})
@@ -90,17 +112,18 @@ def test_a_job_trains_in_the_service_and_its_policy_reaches_a_late_studio(studio
         bundle, meta = wait_for(lambda: received and received[0])
         assert meta["version"] == done["policy_version"] and len(received) == 1
         studio_registry = PolicyRegistry(tmp_path / "studio-policies")
-        info = studio_registry.add_bundle(bundle)
+        info = studio_registry.add_bundle(bundle, public)  # signed by the service's key
         action = studio_registry.load(info.version).act(np.zeros(9, np.float32))
         assert action.shape == (3,)
 
         # a studio that starts after the job finished still gets the newest policy
-        late_session = open_session(BusConfig(mode="client", connect=[endpoint]))
+        login = bus_credentials.load_login(creds / "studio.json", "studio")
+        late_session = open_session(BusConfig(mode="client", connect=[endpoint], login=login))
         late = TrainingClient(late_session)
         late_received: list[dict] = []
         late.on_policy(lambda bundle, meta: late_received.append(meta))
         hot = PolicyRegistry(tmp_path / "late-studio-policies")
-        late.follow_into(hot)  # hot reload: added and activated without a restart
+        late.follow_into(hot, public_key=public)  # hot reload: added, active, no restart
         assert wait_for(lambda: late_received)[0]["version"] == info.version
         assert wait_for(lambda: hot.active()).version == info.version
         assert late.progress(job_id)["status"] == "done"  # asked from the service's SQLite
@@ -116,11 +139,11 @@ def test_a_job_trains_in_the_service_and_its_policy_reaches_a_late_studio(studio
         service.stop()
 
 
-def test_a_killed_service_resumes_its_job_and_catches_up_on_demos(studio, tmp_path):
+def test_a_killed_service_resumes_its_job_and_catches_up_on_demos(studio, signing, tmp_path):
     endpoint, _, publisher, client = studio
     data = tmp_path / "trainer"
     first_ids = publish_demos(publisher, range(5))
-    service = Service(data, endpoint, tmp_path / "service.log")
+    service = Service(data, endpoint, tmp_path / "service.log", **signing[0])
     assert service.ready["ready"]
     job_id = client.submit({"method": "rl", "steps": 4096, "overrides": SMALL})
     wait_for(lambda: (client.progress(job_id) or {}).get("step", 0) >= 1536, timeout=90)
@@ -129,7 +152,7 @@ def test_a_killed_service_resumes_its_job_and_catches_up_on_demos(studio, tmp_pa
     assert killed_at["status"] == "running" and killed_at["step"] < 4096
 
     later_ids = publish_demos(publisher, range(5, 12))  # published while the service is down
-    service = Service(data, endpoint, tmp_path / "service.log")
+    service = Service(data, endpoint, tmp_path / "service.log", **signing[0])
     assert service.ready["recovered"] == [job_id]
     try:
         done = wait_for(
@@ -150,10 +173,12 @@ def test_a_killed_service_resumes_its_job_and_catches_up_on_demos(studio, tmp_pa
         assert {r.id for r in store.list()} == set(first_ids + later_ids)
 
 
-def test_a_cancelled_job_ends_its_worker_has_no_policy_and_is_not_resumed(studio, tmp_path):
+def test_a_cancelled_job_ends_its_worker_has_no_policy_and_is_not_resumed(
+    studio, signing, tmp_path
+):
     endpoint, _, _, client = studio
     data = tmp_path / "trainer"
-    service = Service(data, endpoint, tmp_path / "service.log")
+    service = Service(data, endpoint, tmp_path / "service.log", **signing[0])  # could publish
     try:
         statuses: list[dict] = []
         client.on_status(statuses.append)
@@ -181,7 +206,7 @@ def test_a_cancelled_job_ends_its_worker_has_no_policy_and_is_not_resumed(studio
             client.cancel("*")
     finally:
         service.stop()
-    service = Service(data, endpoint, tmp_path / "service.log")
+    service = Service(data, endpoint, tmp_path / "service.log", **signing[0])
     try:
         assert service.ready["recovered"] == []
         time.sleep(1.0)  # a few scheduler ticks: nothing starts
