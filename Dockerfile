@@ -33,8 +33,9 @@ COPY configs ./configs
 COPY webui ./webui
 COPY --from=webui /app/webui/node_modules ./webui/node_modules
 RUN useradd --create-home --uid 1000 avstudio \
-    && mkdir -p /data/studio /data/trainer \
-    && chown -R avstudio:avstudio /data
+    && mkdir -p /data/studio/credentials /data/trainer /credentials \
+    && chown -R avstudio:avstudio /data /credentials \
+    && chmod 700 /data/studio/credentials /credentials
 USER avstudio
 # Client-mode Zenoh behind a router by default (docker-compose.yml names it `zenoh`).
 ENV AVSTUDIO_ZENOH_MODE=client \

@@ -6,7 +6,12 @@
 #   docker compose up --build         # studio on http://127.0.0.1:8000, viser on :8080
 #   docker compose exec server cat /data/studio/token
 #
-# A robot's zenoh-bridge-ros2dds connects to the router's port 7447 as well.
+# The bus is authenticated: the one-shot `credentials` service makes the Zenoh logins and the
+# policy signing key once in the `bus-credentials` volume (`avstudio bus credentials`); the
+# router admits only those users, under the access control in router.json5; the studio finds
+# them as its <data>/credentials, the trainer reads trainer.json. A robot's
+# zenoh-bridge-ros2dds connects to the router's port 7447 with robot.json's user/password:
+#   docker compose run --rm --entrypoint cat credentials /credentials/robot.json
 x-zenoh-client: &zenoh-client
   AVSTUDIO_ZENOH_MODE: client
   AVSTUDIO_ZENOH_CONNECT: ${AVSTUDIO_ZENOH_CONNECT:-tcp/zenoh:7447}
@@ -14,13 +19,34 @@ x-zenoh-client: &zenoh-client
   AVSTUDIO_ZENOH_PREFIX: ${AVSTUDIO_ZENOH_PREFIX:-avstudio}
 
 services:
+  credentials:                 # one-shot: makes the bus credentials once, keeps them after
+    build: .
+    image: avstudio:latest
+    command:
+      - bus
+      - credentials
+      - --out
+      - /credentials
+    environment:
+      AVSTUDIO_ZENOH_PREFIX: ${AVSTUDIO_ZENOH_PREFIX:-avstudio}
+    volumes:
+      - bus-credentials:/credentials
+
   zenoh:
     image: eclipse/zenoh:1.10.2
     restart: unless-stopped
+    depends_on:
+      credentials:
+        condition: service_completed_successfully
+    command:                     # usrpwd dictionary + access control (demos_store/bus_acl.py)
+      - -c
+      - /credentials/router.json5
     ports:
       - "${AVSTUDIO_ZENOH_PORT:-7447}:7447"   # Zenoh TCP: clients connect with tcp/<host>:7447
     environment:
       RUST_LOG: "zenoh=info"
+    volumes:
+      - bus-credentials:/credentials:ro
 
   server:
     build: .
@@ -44,6 +70,7 @@ services:
       - "${AVSTUDIO_BIND:-127.0.0.1}:${AVSTUDIO_VISER_PORT:-8080}:8080"
     volumes:
       - studio-data:/data/studio
+      - bus-credentials:/data/studio/credentials   # studio.json, policy-signing.pub
 
   trainer:
     build: .
@@ -60,9 +87,12 @@ services:
       <<: *zenoh-client
       AVSTUDIO_TRAINER_WORKERS: ${AVSTUDIO_TRAINER_WORKERS:-1}
       AVSTUDIO_TORCH_THREADS: ${AVSTUDIO_TORCH_THREADS:-4}
+      AVSTUDIO_CREDENTIALS: /credentials/trainer.json
     volumes:
       - trainer-data:/data/trainer
+      - bus-credentials:/credentials:ro
 
 volumes:
   studio-data:
   trainer-data:
+  bus-credentials:

@@ -17,6 +17,8 @@ import pytest
 import yaml
 from typer.main import get_command
 
+from demos_store import credentials
+
 REPO = Path(__file__).resolve().parents[1]
 COMPOSE = REPO / "docker-compose.yml"
 _VAR = re.compile(r"\$\{(\w+)(?::-([^}]*))?\}")
@@ -55,7 +57,7 @@ def test_docker_compose_config_validates():
 
 def test_router_server_and_trainer_with_client_mode_zenoh(compose):
     services = compose["services"]
-    assert set(services) == {"zenoh", "server", "trainer"}
+    assert set(services) == {"credentials", "zenoh", "server", "trainer"}
     assert services["zenoh"]["image"] == "eclipse/zenoh:1.10.2"
     assert any(_expand(p).endswith(":7447") for p in services["zenoh"]["ports"])
     for name in ("server", "trainer"):
@@ -75,13 +77,41 @@ def test_router_server_and_trainer_with_client_mode_zenoh(compose):
         assert _expand(port).startswith("127.0.0.1:")  # loopback unless told otherwise
 
 
-@pytest.mark.parametrize("service", ["server", "trainer"])
+def test_the_router_admits_only_the_credentials_users(compose, tmp_path):
+    """The one-shot service makes the set the router, the studio and the trainer all mount."""
+    services = compose["services"]
+    make = services["credentials"]["command"]
+    assert make[:2] == ["bus", "credentials"]
+    out = make[make.index("--out") + 1]
+    assert services["zenoh"]["depends_on"]["credentials"]["condition"] == (
+        "service_completed_successfully"
+    )
+    assert services["zenoh"]["command"] == ["-c", f"{out}/router.json5"]
+    mounts = {
+        name: {v.split(":")[1] for v in s["volumes"] if v.startswith("bus-credentials:")}
+        for name, s in services.items()
+    }
+    assert mounts["credentials"] == mounts["zenoh"] == {out}
+    assert mounts["server"] == {"/data/studio/credentials"}  # the studio's <data>/credentials
+    assert services["trainer"]["environment"]["AVSTUDIO_CREDENTIALS"] == f"{out}/trainer.json"
+    assert mounts["trainer"] == {out}
+    credentials.make(tmp_path / "c")
+    router = credentials.write_router_config(tmp_path / "c", router_dir=out)
+    assert f'"dictionary_file": "{out}/zenoh-users.txt"' in router.read_text()
+
+
+@pytest.mark.parametrize("service", ["server", "trainer", "credentials"])
 def test_each_command_line_parses_with_the_real_cli(compose, service):
     from server.cli import app
 
     command = [_expand(str(a)) for a in compose["services"][service]["command"]]
     root = get_command(app)
     sub = root.commands[command[0]]  # an unknown sub-command fails here
+    if service == "credentials":  # a group: `bus credentials`
+        sub = sub.commands[command[1]]
+        with sub.make_context(command[1], command[2:], resilient_parsing=False) as ctx:
+            assert ctx.params["out"] == Path("/credentials")
+        return
     with sub.make_context(command[0], command[1:], resilient_parsing=False) as ctx:
         params = ctx.params  # unknown options or bad values raise click.UsageError
     assert params["data_dir"] == Path(command[command.index("--data-dir") + 1])

@@ -27,6 +27,7 @@ def test_two_clients_talk_through_the_python_router():
     try:
         ready = json.loads(router.stdout.readline())
         assert ready["ready"] and ready["listen"] == [endpoint]
+        assert ready["authenticated"] is False  # no --credentials: it warns on stderr
         a = open_session(BusConfig(mode="client", connect=[endpoint]))
         b = open_session(BusConfig(mode="client", connect=[endpoint]))
         got: queue.Queue = queue.Queue()
@@ -86,3 +87,24 @@ def test_the_clis_say_which_router_is_missing(tmp_path, command):
     assert done.returncode == 2, done.stderr
     assert f"error: no Zenoh router or studio answered at {endpoint}" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_bus_credentials_makes_a_set_once(tmp_path):
+    """`avstudio bus credentials --out DIR`: a router host's or compose volume's set."""
+    out = tmp_path / "creds"
+    args = [sys.executable, "-m", "server.cli", "bus", "credentials", "--out", str(out)]
+    first = subprocess.run(args, capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert first.returncode == 0, first.stderr
+    assert f"avstudio trainer-service --credentials {out / 'trainer.json'}" in first.stdout
+    trainer = (out / "trainer.json").read_bytes()
+    again = subprocess.run(
+        [*args, "--prefix", "site/a"], capture_output=True, text=True, cwd=REPO, timeout=120
+    )
+    assert again.returncode == 0 and "kept (already there)" in again.stdout
+    assert (out / "trainer.json").read_bytes() == trainer  # never overwritten
+    assert '"site/a/policy/*"' in (out / "router.json5").read_text()  # rules for the new prefix
+    bad = subprocess.run(
+        [*args, "--prefix", "a/*"], capture_output=True, text=True, cwd=REPO, timeout=120
+    )
+    assert bad.returncode == 2 and "Invalid value" in bad.stderr  # a usage error, one box
+    assert "Traceback" not in bad.stderr
