@@ -11,6 +11,12 @@ thread) is queued and applied on one thread of its own, and whenever the service
 the studio asks it for the status of every job, so progress made while the studio was down is
 caught up. Records are replaced atomically, so a reader never sees half a job.
 
+While the service's liveliness token is gone (its heartbeat stopped: killed, or the bus is
+down), a queued or running record reads `"service_unreachable_since": <unix time>` and a
+`message` "trainer service unreachable since ..." beside the last status the service sent. A
+status of a new attempt (after a resume) replaces the progress: the previous attempt's step,
+ETA and rate are never shown as the current one's.
+
 Record: ``{"job_id", "status", "method", "steps", "seed", "overrides", "demos", "created_at",
 "updated_at", "progress": {"step", "total", "mean_reward", "success", "eta_s", "fps"},
 "policy_version", "error", "message", "attempt"}``.
@@ -27,6 +33,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +54,7 @@ NO_BUS = (
     "be reached: restart `avstudio serve` with a Zenoh endpoint"
 )
 SPEC_FIELDS = ("method", "steps", "seed", "overrides", "demos", "source")
+FIRST_SIGHT_S = 3.0  # how long a fresh studio waits for the service's token before it tells
 
 
 class Unavailable(StudioError):
@@ -63,6 +71,7 @@ class JobStore:
         self._listeners: list[Listener] = []
         self._inbox: queue.Queue[dict[str, Any] | None] = queue.Queue()
         self._thread: threading.Thread | None = None
+        self.unreachable_since: float | None = None  # set while following an absent service
 
     def _path(self, job_id: str) -> Path:
         return self.root / f"{job_id}.json"
@@ -131,7 +140,7 @@ class JobStore:
             TrainingClientError,
         )
 
-        job = self.get(job_id)
+        job = self._read(job_id)
         if job["status"] in FINAL:
             raise Conflict(f"training job {job_id} is {job['status']} already: nothing to cancel")
         if client is None:
@@ -152,6 +161,9 @@ class JobStore:
         return self.get(job_id)
 
     def get(self, job_id: str) -> dict[str, Any]:
+        return self._view(self._read(job_id))
+
+    def _read(self, job_id: str) -> dict[str, Any]:
         path = self._path(job_id)
         if "/" in job_id or job_id.startswith(".") or not path.is_file():
             raise NotFound(f"no training job {job_id!r}")
@@ -161,13 +173,22 @@ class JobStore:
         jobs = []
         for path in self.root.glob("*.json"):
             with contextlib.suppress(OSError, ValueError):
-                jobs.append(json.loads(path.read_text()))
+                jobs.append(self._view(json.loads(path.read_text())))
         return sorted(jobs, key=lambda j: j.get("created_at", 0))
+
+    def _view(self, job: dict[str, Any]) -> dict[str, Any]:
+        """The record as a reader should see it: says so when its service is unreachable."""
+        since = self.unreachable_since
+        if since is None or job.get("status") not in ("queued", "running"):
+            return job
+        when = datetime.fromtimestamp(since, UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
+        note = f"trainer service unreachable since {when}: this is the last status it sent"
+        return {**job, "service_unreachable_since": since, "message": note}
 
     def fail(self, job_id: str, error: str) -> dict[str, Any]:
         """Mark a job failed by the studio (refused, or no service answered)."""
         with self._lock:
-            job = self.get(job_id)
+            job = self._read(job_id)
             job.update(status="failed", error=error, updated_at=time.time())
             self._write(job)
         self._tell(job)
@@ -188,13 +209,15 @@ class JobStore:
         stamp = status.get("updated_at") or 0.0
         with self._lock:
             try:
-                job = self.get(job_id)
+                job = self._read(job_id)
             except NotFound:
                 job = {"job_id": job_id, "created_at": status.get("created_at") or time.time()}
                 job |= {"steps": status.get("total"), "seed": None, "overrides": {}, "demos": None}
             if (job.get("service_updated_at") or 0.0) > stamp:
                 return job
-            progress = dict(job.get("progress") or {})
+            attempt = status.get("attempt", job.get("attempt", 0))
+            same_attempt = attempt == job.get("attempt", 0)
+            progress = dict(job.get("progress") or {}) if same_attempt else {}
             progress |= {k: status.get(k) for k in PROGRESS_KEYS if k in status}
             job.update(
                 status=status["status"],
@@ -203,7 +226,7 @@ class JobStore:
                 policy_version=status.get("policy_version"),
                 error=status.get("error"),
                 message=status.get("message"),
-                attempt=status.get("attempt", job.get("attempt", 0)),
+                attempt=attempt,
                 service_updated_at=stamp,
                 updated_at=time.time(),
             )
@@ -245,7 +268,7 @@ class JobStore:
         self._thread.start()
 
     def _run(self, client) -> None:
-        alive = False
+        alive, started = False, time.time()
         while True:
             try:
                 status = self._inbox.get(timeout=0.5)
@@ -259,6 +282,12 @@ class JobStore:
                 except Exception:
                     log.exception("could not apply a job status")
             now_alive = client.service_alive.is_set()
+            if now_alive:
+                self.unreachable_since = None
+            elif alive:  # its token went: killed, or the bus is down
+                self.unreachable_since = time.time()
+            elif self.unreachable_since is None and time.time() - started > FIRST_SIGHT_S:
+                self.unreachable_since = started  # not seen since this studio started
             if now_alive and not alive:  # the service (re)appeared: catch up on every job
                 try:
                     for known in client.jobs():

@@ -401,6 +401,7 @@ class TrainJob(BaseModel):
     error: str | None = None
     message: str | None = None
     attempt: int = 0
+    service_unreachable_since: float | None = None  # unix time its trainer service went
 
 
 class PolicyModel(BaseModel):

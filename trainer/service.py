@@ -281,7 +281,8 @@ class TrainerService:
                     if checkpoints
                     else "restarted from the beginning after a restart (no checkpoint yet)"
                 )
-                self.jobs.update(job_id, status="queued", message=note)
+                progress = _attempt_progress(row, run_dir)  # none of the cut attempt's ETA
+                self.jobs.update(job_id, status="queued", message=note, progress=progress)
                 log.warning("job %s: %s", job_id, note)
         return touched
 
@@ -298,7 +299,10 @@ class TrainerService:
             "run_dir": str(run_dir),
             "torch_threads": self.torch_threads,
         }
-        updated = self.jobs.update(job_id, status="running", attempts=row["attempts"] + 1)
+        updated = self.jobs.update(
+            job_id, status="running", attempts=row["attempts"] + 1,
+            progress=_attempt_progress(row, run_dir),
+        )  # fmt: skip
         process = Worker(job, run_dir)  # from this thread: it lives as long as the service
         self._running[job_id] = _Running(process=process, started=time.monotonic())
         self._publish_status(updated)
@@ -403,6 +407,14 @@ def _checked_key(key: bytes | None) -> bytes | None:
     if key is not None and (not isinstance(key, bytes | bytearray) or len(key) != 32):
         raise ValueError("signing_key must be the raw 32-byte Ed25519 private key")
     return None if key is None else bytes(key)
+
+
+def _attempt_progress(row: dict[str, Any], run_dir: Path) -> dict[str, Any]:
+    """A new attempt's progress: the step it resumes from, nothing of the last one's rate."""
+    checkpoints = sorted((run_dir / "checkpoints").glob("step_*.zip"))
+    step = int(checkpoints[-1].stem.split("_")[-1]) if checkpoints and row["attempts"] else 0
+    total = (row.get("progress") or {}).get("total") or (row.get("spec") or {}).get("steps")
+    return {"step": step, "total": total}
 
 
 def _text(payload: Any) -> str:
