@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sqlite3
 from pathlib import Path
 from typing import Annotated
 
@@ -101,6 +102,7 @@ def serve_command(
 
     from server.app import create_app
     from server.defaults import seed_defaults
+    from server.storage_errors import unwritable_reason
     from server.studio import Studio
     from server.viser_app import ViserFrontend
 
@@ -122,7 +124,19 @@ def serve_command(
         key=key,
         max_upload_mb=max_upload_mb,
     )
-    studio = Studio(config)
+    if (why := unwritable_reason(data_dir)) is not None:  # one line, not a traceback
+        typer.echo(
+            f"error: the data directory {data_dir} is not writable ({why}): give --data-dir a "
+            f"writable folder (a read-only copy can be read with `avstudio demos list --data "
+            f"{data_dir}`)",
+            err=True,
+        )
+        raise typer.Exit(2)
+    try:
+        studio = Studio(config)
+    except (OSError, sqlite3.OperationalError) as exc:
+        typer.echo(f"error: cannot open the data directory {data_dir}: {exc}", err=True)
+        raise typer.Exit(2) from None
     ssl = {}
     if tls:
         if cert is None:

@@ -2,13 +2,15 @@
 
 The store lives on a tmpfs of the test's own, remounted read-only once the store is closed (a
 real EROFS for every write, root included): `avstudio demos list/show/check/export` read it,
-nothing is written.
+nothing is written, and `avstudio serve` on it prints one line and exits 2.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,6 +22,7 @@ from demos_store.cli import demos_app
 from demos_store.errors import ReadOnlyStoreError
 from demos_store.synthetic import synthetic_episode
 
+REPO = Path(__file__).resolve().parents[2]
 runner = CliRunner()
 
 
@@ -74,6 +77,17 @@ def test_the_reading_commands_work_on_a_read_only_store(backup: Path, tmp_path: 
     assert json.loads(exported.output)["episodes"] == 2
     refused = runner.invoke(demos_app, ["accept", "e2", "--reviewer", "ann", "--data", str(backup)])
     assert refused.exit_code == 1 and "Traceback" not in refused.output
+
+
+def test_serve_on_a_read_only_data_dir_says_so_in_one_line_and_exits_2(backup: Path) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "server.cli", "serve", "--data-dir", str(backup)],
+        capture_output=True, text=True, cwd=REPO, timeout=120,
+        env=dict(os.environ, PYTHONPATH=str(REPO)),
+    )  # fmt: skip
+    assert result.returncode == 2, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "not writable (Read-only file system)" in lines[0], lines
 
 
 def test_a_read_only_reader_sees_a_live_writer(tmp_path: Path) -> None:
