@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import queue
 import signal
+import stat
 import subprocess
 import sys
 import uuid
@@ -81,6 +82,19 @@ def _policy_heard(studio: StudioProcess, version: str) -> bool:
 def _put_policy(session: zenoh.Session, version: str) -> None:
     meta = {"version": version, "sha256": uuid.uuid4().hex}
     session.put(f"{P}/policy/{version}", b"not a bundle", attachment=json.dumps(meta).encode())
+
+
+def test_the_credentials_are_private_and_no_password_is_printed(studio):
+    folder = studio.credentials
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+    assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in folder.iterdir())
+    log = studio.log_tail(10_000)
+    assert f"avstudio trainer-service --credentials {folder / 'trainer.json'}" in log  # once made
+    passwords = [
+        line.split(":", 1)[1] for line in credentials.dictionary_path(folder).read_text().split()
+    ]
+    assert len(passwords) == 3 and not [p for p in passwords if p in log]
+    assert json.loads((folder / "trainer.json").read_text())["policy_signing_key"] not in log
 
 
 def test_a_client_without_credentials_or_with_a_wrong_password_is_refused(studio):
