@@ -143,6 +143,9 @@ class BinPickingEnvV2(BinPickingEnv):
         self.lift_check = LiftCheck(self.config.scene)
         self._reach = _gripper_reach(self.model, self.scene.gripper_geoms, self.scene.gripper_body)
         self._margin = -1.0
+        g = self.scene.gripper_geoms  # a slice when contiguous (they are): faster to write
+        contiguous = len(g) and g[-1] - g[0] + 1 == len(g)
+        self._gripper_geoms = slice(int(g[0]), int(g[-1]) + 1) if contiguous else g
         # what the MuJoCo work of a step was (bench/twin_step.py reads these)
         self.counters = {"steps": 0, "collision_queries": 0, "lift_checks": 0, "lift_s": 0.0}
 
@@ -156,13 +159,15 @@ class BinPickingEnvV2(BinPickingEnv):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (6,):
             raise ValueError(f"action must have shape (6,), got {a.shape}")
-        if not np.isfinite(a).all():
-            raise ValueError(f"action must be finite, got {a.tolist()}")
+        values = a.tolist()
+        total = sum(values)
+        if total != total or total in (math.inf, -math.inf):  # NaN or inf, without numpy calls
+            raise ValueError(f"action must be finite, got {values}")
         if self._single_axis:
             k = int(np.argmax(np.abs(a)))
-            a = np.where(np.arange(6) == k, a, 0.0)
+            values = [v if i == k else 0.0 for i, v in enumerate(values)]
         p0, q0 = self._p, self._q
-        p1, rotvec = self._move(a.tolist())
+        p1, rotvec = self._move(values)
         q1, axes = q0, self._tcp_axes
         if rotvec is not None:
             q = quat_mul(rotvec_quat(*rotvec), q0)
@@ -272,11 +277,23 @@ class BinPickingEnvV2(BinPickingEnv):
     def _sweep(self, p0, q0, p1, rotvec) -> str | None:
         """The most telling contact along the motion p0,q0 -> p1 (rotated by rotvec), or None."""
         dp = [p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]]
-        angle = math.sqrt(rotvec[0] ** 2 + rotvec[1] ** 2 + rotvec[2] ** 2) if rotvec else 0.0
-        travel = math.sqrt(dp[0] ** 2 + dp[1] ** 2 + dp[2] ** 2) + angle * self._reach
+        shift = math.sqrt(dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2])
+        turn = (
+            math.sqrt(rotvec[0] ** 2 + rotvec[1] ** 2 + rotvec[2] ** 2) * self._reach
+            if rotvec
+            else 0.0
+        )
+        travel = shift + turn  # the farthest any gripper point moves in the step
+        mid = [p0[0] + 0.5 * dp[0], p0[1] + 0.5 * dp[1], p0[2] + 0.5 * dp[2]]
+        # One query settles most steps: the middle position at the end orientation, inflated by
+        # half the shift and the whole turn, holds every pose of the step.
+        hit, near = self._contacts(mid, self._q, 0.5 * shift + turn)
+        if not near:
+            return None
+        if hit is not None and not rotvec:  # then that pose is the step's middle pose
+            return hit
         stack = [(0.0, 1.0)]
-        refined = False
-        while stack:
+        while stack:  # bisect: each interval's middle pose inflated by half its travel
             s0, s1 = stack.pop()
             s = 0.5 * (s0 + s1)
             half = 0.5 * (s1 - s0) * travel
@@ -287,17 +304,15 @@ class BinPickingEnvV2(BinPickingEnv):
                 return hit
             if near and half > self.sweep_resolution:
                 stack += [(s, s1), (s0, s)]  # earlier half first
-                refined = True
-        if refined:  # the finest intervals prove their ends only to the resolution
-            return self._contacts(p1, self._q, 0.0)[0]
-        return None
+        # the finest intervals prove their ends only to the resolution: test the end exactly
+        return self._contacts(p1, self._q, 0.0)[0]
 
     def _contacts(self, p, q, margin: float) -> tuple[str | None, bool]:
         """(most telling penetrating contact or None, any contact within ``margin``)."""
         m, d = self.model, self.data
         self.counters["collision_queries"] += 1
         if margin != self._margin:
-            m.geom_margin[self.scene.gripper_geoms] = margin
+            m.geom_margin[self._gripper_geoms] = margin
             self._margin = margin
         adr = self.scene.gripper_qpos
         d.qpos[adr : adr + 3] = p
@@ -308,10 +323,12 @@ class BinPickingEnvV2(BinPickingEnv):
         if n == 0:
             return None, False
         contact = d.contact
-        dist = contact.dist[:n]
-        pen = np.flatnonzero(dist <= 0.0)
-        if len(pen) == 0:
-            return None, True
+        if margin > 0.0:
+            pen = np.flatnonzero(contact.dist[:n] <= 0.0)
+            if len(pen) == 0:
+                return None, True
+        else:  # without a margin every reported contact touches
+            pen = range(n)
         cat, gpart = self.scene.geom_category, self.scene.geom_part
         best = None
         for i in pen:

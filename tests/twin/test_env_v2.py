@@ -149,3 +149,36 @@ def test_snapshot_restores_a_v2_episode(env):
     first = [env.step(a)[1] for a in actions]
     env.reset(options={"snapshot": snap})
     assert [env.step(a)[1] for a in actions] == first
+
+
+def test_the_sweep_misses_no_collision_that_fine_sub_steps_find(env):
+    """Random full-size steps around the grasp: wherever 50 sub-step poses of the motion touch
+    something, the sweep reports a collision (it bisects down to 0.5 mm)."""
+    from twin.rotations import quat_axes, quat_mul, rotvec_quat
+
+    env.reset(seed=HOLD_SEED)
+    pos, rot = planned(env)
+    rng = np.random.default_rng(0)
+    found = caught = 0
+    for _ in range(400):
+        start = pos + rng.uniform(-0.03, 0.03, 3) - rot[:, 2] * rng.uniform(0.0, 0.03)
+        env.place_tcp(start, rot)
+        if env._collide() is not None:
+            continue
+        action = rng.uniform(-1, 1, 6)
+        p0, q0 = list(env._p), list(env._q)
+        _, _, _, _, info = env.step(action.astype(np.float32))
+        p1, q1 = np.array(env._p), env._q
+        turned = q1 != q0
+        rotvec = np.clip(action[3:], -1, 1) * env.config.max_rotation if turned else np.zeros(3)
+        touched = False
+        for s in np.linspace(0.0, 1.0, 51)[1:]:
+            q = quat_mul(rotvec_quat(*(rotvec * s)), q0)
+            env._p, env._q, env._tcp_axes = list(np.array(p0) + s * (p1 - p0)), q, quat_axes(q)
+            if env._collide() is not None:
+                touched = True
+                break
+        found += touched
+        caught += touched and info["collision"] is not None
+    assert found >= 8, f"only {found} steps touched: the scene should put more into contact"
+    assert caught == found, f"the sweep caught {caught} of {found} touching steps"
