@@ -135,7 +135,15 @@ async def viser_page(request: Request, path: str) -> Response:
     except OSError as exc:
         log.warning("viser did not answer on 127.0.0.1:%s: %s", studio.viser.port, exc)
         return JSONResponse({"detail": "viser did not answer; try again"}, status_code=502)
-    headers.update({"Cache-Control": "no-store", "X-Frame-Options": "SAMEORIGIN"})
+    headers.update(
+        {
+            "Cache-Control": "no-store",
+            "X-Frame-Options": "SAMEORIGIN",
+            # its own browsing context group: no opener can script it, and the browser gives
+            # the (heavy, WebGL) tab its own process instead of the studio page's
+            "Cross-Origin-Opener-Policy": "same-origin",
+        }
+    )
     return Response(body, status_code=status, headers=headers)
 
 

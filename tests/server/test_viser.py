@@ -254,6 +254,7 @@ def test_viser_page_needs_the_cookie(studio, frontend):
     page = httpx.get(f"{base}/viser/", cookies=login.cookies)
     assert page.status_code == 200
     assert "<title>Viser</title>" in page.text
+    assert page.headers["cross-origin-opener-policy"] == "same-origin"  # its own tab group
     assert httpx.post(f"{base}/api/login").status_code == 401
     wrong = httpx.post(f"{base}/api/login", headers={"Authorization": "Bearer nope"})
     assert wrong.status_code == 403 and "set-cookie" not in wrong.headers

@@ -87,12 +87,33 @@ export async function api(path, { method = "GET", body, raw = false } = {}) {
   return type.includes("json") ? res.json() : res.text();
 }
 
-/** The page a session opens in viser: `viser_url` with `?session=ID` (added if missing). */
+/**
+ * Give this browser the viser cookie (`POST /api/login` with the token). viser is served under
+ * `/viser/` on this origin and opens only with that cookie (HttpOnly: scripts never see it).
+ * Resolves to true when the cookie was set, false without a token.
+ */
+export async function loginViser() {
+  if (!getToken()) return false;
+  await api("/api/login", { method: "POST" });
+  return true;
+}
+
+/**
+ * The page a session opens in viser, on this page's own origin (`viser_url` may name the host
+ * differently, e.g. localhost vs 127.0.0.1, and the viser cookie belongs to this origin).
+ */
 export function viserSessionUrl(session) {
   if (!session.viser_url) throw new Error("the server runs without viser (no viser_url)");
-  const url = new URL(session.viser_url, window.location.href);
+  const given = new URL(session.viser_url, window.location.href);
+  const url = new URL(given.pathname + given.search, window.location.href);
   if (!url.searchParams.get("session")) url.searchParams.set("session", session.id);
   return url.toString();
+}
+
+/** Open a session's viser page in a new tab, after making sure the viser cookie is set. */
+export async function openViser(session, label = "the session in viser") {
+  await loginViser();
+  return openTab(viserSessionUrl(session), label);
 }
 
 /**

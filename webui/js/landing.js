@@ -6,11 +6,12 @@ import {
   getOperator,
   getToken,
   guarded,
+  loginViser,
   openTab,
+  openViser,
   setOperator,
   setToken,
   toast,
-  viserSessionUrl,
   xrSessionUrl,
 } from "./api.js";
 
@@ -34,8 +35,15 @@ async function refreshHealth() {
     $("#faults-count").textContent = h.counts?.faults_open ?? "–";
     $("#active-policy").textContent = h.active_policy || "none";
     const link = $("#viser-link");
-    link.href = h.viser_url;
-    link.textContent = h.viser_url;
+    if (h.viser_url) {
+      // on this page's origin: the viser cookie belongs to it (see api.js viserSessionUrl)
+      const url = new URL(new URL(h.viser_url).pathname, window.location.href).toString();
+      link.href = url;
+      link.textContent = url;
+    } else {
+      link.removeAttribute("href");
+      link.textContent = "not running";
+    }
   } catch (err) {
     const badge = $("#status");
     badge.textContent = "unreachable";
@@ -64,7 +72,8 @@ async function refreshSessions() {
       <td><span class="badge ${escapeHtml(s.state?.recording)}">${escapeHtml(s.state?.recording)}</span></td>
       <td><div class="row"><button data-act="viser">viser</button><button data-act="xr">WebXR</button>
         <button data-act="close" class="danger">Close</button></div></td>`;
-    tr.querySelector('[data-act="viser"]').onclick = () => openTab(viserSessionUrl(s), "viser");
+    tr.querySelector('[data-act="viser"]').onclick = () =>
+      guarded("Opening viser", () => openViser(s, "viser"));
     tr.querySelector('[data-act="xr"]').onclick = () =>
       openTab(xrSessionUrl(s, { emulate: $("#emulate").checked }), "WebXR client");
     tr.querySelector('[data-act="close"]').onclick = () =>
@@ -89,8 +98,14 @@ async function openSession(inputDevice) {
   });
 }
 
+/** Set the viser cookie whenever a token is known (the viser link then opens directly). */
+function loginQuietly() {
+  loginViser().catch((err) => toast(`viser sign-in failed: ${err.detail || err.message}`, "error"));
+}
+
 function init() {
   adoptTokenFromUrl();
+  loginQuietly();
   $("#operator").value = getOperator();
   $("#token").value = getToken();
   showTokenState();
@@ -99,12 +114,13 @@ function init() {
     setOperator($("#operator").value);
     setToken($("#token").value);
     showTokenState();
+    loginQuietly();
     toast("Saved", "ok");
   });
   $("#open-vr").addEventListener("click", () =>
     guarded("Opening a VR session", async () => {
       const s = await openSession("keyboard");
-      openTab(viserSessionUrl(s), "the session in viser");
+      await openViser(s);
       refresh();
     }),
   );

@@ -6,9 +6,10 @@ import {
   formatAge,
   getOperator,
   guarded,
+  loginViser,
   openTab,
+  openViser,
   toast,
-  viserSessionUrl,
   xrSessionUrl,
 } from "./api.js";
 
@@ -65,7 +66,7 @@ async function claim(fault) {
   saveClaim(fault.id, { token: c.token, session_id: session.id, expires_at: c.expires_at });
   expanded.add(fault.id);
   toast(`Claimed ${fault.id}: AV session ${session.id}`, "ok");
-  openTab(viserSessionUrl(session), "the AV session in viser");
+  await openViser(session, "the AV session in viser");
   await load();
 }
 
@@ -133,7 +134,7 @@ function demoRow(demo, fault) {
         body: session ? { session_id: session.id } : {},
       });
       toast(session ? `Replaying in session ${session.id}` : "Replaying in viser", "ok");
-      if (session) openTab(viserSessionUrl(session), "the session in viser");
+      if (session) await openViser(session);
     });
   return tr;
 }
@@ -161,7 +162,8 @@ async function detailRow(fault) {
     <table class="demos"><thead><tr><th>Demo</th><th>Status</th><th>Operator</th><th>Input</th>
       <th class="num">Steps</th><th>Success</th><th class="num">Return</th><th></th></tr></thead><tbody></tbody></table>`;
   if (session) {
-    $('[data-act="viser"]', td).onclick = () => openTab(viserSessionUrl(session), "viser");
+    $('[data-act="viser"]', td).onclick = () =>
+      guarded("Opening viser", () => openViser(session, "viser"));
     $('[data-act="xr"]', td).onclick = () => openTab(xrSessionUrl(session), "WebXR client");
     $('[data-act="xr-emulate"]', td).onclick = () =>
       openTab(xrSessionUrl(session, { emulate: true }), "WebXR client");
@@ -297,6 +299,7 @@ async function render() {
 
 function init() {
   adoptTokenFromUrl();
+  loginViser().catch(() => {}); // the viser cookie, before any viser link is opened
   $("#operator-name").textContent = getOperator();
   const params = new URLSearchParams(window.location.search);
   if (params.has("status")) $("#filter").value = params.get("status");
