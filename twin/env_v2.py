@@ -342,6 +342,21 @@ class BinPickingEnvV2(BinPickingEnv):
                 best = name
         return best, True
 
+    def _info(self, collision, success) -> dict[str, Any]:
+        """Reset's info: the keys a step reports, none of them set yet."""
+        dist, depth, _, angle = self._grasp_error()
+        return {
+            "is_success": success,
+            "collision": collision,
+            "distance": dist,
+            "angle_error": angle,
+            "target": self._target,
+            "grasp_pose": False,
+            "lift": None,
+            "depth": depth,
+            "reward_terms": dict.fromkeys(("success", "collision", "drop", "shaping"), 0.0),
+        }
+
     def _collide(self) -> str | None:
         return self._contacts(self._p, self._q, 0.0)[0]
 

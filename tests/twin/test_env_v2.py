@@ -4,6 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import twin
 from twin.demonstrator import ScriptedDemonstrator
@@ -35,8 +36,21 @@ def test_both_versions_registered():
         assert section in twin.BinPickingEnvV2.__doc__
 
 
-def test_checker_passes():
+def test_checkers_pass_and_reset_reports_the_step_keys():
     gym_check_env(twin.BinPickingEnvV2(fill_cache_dir=None, pool_size=2), skip_render_check=True)
+    sb3_check_env(twin.BinPickingEnvV2(fill_cache_dir=None, pool_size=2), warn=True)
+    env = twin.BinPickingEnvV2(fill_cache_dir=None, pool_size=2)
+    _, reset_info = env.reset(seed=0)
+    _, _, _, _, step_info = env.step(ZERO)
+    assert set(reset_info) == set(step_info)
+
+
+def test_an_episode_records_through_the_rollout_helper(env):
+    from twin.rollout import record
+
+    demo = ScriptedDemonstrator(env, seed=1)
+    rollout = record(env, demo.act, seed=3, on_reset=demo.reset)
+    assert rollout.length > 5 and rollout.actions.shape == (rollout.length, 6)
 
 
 def test_fingertips_short_of_the_shaft_are_no_success(env):
