@@ -45,6 +45,6 @@ ENV AVSTUDIO_ZENOH_MODE=client \
     AVSTUDIO_TRAINER_DATA=/data/trainer \
     AVSTUDIO_CONFIGS=/app/configs
 VOLUME ["/data"]
-EXPOSE 8000 8080
+EXPOSE 8000
 ENTRYPOINT ["avstudio"]
 CMD ["--help"]

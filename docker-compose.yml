@@ -3,7 +3,7 @@
 # sessions that connect to the router; everything is set through environment variables
 # (defaults below, override in a `.env` file or the shell). See docs/closed_loop.md.
 #
-#   docker compose up --build         # studio on http://127.0.0.1:8000, viser on :8080
+#   docker compose up --build         # studio on http://127.0.0.1:8000, viser at :8000/viser/
 #   docker compose exec server cat /data/studio/token
 #
 # The bus is authenticated: the one-shot `credentials` service makes the Zenoh logins and the
@@ -60,14 +60,13 @@ services:
       - --api-port
       - "8000"
       - --viser-port
-      - "8080"
+      - "8080"                   # viser's internal port: 127.0.0.1 in the container, not mapped
       - --data-dir
       - /data/studio
     environment:
       <<: *zenoh-client
     ports:
       - "${AVSTUDIO_BIND:-127.0.0.1}:${AVSTUDIO_API_PORT:-8000}:8000"
-      - "${AVSTUDIO_BIND:-127.0.0.1}:${AVSTUDIO_VISER_PORT:-8080}:8080"
     volumes:
       - studio-data:/data/studio
       - bus-credentials:/data/studio/credentials   # studio.json, policy-signing.pub
