@@ -2,7 +2,8 @@
 
 On a fresh data directory it stores a default VR scene and one example fault, generates the
 token (printed once, kept in ``<data-dir>/token``) and, with ``--tls``, a self-signed
-certificate. Binds 127.0.0.1 unless ``--host`` says otherwise.
+certificate. Binds 127.0.0.1 unless ``--host`` says otherwise; viser always listens on
+127.0.0.1 and browsers reach it through the API port at ``/viser/`` (server/viser_proxy.py).
 """
 
 from __future__ import annotations
