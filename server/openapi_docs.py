@@ -15,7 +15,6 @@ Starlette would answer ``GET /api/login`` 404 and ``OPTIONS /api/sessions/x`` 40
 
 from __future__ import annotations
 
-import re
 from typing import Any
 
 from fastapi import FastAPI, HTTPException, Request
@@ -72,6 +71,18 @@ def _replace_default_422(schema: dict[str, Any]) -> None:
         components.pop(name, None)
 
 
+def documented_methods(app: FastAPI, path: str) -> set[str] | None:
+    """The methods the OpenAPI documents for ``path`` (None: no API path matches it)."""
+    table = getattr(app.state, "documented_methods", None)
+    if table is None:
+        table = []
+        for template, ops in app.openapi()["paths"].items():
+            methods = {m.upper() for m in ops} | ({"HEAD"} if "get" in ops else set())
+            table.append((compile_path(template)[0], methods))
+        app.state.documented_methods = table
+    return next((methods for regex, methods in table if regex.match(path)), None)
+
+
 def install(app: FastAPI) -> None:
     """Serve the corrected schema and answer 405 with the path's full ``Allow`` header."""
     generate = app.openapi
@@ -83,20 +94,10 @@ def install(app: FastAPI) -> None:
 
     app.openapi = openapi  # type: ignore[method-assign]
 
-    allow: list[tuple[re.Pattern[str], set[str]]] = []  # (path regex, methods), from the schema
-
-    def methods_of(path: str) -> set[str] | None:
-        """The methods the schema documents for ``path`` (None: not an API path)."""
-        if not allow:
-            for template, ops in app.openapi()["paths"].items():
-                methods = {m.upper() for m in ops} | ({"HEAD"} if "get" in ops else set())
-                allow.append((compile_path(template)[0], methods))
-        return next((methods for regex, methods in allow if regex.match(path)), None)
-
     async def wrong_method(request: Request, exc: HTTPException) -> JSONResponse:
         """405 with the full ``Allow``; also for a path the web pages' mount answered 404."""
         path = request.url.path  # the full path: the answer may come from inside the "/" mount
-        methods = methods_of(path)
+        methods = documented_methods(request.app, path)
         if methods is None or request.method in methods:
             if exc.status_code == 405:
                 methods = set((exc.headers or {}).get("Allow", "").split(", ")) - {""}
