@@ -7,8 +7,15 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from demos_store import DemoStore
-from demos_store.bus import BusConfig, check_prefix, episode_key, resolve_bus
+from demos_store import DemoStore, credentials
+from demos_store.bus import (
+    BusConfig,
+    check_prefix,
+    episode_key,
+    free_endpoint,
+    open_session,
+    resolve_bus,
+)
 from demos_store.credentials import Login
 from demos_store.stream import EpisodePublisher, EpisodeSubscriber
 from demos_store.synthetic import synthetic_episode
@@ -166,3 +173,35 @@ def test_credentials_in_the_zenoh_config() -> None:
     assert client.to_json()["transport"]["auth"]["usrpwd"] == {"user": "studio", "password": "pw"}
     assert "access_control" not in client.to_json() and not client.authenticates
     assert "transport" not in BusConfig().to_json()
+
+
+def test_live_and_catch_up_under_the_bus_access_control(tmp_path: Path, stores) -> None:
+    """The studio's shape: it listens with its credentials' dictionary; the trainer's login
+    gets demos live and through catch-up, a studio login's subscriber gets nothing."""
+    (a, b), folder, endpoint = stores, tmp_path / "credentials", free_endpoint()
+    credentials.make(folder)
+    studio_login = credentials.load_login(credentials.login_file(folder, "studio"), "studio")
+    trainer = credentials.load_trainer(folder / "trainer.json").login
+    dictionary = str(credentials.dictionary_path(folder))
+    sa = open_session(BusConfig(listen=[endpoint], login=studio_login, dictionary_file=dictionary))
+    sb = open_session(BusConfig(mode="client", connect=[endpoint], login=trainer))
+    sc = open_session(BusConfig(mode="client", connect=[endpoint], login=studio_login))
+    pub = EpisodePublisher(sa, a)
+    early = [synthetic_episode(10, seed=i) for i in range(3)]
+    for ep in early:
+        pub.publish(ep)  # before anyone listens: only catch-up can bring these
+    with DemoStore(tmp_path / "other") as c:
+        other = EpisodeSubscriber(sc, c, resync_s=None)
+        sub = EpisodeSubscriber(sb, b, resync_s=None)
+        assert wait_for(lambda: b.count() == 3)  # catch-up: index and blobs, for the trainer
+        assert wait_routed(sa, "avstudio/demos/vr/x")
+        late = synthetic_episode(12, seed=9)
+        pub.publish(late)
+        assert wait_for(lambda: b.has(late.id))  # live
+        other.drain()
+        assert other.sync(timeout=30) == 0 and c.count() == 0  # a studio login reads nothing
+        other.close()
+    sub.close()
+    pub.close()
+    for session in (sc, sb, sa):
+        session.close()
