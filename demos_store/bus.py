@@ -62,25 +62,9 @@ class BusConfig:
         check_prefix(self.prefix)
 
     @classmethod
-    def from_env(cls, **defaults: object) -> BusConfig:
-        """Defaults overridden by ``AVSTUDIO_ZENOH_*`` variables."""
-
-        def endpoints(name: str) -> list[str] | None:
-            raw = os.environ.get(name)
-            return [e.strip() for e in raw.split(",") if e.strip()] if raw is not None else None
-
-        values: dict[str, object] = dict(defaults)
-        if (mode := os.environ.get("AVSTUDIO_ZENOH_MODE")) is not None:
-            values["mode"] = mode
-        if (listen := endpoints("AVSTUDIO_ZENOH_LISTEN")) is not None:
-            values["listen"] = listen
-        if (connect := endpoints("AVSTUDIO_ZENOH_CONNECT")) is not None:
-            values["connect"] = connect
-        if (multicast := os.environ.get("AVSTUDIO_ZENOH_MULTICAST")) is not None:
-            values["multicast"] = multicast.strip().lower() in ("1", "true", "yes")
-        if (prefix := os.environ.get("AVSTUDIO_ZENOH_PREFIX")) is not None:
-            values["prefix"] = prefix
-        return cls(**values)  # type: ignore[arg-type]
+    def from_env(cls) -> BusConfig:
+        """What the ``AVSTUDIO_ZENOH_*`` variables alone say (:func:`resolve_bus`, no flags)."""
+        return resolve_bus() or cls()
 
     def to_json(self) -> dict[str, object]:
         config: dict[str, object] = {
@@ -96,7 +80,7 @@ class BusConfig:
         usrpwd: dict[str, str] = {}
         if self.login is not None:
             usrpwd |= {"user": self.login.user, "password": self.login.password}
-        if self.dictionary_file is not None and self.mode != "client":
+        if self.authenticates:
             usrpwd["dictionary_file"] = str(self.dictionary_file)
             config["access_control"] = access_control(self.prefix)
         if usrpwd:
