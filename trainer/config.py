@@ -141,9 +141,13 @@ class GAILSignal(_Model):
     gradient_penalty: Annotated[float, Field(ge=0)] = 10.0
     batch_size: PositiveInt | None = None  # None: the RL minibatch (ML-Agents)
     num_epoch: PositiveInt | None = None  # None: PPO's n_epochs (ML-Agents); PPO only
+    absorbing: bool = True  # DAC absorbing states for terminal steps; False: ML-Agents' GAIL
+    time_feature: bool = False  # let D see the env's t / max_steps (ML-Agents: it did)
+    ignore_obs: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list)
 
     def settings(self) -> GAILSettings:
-        return GAILSettings(**self.model_dump(exclude={"gamma"}))
+        data = self.model_dump(exclude={"gamma"})
+        return GAILSettings(**data | {"ignore_obs": tuple(data["ignore_obs"])})
 
 
 class RewardSignals(_Model):

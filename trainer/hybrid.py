@@ -20,7 +20,7 @@ import torch as th
 
 from trainer.bc import BCSettings, BehavioralCloning, LogProbFn, SampleFn, policy_space_actions
 from trainer.demos import check_demos, sample_weights
-from trainer.gail import GAIL, GAILSettings
+from trainer.gail import GAIL, GAILSettings, time_features
 
 _MODULES = ("bc", "gail")
 
@@ -101,13 +101,31 @@ class HybridMixin:
                 seed=seed + 1,
             )
         if self.gail_settings is not None:
+            settings = self.gail_settings
+            drop = set(settings.ignore_obs)
+            if not settings.time_feature:
+                drop |= set(time_features(self._env_id()))
             self.gail = GAIL(
                 obs,
                 th.as_tensor(env_actions, device=device),
                 weights,
-                self.gail_settings,
+                settings,
                 seed=seed + 2,
+                expert_dones=th.as_tensor(np.asarray(self.demos.dones, dtype=bool), device=device),
+                gamma=float(self.gamma),
+                drop_obs=tuple(sorted(drop)),
             )
+
+    def _env_id(self) -> str | None:
+        """The Gymnasium id of the training env (its `spec`), None when it has none."""
+        env = getattr(self, "env", None)
+        if env is None:
+            return None
+        try:
+            spec = env.get_attr("spec", [0])[0]
+        except (AttributeError, IndexError):
+            return None
+        return getattr(spec, "id", None)
 
     def _check_imitation_attached(self) -> None:
         if self._imitation_detached:

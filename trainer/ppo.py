@@ -17,9 +17,22 @@ from trainer.hybrid import HybridMixin, count_minibatches
 
 
 class HybridRolloutBuffer(RolloutBuffer):
-    """A RolloutBuffer that lets its algorithm add reward terms before returns are computed."""
+    """A RolloutBuffer that lets its algorithm add reward terms before returns are computed,
+    and knows which of its steps *terminated* an episode (`terminals`; a time-out does not)."""
 
     reward_hook: Callable[[RolloutBuffer], None] | None = None
+
+    def reset(self) -> None:
+        super().reset()
+        self.terminals = np.zeros((self.buffer_size, self.n_envs), dtype=bool)
+
+    def mark_terminals(self, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        """Flag the step about to be added (at `pos`): done and not a time-out."""
+        if self.pos < self.buffer_size:
+            self.terminals[self.pos] = [
+                bool(d) and not info.get("TimeLimit.truncated", False)
+                for d, info in zip(dones, infos, strict=True)
+            ]
 
     def compute_returns_and_advantage(self, last_values: th.Tensor, dones: np.ndarray) -> None:
         if self.reward_hook is not None:
@@ -49,6 +62,9 @@ class HybridPPO(HybridMixin, PPO):
     - **GAIL** (`gail`): after each rollout, `strength × −log(1 − D(s, a))` is added to the
       buffer's rewards *before* returns and advantages are computed (a single value head on the
       summed reward, equivalent to ML-Agents' one head per signal when the discounts are equal).
+      With absorbing states (DAC) a step that terminated its episode also earns
+      `gail.terminal_bonus()`, and the discriminator sees an absorbing sample for it; a
+      time-out is bootstrapped by SB3 as before and is not terminal.
       After PPO's epochs the discriminator takes one step per PPO minibatch of
       `gail.num_epoch` passes (default PPO's `n_epochs`, as ML-Agents:
       `num_epoch × ceil(n_steps × n_envs / batch_size)` steps) on the rollout just used.
@@ -94,7 +110,7 @@ class HybridPPO(HybridMixin, PPO):
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        self._gail_batch: tuple[th.Tensor, th.Tensor] | None = None
+        self._gail_batch: tuple[th.Tensor, th.Tensor, th.Tensor] | None = None
         self._setup_imitation(actor_parameters(self.policy), self._bc_sample, self._bc_log_prob)
         if self.gail_settings is not None and not isinstance(
             self.rollout_buffer, HybridRolloutBuffer
@@ -114,6 +130,12 @@ class HybridPPO(HybridMixin, PPO):
     def _bc_log_prob(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.policy.get_distribution(obs).log_prob(actions)
 
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: Any = None) -> None:
+        """SB3's episode bookkeeping; also marks the buffer's terminal steps (before `add`)."""
+        super()._update_info_buffer(infos, dones)
+        if dones is not None and isinstance(self.rollout_buffer, HybridRolloutBuffer):
+            self.rollout_buffer.mark_terminals(dones, infos)
+
     def _add_gail_reward(self, buffer: RolloutBuffer) -> None:
         """Add the GAIL reward to a full rollout; keep its (obs, action) pairs for the update."""
         assert self.gail is not None
@@ -124,10 +146,12 @@ class HybridPPO(HybridMixin, PPO):
         )
         actions = self._env_actions(actions, squashed=self.policy.squash_output)
         gail_reward = self.gail.reward(obs, actions).cpu().numpy().reshape(buffer.rewards.shape)
+        terminals = getattr(buffer, "terminals", np.zeros(buffer.rewards.shape, dtype=bool))
+        gail_reward = gail_reward + terminals * self.gail.terminal_bonus()
         self.logger.record("reward/extrinsic", float(buffer.rewards.mean()))
         self.logger.record("gail/reward", float(gail_reward.mean()))
         buffer.rewards += gail_reward.astype(buffer.rewards.dtype)
-        self._gail_batch = (obs, actions)
+        self._gail_batch = (obs, actions, th.as_tensor(terminals.reshape(-1), device=self.device))
 
     def train(self) -> None:
         """PPO's update, then the discriminator steps, then the BC epochs."""
@@ -137,8 +161,11 @@ class HybridPPO(HybridMixin, PPO):
             n_samples = self.n_steps * self.n_envs
             epochs = self.gail.settings.num_epoch or self.n_epochs
             n_steps = epochs * count_minibatches(n_samples, self.batch_size)
+            obs, actions, terminals = self._gail_batch
             self._record(
-                self.gail.update(*self._gail_batch, n_steps=n_steps, batch_size=self.batch_size)
+                self.gail.update(
+                    obs, actions, n_steps=n_steps, batch_size=self.batch_size, terminals=terminals
+                )
             )
             self._gail_batch = None
         if self.bc is not None:

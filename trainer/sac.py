@@ -17,11 +17,14 @@ from trainer.bc import BCSettings
 from trainer.gail import GAILSettings
 from trainer.hybrid import HybridMixin
 
-RewardFn = Callable[[th.Tensor, th.Tensor], th.Tensor]
+RewardFn = Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]
 
 
 class HybridReplayBuffer(ReplayBuffer):
-    """A ReplayBuffer that adds a reward term to every sampled batch (GAIL at sampling time)."""
+    """A ReplayBuffer that adds a reward term to every sampled batch (GAIL at sampling time).
+
+    `reward_fn(obs, actions, dones)` gets SB3's sampled `dones`, which are terminations only
+    (`handle_timeout_termination`: a time-out is not done, its next state is bootstrapped)."""
 
     reward_fn: RewardFn | None = None
 
@@ -29,7 +32,7 @@ class HybridReplayBuffer(ReplayBuffer):
         samples = super().sample(batch_size, env=env)
         if self.reward_fn is None:
             return samples
-        extra = self.reward_fn(samples.observations, samples.actions).reshape(-1, 1)
+        extra = self.reward_fn(samples.observations, samples.actions, samples.dones).reshape(-1, 1)
         return samples._replace(rewards=samples.rewards + extra)
 
     def sample_unshaped(
@@ -49,8 +52,10 @@ class HybridSAC(HybridMixin, SAC):
 
     - **GAIL** (`gail`): `strength × −log(1 − D(s, a))` is added to the reward of every batch
       the critic samples, using the *current* discriminator (so old transitions never carry a
-      stale reward). Each `train` call then takes one discriminator step per gradient step on
-      fresh replay samples.
+      stale reward); a terminal transition (done, not a time-out) also earns
+      `gail.terminal_bonus()` (absorbing states, DAC). Each `train` call then takes one
+      discriminator step per gradient step on fresh replay samples, their terminal ones
+      adding absorbing samples.
     - **Behavioral cloning** (`behavioral_cloning`): after SAC's gradient steps, a separate Adam
       on the actor (its log σ head left out) takes one BC minibatch of `batch_size` demo steps
       per gradient step: `train` runs every `train_freq` env steps, so whole epochs there would
@@ -104,9 +109,10 @@ class HybridSAC(HybridMixin, SAC):
         mean, log_std, kwargs = self.actor.get_action_dist_params(obs)
         return self.actor.action_dist.proba_distribution(mean, log_std, **kwargs).log_prob(actions)
 
-    def _gail_reward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _gail_reward(self, obs: th.Tensor, actions: th.Tensor, dones: th.Tensor) -> th.Tensor:
         assert self.gail is not None
         reward = self.gail.reward(obs, self._env_actions(actions, squashed=True))
+        reward = reward + dones.reshape(-1).float() * self.gail.terminal_bonus()
         self._gail_rewards.append(reward.mean().item())
         return reward
 
@@ -122,7 +128,11 @@ class HybridSAC(HybridMixin, SAC):
             actions = self._env_actions(data.actions, squashed=True)
             self._record(
                 self.gail.update(
-                    data.observations, actions, n_steps=gradient_steps, batch_size=batch_size
+                    data.observations,
+                    actions,
+                    n_steps=gradient_steps,
+                    batch_size=batch_size,
+                    terminals=data.dones.reshape(-1) > 0.5,
                 )
             )
             self.logger.record("reward/extrinsic", data.rewards.mean().item())

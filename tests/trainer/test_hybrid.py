@@ -48,11 +48,12 @@ def test_without_il_terms_it_is_exactly_sb3(hybrid, plain, kwargs, steps):
 
 
 def test_gail_reward_is_in_the_buffer_before_advantages_are_computed(demos, monkeypatch):
-    model = HybridPPO(
-        "MlpPolicy", _venv(max_steps=10_000), seed=0, demos=demos, gail=GAIL_ON, **PPO_KW
-    )
+    """Each step gets D's reward; a step that terminated its episode also the absorbing
+    state's tail (DAC), a time-out does not."""
+    model = HybridPPO("MlpPolicy", _venv(max_steps=30), seed=0, demos=demos, gail=GAIL_ON, **PPO_KW)
     monkeypatch.setattr(model.gail, "reward", lambda obs, actions: th.full((len(obs),), 0.25))
-    extrinsic, seen = [], {}
+    monkeypatch.setattr(model.gail, "terminal_bonus", lambda: 2.0)
+    extrinsic, terminal, truncated, seen = [], [], [], {}
     compute = RolloutBuffer.compute_returns_and_advantage
 
     def spy(buffer, last_values, dones):
@@ -64,10 +65,18 @@ def test_gail_reward_is_in_the_buffer_before_advantages_are_computed(demos, monk
     class RecordEnvRewards(BaseCallback):
         def _on_step(self) -> bool:
             extrinsic.append(self.locals["rewards"].copy())
+            cut = [i.get("TimeLimit.truncated", False) for i in self.locals["infos"]]
+            terminal.append(self.locals["dones"] & ~np.array(cut))
+            truncated.append(np.array(cut))
             return True
 
-    model.learn(PPO_KW["n_steps"] * 2, callback=RecordEnvRewards())  # one rollout, no truncations
-    assert np.allclose(seen["rewards"], np.array(extrinsic) + 0.25)
+    model.learn(PPO_KW["n_steps"] * 2, callback=RecordEnvRewards())  # one rollout
+    terminal, truncated = np.array(terminal), np.array(truncated)
+    assert truncated.any() and terminal.any(), "the test needs both endings in the rollout"
+    rewards = np.array(extrinsic)  # SB3 adds γ V(s_T) to a time-out's reward after the callback
+    rewards[truncated] = seen["rewards"][truncated] - 0.25
+    assert np.allclose(seen["rewards"], rewards + 0.25 + 2.0 * terminal)
+    assert np.array_equal(model.rollout_buffer.terminals, terminal)
 
 
 @pytest.mark.parametrize(("num_epoch", "expected"), [(None, 2 * 4), (1, 4)])
@@ -163,7 +172,7 @@ def test_sac_adds_the_gail_reward_when_sampling(demos):
     shaped = model.replay_buffer.sample(32)
     np.random.seed(5)
     plain = model.replay_buffer.sample_unshaped(32)
-    expected = model.gail.reward(plain.observations, plain.actions).reshape(
-        -1, 1
-    )  # [-1,1] Box: same space
-    assert th.allclose(shaped.rewards, plain.rewards + expected)
+    expected = model.gail.reward(plain.observations, plain.actions)  # [-1,1] Box: same space
+    expected = expected + plain.dones.reshape(-1) * model.gail.terminal_bonus()  # DAC tail
+    assert plain.dones.any(), "the test needs terminal transitions in the batch"
+    assert th.allclose(shaped.rewards, plain.rewards + expected.reshape(-1, 1))
