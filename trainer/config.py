@@ -225,6 +225,19 @@ class DemoSelection(_Model):
     limit: PositiveInt | None = None
 
 
+class ValidationConfig(_Model):
+    """Validated deployment (`trainer.validation`): every `checkpoint_every` env steps and at
+    the end, the policy plays `episodes` validation scenes; the best one is deployed.
+    Either 0: no validation, the final policy is deployed."""
+
+    checkpoint_every: Annotated[int, Field(ge=0)] = 50_000
+    episodes: Annotated[int, Field(ge=0)] = 100
+
+    @property
+    def enabled(self) -> bool:
+        return self.checkpoint_every > 0 and self.episodes > 0
+
+
 class TrainerConfig(_Model):
     """One method: algorithm, hyperparameters, reward signals, BC, schedules and demos."""
 
@@ -243,6 +256,7 @@ class TrainerConfig(_Model):
     demos: list[DemoSelection] = Field(default_factory=list)
     checkpoint_interval: PositiveInt = 100_000
     keep_checkpoints: PositiveInt = 5
+    validation: ValidationConfig = Field(default_factory=ValidationConfig)
 
     @model_validator(mode="before")
     @classmethod

@@ -13,7 +13,12 @@ Seed ranges (`SEED_RANGES`; reset seeds, disjoint by construction):
 | [0, 1e6) | training: run seed k seeds its envs k, k+1, ... (fills from the config's pool) |
 | [1e6, 2e6) | random-scene demonstrations of the scripted demonstrator (fresh fills) |
 | [2e6, 3e6) | fault search: the RL policy's episodes whose failures become faults (fresh fills) |
-| [3e6, 4e6) | evaluation (fresh fills) |
+| [3e6, 4e6) | test: the evaluation a report states (fresh fills; `"eval"`) |
+| [4e6, 5e6) | validation: which checkpoint is deployed (`trainer.validation`; fresh fills) |
+
+The test range is the one the reference controllers' bench (`bench/controllers.py`) and every
+report evaluate on; the validation range chooses checkpoints and is never reported as a test
+figure. Training envs draw their fills from the config's pool, settled from `pool_seed`.
 """
 
 from __future__ import annotations
@@ -31,7 +36,8 @@ SEED_RANGES: dict[str, tuple[int, int]] = {
     "train": (0, 1_000_000),
     "demos": (1_000_000, 2_000_000),
     "fault_search": (2_000_000, 3_000_000),
-    "eval": (3_000_000, 4_000_000),
+    "eval": (3_000_000, 4_000_000),  # the test range
+    "validation": (4_000_000, 5_000_000),
 }
 
 

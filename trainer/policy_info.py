@@ -79,4 +79,9 @@ def summarize_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
     for key in ("wall_time_s", "fps"):
         if key in metrics:
             summary[key] = _finite(metrics[key])
+    deployed = metrics.get("deployed")
+    if isinstance(deployed, dict):  # which checkpoint the version is, and why (validation)
+        summary["deployed_step"] = deployed.get("timesteps")
+        summary["validation_success"] = _finite(deployed.get("validation_success"))
+        summary["validation_episodes"] = deployed.get("validation_episodes")
     return summary

@@ -30,6 +30,7 @@ policy was not yet registered is registered. No job is silently lost.
 
 from __future__ import annotations
 
+import json
 import logging
 import shutil
 import threading
@@ -311,8 +312,11 @@ class TrainerService:
         row = self.jobs.get(job_id)
         assert row is not None
         source = {"job": job_id, **dict((row["spec"] or {}).get("source") or {})}
-        try:
-            info = self.registry.add_run(self._run_dir(job_id), meta={"source": source})
+        try:  # the run's top-level policy is the deployed (validated) one; say which it is
+            info = self.registry.add_run(
+                self._run_dir(job_id),
+                meta={"source": source, "deployed": _deployed(self._run_dir(job_id))},
+            )
         except PolicyError as exc:
             self._publish_status(self.jobs.update(job_id, status="failed", error=str(exc)))
             return
@@ -424,3 +428,11 @@ def _text(payload: Any) -> str:
 
 
 __all__ = ["JobSpec", "TrainerService"]
+
+
+def _deployed(run_dir: Path) -> dict[str, Any] | None:
+    """`metrics.json`'s `deployed` (step, validation figure) of a finished run, if any."""
+    try:
+        return json.loads((run_dir / "metrics.json").read_text()).get("deployed")
+    except (OSError, ValueError):
+        return None

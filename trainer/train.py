@@ -2,13 +2,19 @@
 
 `train(config, env, steps, seed, out_dir, demos)` writes into `out_dir`:
 
-- `policy.safetensors` + `policy.json`: the final policy as data (tensors, class and spaces;
-  see `trainer.policy_model`): what `PolicyRegistry.add_run` reads and what travels
-- `policy.zip`: the final SB3 model, for this machine only (`load_model` unpickles it)
+- `policy.safetensors` + `policy.json`: the **deployed** policy as data (tensors, class and
+  spaces; see `trainer.policy_model`): what `PolicyRegistry.add_run` reads and what travels.
+  With validation on (`validation` in the config, the default) it is the checkpoint with the
+  best validation success (`trainer.validation`), else the final policy
+- `policy.zip`: the deployed SB3 model, for this machine only (`load_model` unpickles it)
+- `final/policy.{zip,safetensors,json}`: the final policy (the last step of the run)
+- `best/`: the validated best so far, with `validated.json` (kept for resuming)
 - `config.yaml`: the config as run (steps, seed, env and n_envs overrides applied)
-- `metrics.json`: per-rollout training reward / length / success curve (see `TrainingMetrics`)
+- `metrics.json`: per-rollout training reward / length / success curve (see `TrainingMetrics`),
+  `validation` (one point per validated checkpoint) and `deployed` (which step, its
+  validation figure)
 - `checkpoints/step_<N>.zip`: rotating checkpoints, for `resume=True`
-- `tb/`: TensorBoard logs (bc/*, gail/*, reward/*, train/*, rollout/*)
+- `tb/`: TensorBoard logs (bc/*, gail/*, reward/*, train/*, rollout/*, validation/*)
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ from trainer.hybrid import HybridMixin
 from trainer.policy_model import save_policy
 from trainer.ppo import HybridPPO
 from trainer.sac import HybridSAC
+from trainer.validation import FINAL, ValidatedCheckpoints, deploy
 
 EnvSpec = str | Callable[[], gym.Env]
 ACTIVATIONS = {"tanh": th.nn.Tanh, "relu": th.nn.ReLU, "swish": th.nn.SiLU}
@@ -52,10 +59,11 @@ ACTIVATIONS = {"tanh": th.nn.Tanh, "relu": th.nn.ReLU, "swish": th.nn.SiLU}
 class TrainResult:
     """What a run produced."""
 
-    model: HybridMixin
+    model: HybridMixin  # the final model (the deployed one is `policy_path`)
     out_dir: Path
-    policy_path: Path
+    policy_path: Path  # the deployed policy.zip
     metrics: dict[str, Any]
+    final_path: Path | None = None
 
 
 def ensure_registered(env_id: str) -> None:
@@ -79,6 +87,14 @@ def make_env(env_id: str, kwargs: dict[str, Any]) -> gym.Env:
     """`gym.make` after registering; module level so subprocess workers can unpickle it."""
     ensure_registered(env_id)
     return gym.make(env_id, **kwargs)
+
+
+def make_scoring_env(env: EnvSpec, kwargs: dict[str, Any]) -> gym.Env:
+    """An env like the training one with dense shaping off: returns are sparse outcomes."""
+    made = make_env(env, kwargs) if isinstance(env, str) else env()
+    if hasattr(made.unwrapped, "set_dense_reward"):
+        made.unwrapped.set_dense_reward(False)
+    return made
 
 
 def algorithm_kwargs(
@@ -219,6 +235,7 @@ def train(
     tb = str(out / "tb")
     checkpoints = list_checkpoints(ckpt_dir) if resume else []
     history: list[dict[str, Any]] = []
+    validated: list[dict[str, Any]] = []
     if checkpoints:
         start, path = checkpoints[-1]
         # The config as given now decides the IL schedule (e.g. when a run is extended).
@@ -228,8 +245,9 @@ def train(
         if replay.exists() and hasattr(model, "load_replay_buffer"):
             model.load_replay_buffer(replay)
         if (out / "metrics.json").exists():
-            previous = json.loads((out / "metrics.json").read_text()).get("curve", [])
-            history = [p for p in previous if p["timesteps"] <= start]
+            previous = json.loads((out / "metrics.json").read_text())
+            history = [p for p in previous.get("curve", []) if p["timesteps"] <= start]
+            validated = previous.get("validation", [])
     else:
         model = build_model(config, venv, demos, tensorboard_log=tb, device=device, verbose=verbose)
 
@@ -254,8 +272,21 @@ def train(
         DenseRewardSchedule(config.dense_reward.switch_step(config.max_steps)),
         RotatingCheckpoint(ckpt_dir, config.checkpoint_interval, config.keep_checkpoints),
         metrics,
-        *(callbacks or []),
     ]
+    validation = None
+    # one candidate only (no checkpoint before the end): nothing to choose, the final deploys
+    if config.validation.enabled and config.max_steps > config.validation.checkpoint_every:
+        spec = env if env is not None else config.env.id
+        validation = ValidatedCheckpoints(
+            out,
+            config.validation.checkpoint_every,
+            config.validation.episodes,
+            partial(make_scoring_env, spec, dict(config.env.kwargs)),
+            metrics=metrics,
+            history=validated,
+        )
+        cbs.append(validation)
+    cbs += callbacks or []
     first_step = model.num_timesteps
     remaining = config.max_steps - first_step
     if is_ppo:  # PPO learns in whole rollouts: stop at the last one that fits in max_steps
@@ -270,15 +301,31 @@ def train(
             reset_num_timesteps=not checkpoints,
             tb_log_name=config.method,
         )
+    elif validation is not None:  # nothing left to learn (a finished run resumed): still score
+        validation.init_callback(model)
+        validation.on_training_start(locals(), globals())
+        validation.on_training_end()
     elapsed = time.monotonic() - started
-    policy_path = out / "policy.zip"
-    model.save(policy_path)
-    save_policy(model, out)
-    dump_config(config, out / "config.yaml")
+    final = out / FINAL
+    final.mkdir(exist_ok=True)
+    model.save(final / "policy.zip")
+    save_policy(model, final)
+    settings = {"checkpoint_every": config.validation.checkpoint_every,
+                "episodes": config.validation.episodes}  # fmt: skip
+    best = validation.best if validation is not None else None
     metrics.meta |= {
         "wall_time_s": round(elapsed, 3),
         "fps": round((model.num_timesteps - first_step) / max(elapsed, 1e-9), 1),
+        "validation": validation.points if validation is not None else [],
+        "deployed": deploy(out, best, model.num_timesteps, settings),
     }
     metrics.write()
+    dump_config(config, out / "config.yaml")  # last: policy.zip + config.yaml = a finished run
     venv.close()
-    return TrainResult(model=model, out_dir=out, policy_path=policy_path, metrics=metrics.summary())
+    return TrainResult(
+        model=model,
+        out_dir=out,
+        policy_path=out / "policy.zip",
+        metrics=metrics.summary(),
+        final_path=final / "policy.zip",
+    )
