@@ -255,3 +255,15 @@ def test_chromium_tab_with_the_cookie_binds_and_a_foreign_page_cannot(studio, vi
     finally:
         evil.shutdown()
         studio.call("DELETE", f"/api/sessions/{own['id']}", expect=204)
+
+
+@pytest.mark.parametrize(
+    "path",
+    ["/viser/a%20b", "/viser/%2e%2e/%2e%2e/etc/passwd", "/viser/..%5c..%5cetc", "/viser/%00"],
+)
+def test_odd_paths_under_viser_are_404_never_a_file_or_a_500(studio, path):
+    cookies = studio.viser_cookie()
+    res = httpx.get(f"{studio.base_url}{path}", cookies=cookies, timeout=30)
+    assert res.status_code == 404, (path, res.status_code, res.text[:200])
+    assert "root:" not in res.text
+    assert_healthy(studio)
