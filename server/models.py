@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import math
 import unicodedata
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator
 
 from server.teleop import KEYMAP, MAX_COORDINATE_M, RECORD_KEY
 
@@ -23,8 +23,32 @@ _BIDI = frozenset("\u061c\u200e\u200f\u202a\u202b\u202c\u202d\u202e\u2066\u2067\
 _INVISIBLE = frozenset("\u200b\u200c\u200d\u2060\ufeff\u00ad\u180e")
 
 
+def _json_int(value: Any) -> Any:
+    """JSON's integers (``3``, and ``3.0`` as JSON Schema counts it), never ``true`` or ``"3"``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError("Input should be a valid integer")
+    return value
+
+
+def json_int(ge: int, le: int) -> Any:
+    """An integer field of a request body within ``[ge, le]``: ``3`` or ``3.0``, not ``true``.
+
+    `Strict` models are strict (no coercion), but JSON Schema counts ``3.0`` as an integer; the
+    bounds sit before the check so that the OpenAPI shows them as minimum/maximum.
+    """
+    return Annotated[int, Field(strict=False, ge=ge, le=le), BeforeValidator(_json_int)]
+
+
+Seed = json_int(0, 2**31 - 1)
+Count = json_int(1, 10**9)
+DemoCount = json_int(1, 1000)
+
+
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """A request body: unknown fields refused, and no type coercion (``0`` is not ``false``,
+    ``false`` is not ``0``, ``"1"`` is not ``1``), so what passes is what the OpenAPI says."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 def _finite(values: list[float], n: int, what: str) -> list[float]:
@@ -122,7 +146,7 @@ class SessionCreate(Strict):
     mode: Literal["vr", "av"]
     operator: str = Field(min_length=1, max_length=128)
     input_device: InputDevice = "keyboard"
-    seed: int | None = Field(default=None, ge=0, le=2**31 - 1)
+    seed: Seed | None = None
     fault_id: str | None = Field(default=None, pattern=ID_PATTERN)
     claim_token: str | None = Field(default=None, max_length=128)
     scene_id: str | None = Field(default=None, pattern=ID_PATTERN)
@@ -161,6 +185,12 @@ class Pose(BaseModel):
         return [v / norm for v in scaled]
 
 
+class TargetPose(Pose):
+    """A pose in a request: its numbers as JSON numbers (no ``true`` for 1)."""
+
+    model_config = ConfigDict(strict=True)
+
+
 class SessionStateModel(BaseModel):
     episode: int
     step: int
@@ -191,7 +221,7 @@ class SessionModel(BaseModel):
 
 
 class SessionReset(Strict):
-    seed: int | None = Field(default=None, ge=0, le=2**31 - 1)
+    seed: Seed | None = None
 
 
 class RecordingCommand(Strict):
@@ -226,7 +256,7 @@ class Teleop(Strict):
         default=None,
         json_schema_extra={"minItems": 6, "maxItems": 6, "items": {"minimum": -1, "maximum": 1}},
     )
-    target: Pose | None = None
+    target: TargetPose | None = None
 
     @field_validator("action")
     @classmethod
@@ -302,7 +332,7 @@ class FaultReport(Strict):
     scene_id: str = Field(pattern=ID_PATTERN)
     policy_version: str | None = Field(default=None, max_length=256)
     rollout_episode_id: str | None = Field(default=None, pattern=ID_PATTERN)
-    required_demos: int = Field(default=10, ge=1, le=1000)
+    required_demos: DemoCount = 10
 
     @field_validator("policy_version")
     @classmethod
@@ -362,13 +392,13 @@ class DemoSelectionModel(Strict):
     mode: Literal["vr", "av", "rollout"]
     status: Literal["pending", "accepted", "rejected"] = "accepted"
     fault: bool | None = None
-    limit: int | None = Field(default=None, ge=1, le=10**9)
+    limit: Count | None = None
 
 
 class TrainRequest(Strict):
     method: Literal["rl", "rl_il", "ref"]
-    steps: int | None = Field(default=None, ge=1, le=10**9)
-    seed: int | None = Field(default=None, ge=0, le=2**31 - 1)
+    steps: Count | None = None
+    seed: Seed | None = None
     overrides: dict[str, Any] = Field(
         default_factory=dict, description="dotted config keys, e.g. {'env.n_envs': 4}"
     )

@@ -13,11 +13,11 @@ from typing import Literal
 
 from fastapi import APIRouter, Depends, Response
 from fastapi.concurrency import run_in_threadpool
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, model_validator
 
 from server.auth import require_token, require_token_to_read
 from server.inference_stats import stats_png
-from server.models import Strict
+from server.models import DemoCount, Seed, Strict, json_int
 from server.openapi_docs import GATED, WRITE, errors
 from server.routes import Id, StudioDep
 from server.takeover import engage
@@ -48,11 +48,11 @@ class InferenceRequest(Strict):
         }
     )
 
-    episodes: int | None = Field(default=None, ge=1, le=10_000)
-    seed: int | None = Field(default=None, ge=0, le=2**31 - 1)
+    episodes: json_int(1, 10_000) | None = None
+    seed: Seed | None = None
     continuous: bool = False
     perception: bool = True  # fault scenes as the twin camera sees them (cloud + estimates)
-    required_demos: int = Field(default=10, ge=1, le=1000)
+    required_demos: DemoCount = 10
 
     @model_validator(mode="after")
     def _one_kind(self):
