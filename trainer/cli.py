@@ -150,8 +150,34 @@ def experiment_command(
     faults: Annotated[int, typer.Option(help="Faults to take from failed RL grasps.")] = 25,
     demos_per_fault: Annotated[int, typer.Option(help="Clearance demos per fault.")] = 10,
     eval_episodes: Annotated[
-        int, typer.Option(help="Held-out evaluation episodes per method.")
-    ] = 51,
+        int,
+        typer.Option(
+            help="Fresh-fill test episodes per run (its deployed and its final policy), the "
+            "same scenes for every run and reference controller."
+        ),
+    ] = 200,
+    val_episodes: Annotated[
+        int | None,
+        typer.Option(help="Validation episodes per checkpoint. Default: the configs' (100)."),
+    ] = None,
+    checkpoint_every: Annotated[
+        int | None,
+        typer.Option(help="Env steps between validated checkpoints. Default: the configs'."),
+    ] = None,
+    budgets: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated env steps per run, one set of runs each, e.g. 2e5,1e6 "
+            "(instead of --steps)."
+        ),
+    ] = None,
+    env: Annotated[
+        str | None,
+        typer.Option(help="v1, v2 or a Gymnasium id for every method. Default: the configs'."),
+    ] = None,
+    references: Annotated[
+        bool, typer.Option(help="Score the reference controllers on the test scenes.")
+    ] = True,
     fault_search_episodes: Annotated[
         int, typer.Option(help="Budget of RL episodes in which to find the faults.")
     ] = 1000,
@@ -160,11 +186,12 @@ def experiment_command(
 ) -> None:
     """Reproduce the paper's RL vs RL-IL vs REF procedure end to end, into OUT.
 
-    Records random-scene demos with the scripted demonstrator, trains K runs per method,
-    takes faults from failed grasps of RL's representative policy and clears each with
-    demonstrator runs from its snapshot, trains REF, evaluates each method's representative
-    run on held-out seeds, and writes OUT/report.md with plots. Rerunning with the same OUT
-    reuses the demos, faults and finished runs.
+    Records random-scene demos with the scripted demonstrator, trains K runs per method (per
+    budget), takes faults from failed grasps of RL's representative policy and clears each
+    with demonstrator runs from its snapshot, trains REF, scores every run's deployed
+    (validated) and final policy and the reference controllers on the same test scenes, and
+    writes OUT/report.md with plots. Rerunning with the same OUT reuses the demos, faults and
+    finished runs.
     """
     import shlex
     import sys
@@ -172,6 +199,10 @@ def experiment_command(
     from trainer.config import ConfigError
     from trainer.experiment import ExperimentError, ExperimentOptions, run_experiment
 
+    try:
+        budget_steps = tuple(int(float(b)) for b in (budgets or "").split(",") if b.strip())
+    except ValueError:
+        _fail(f"--budgets {budgets!r}: give env step counts such as 2e5,1e6")
     options = ExperimentOptions(
         out=out,
         methods=tuple(m.strip() for m in methods.split(",") if m.strip()),
@@ -184,6 +215,11 @@ def experiment_command(
         faults=faults,
         demos_per_fault=demos_per_fault,
         eval_episodes=eval_episodes,
+        val_episodes=val_episodes,
+        checkpoint_every=checkpoint_every,
+        budgets=budget_steps,
+        env=env,
+        references=references,
         fault_search_episodes=fault_search_episodes,
         progress=progress and not as_json,
         command=shlex.join(["avstudio", *sys.argv[1:]]),
@@ -203,6 +239,10 @@ def experiment_command(
         )
     for pair, p in summary["p_values"].items():
         typer.echo(f"{pair}: p = {p:.4f}")
+    from trainer.report_deployed import pooled_rows
+
+    for line in pooled_rows(summary):
+        typer.echo(line)
     typer.echo(f"report: {summary['report']}")
 
 

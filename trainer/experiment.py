@@ -8,17 +8,23 @@
 | `experiment.json` | everything the report states: options, command, phases, runs, evaluations |
 | `raw/data/` | the DemoStore: random-scene demos, fault scenes, rollouts, faults, clearance demos |
 | `raw/configs/<method>.yaml` | a method's config as run (steps, n_envs, demo selection) |
-| `raw/runs/<method>/seed-<k>/` | one training run (`trainer.train`: policy, metrics, checkpoints) |
-| `raw/eval/<method>.json` | the evaluation of the method's representative run, per episode |
+| `raw/runs/<method>/seed-<k>/` | one run (`trainer.train`): deployed + final policy, `test.json` |
+| `raw/runs/<method>@<budget>/seed-<k>/` | the same with `budgets` (one set of runs per budget) |
+| `raw/eval/<method>.json` | the deployed policy of the method's representative run, per episode |
+| `raw/eval/controller-<name>.json` | a reference controller on the same test scenes |
 
 Phases: (1) the scripted demonstrator records random-scene demos (`trainer.collect`);
 (2) K runs per method train in W spawned worker processes (`trainer.runs`), RL and RL-IL
 first; once RL is done, its representative run searches for faults, each cleared by
 demonstrator runs from the fault's snapshot, and the methods that select fault demos (REF)
-train on them; (3) each method's
-representative run (final training success closest to the method's median) is evaluated on
-held-out seeds (`trainer.evaluate`). A second call with the same `out` reuses the demos, the
-faults and every finished run whose config is unchanged, and resumes unfinished runs.
+train on them; (3) every run's deployed (validated) and final policies are scored on the
+same `eval_episodes` test scenes in its worker (`trainer.scoring`), the reference controllers
+(demonstrator, lunge, line-up) on those scenes in the main process meanwhile; the report pools
+them per method (`trainer.stats`). Each method's representative run (final training success
+closest to the method's median) stays the paper-comparable row. With `budgets`, each budget
+is a full set of runs (schedules scale with it); the faults come from RL at the largest one.
+A second call with the same `out` reuses the demos, the faults and every finished run whose
+config is unchanged (and its test scores), and resumes unfinished runs.
 """
 
 from __future__ import annotations
@@ -39,16 +45,16 @@ from trainer.collect import clear_faults, record_random_demos, search_faults
 from trainer.config import TrainerConfig, dump_config, load_config
 from trainer.evaluate import (
     SEED_RANGES,
-    Evaluation,
-    evaluate,
     fisher_p_value,
     make_eval_env,
     representative,
 )
 from trainer.runs import RunPool
+from trainer.scoring import score_references
 from trainer.train import load_model, make_env
 
 METHODS = ("rl", "rl_il", "ref")
+ENV_ALIASES = {"v1": "avstudio/BinPicking-v1", "v2": "avstudio/BinPicking-v2"}
 _SCENES = {True: " of faults", False: " in random scenes", None: ""}
 
 
@@ -70,7 +76,12 @@ class ExperimentOptions:
     demos: int = 350  # accepted random-scene demos (RL-IL uses all, REF its config's share)
     faults: int = 25
     demos_per_fault: int = 10
-    eval_episodes: int = 51
+    eval_episodes: int = 200  # fresh-fill test episodes per run (deployed and final policy)
+    val_episodes: int | None = None  # validation episodes per checkpoint (None: the configs')
+    checkpoint_every: int | None = None  # env steps between validations (None: the configs')
+    budgets: tuple[int, ...] = ()  # env steps per run, one set of runs each (() : `steps`)
+    env: str | None = None  # "v1", "v2" or an env id for every method (None: the configs')
+    references: bool = True  # score the reference controllers (twin envs only)
     fault_search_episodes: int = 1000  # budget of RL episodes to find the faults in
     progress: bool = True
     command: str = ""  # the command line, for the report
@@ -90,8 +101,12 @@ def _configs(opts: ExperimentOptions) -> dict[str, TrainerConfig]:
         if not path.is_file():
             raise ExperimentError(f"method {method!r}: no config {path}")
         config = load_config(path, steps=opts.steps)
-        if opts.n_envs is not None:
-            config = config.with_overrides(**{"env.n_envs": opts.n_envs})
+        env_id = ENV_ALIASES.get(opts.env or "", opts.env)
+        config = config.with_overrides(**{
+            "env.n_envs": opts.n_envs, "env.id": env_id,
+            "validation.episodes": opts.val_episodes,
+            "validation.checkpoint_every": opts.checkpoint_every,
+        })  # fmt: skip
         configs[method] = config
     if "rl" not in opts.methods:
         if any(_needs_faults(c) for c in configs.values()):
@@ -127,11 +142,13 @@ def _selection(config: TrainerConfig, opts: ExperimentOptions, store: DemoStore)
     return parts
 
 
-def _write_config(config: TrainerConfig, opts: ExperimentOptions, store: DemoStore) -> Path:
+def _write_config(
+    config: TrainerConfig, opts: ExperimentOptions, store: DemoStore, folder: str
+) -> Path:
     if config.uses_demos:
         config = config.with_overrides(demos=_selection(config, opts, store))
     raw = opts.out / "raw"
-    path = raw / "configs" / f"{config.method}.yaml"
+    path = raw / "configs" / f"{folder}.yaml"
     path.parent.mkdir(parents=True, exist_ok=True)
     dump_config(config, path)
     return path
@@ -174,19 +191,40 @@ def _faults(
     return found, cleared
 
 
-def _evaluate(method: str, run: dict[str, Any], n: int, raw: Path, bar: Any) -> dict[str, Any]:
-    """Evaluate a run (or reuse its stored evaluation of the same policy and episode count)."""
+def _evaluate(method: str, run: dict[str, Any], raw: Path) -> dict[str, Any]:
+    """The representative run's deployed policy on the test scenes, per episode (its worker
+    scored it: `test.json`), kept as `raw/eval/<method>.json`."""
+    scored = json.loads((Path(run["run_dir"]) / "test.json").read_text())
+    result = scored["deployed"] | {"policy_version": run["policy_version"], "run_seed": run["seed"]}
     path = raw / "eval" / f"{method}.json"
-    if path.exists():
-        stored = json.loads(path.read_text())
-        if stored.get("policy_version") == run["policy_version"] and stored["n_episodes"] == n:
-            return stored
-    task = bar.add_task(f"evaluate {method} (seed {run['seed']})", total=n)
-    ev: Evaluation = evaluate(run["policy"], n, on_episode=lambda _: bar.advance(task, 1))
-    result = ev.to_dict() | {"policy_version": run["policy_version"], "run_seed": run["seed"]}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1))
     return result
+
+
+def _references(opts: ExperimentOptions, config: TrainerConfig, raw: Path, bar: Any) -> dict:
+    """The reference controllers on the test scenes (twin envs only), `raw/eval/controller-*`."""
+    if not (opts.references and config.env.id.startswith("avstudio/BinPicking")):
+        return {}
+    task = bar.add_task("reference controllers on the test scenes", total=1)
+    found = score_references(config.env.id, dict(config.env.kwargs), opts.eval_episodes)
+    bar.advance(task, 1)
+    out = {}
+    for name, ev in found.items():
+        data = ev.to_dict()
+        path = raw / "eval" / f"controller-{name}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=1))
+        out[name] = {k: v for k, v in data.items() if k != "episodes"}
+    return out
+
+
+def _budgets(opts: ExperimentOptions) -> list[int | None]:
+    if opts.budgets and opts.steps is not None:
+        raise ExperimentError("give either --steps or --budgets, not both")
+    if any(b < 1 for b in opts.budgets):
+        raise ExperimentError(f"budgets must be positive env step counts, got {opts.budgets}")
+    return sorted(set(opts.budgets)) or [None]
 
 
 def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> dict[str, Any]:
@@ -200,6 +238,7 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
               "fault_search_episodes")  # fmt: skip
     if any(getattr(opts, name) < 1 for name in counts):
         raise ExperimentError(f"{', '.join(counts)} must each be at least 1")
+    budgets = _budgets(opts)
     configs = _configs(opts)
     raw = opts.out / "raw"
     store = DemoStore(raw / "data")
@@ -210,6 +249,20 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
                TimeRemainingColumn())  # fmt: skip
     bar = Progress(*columns, console=console, disable=not opts.progress)
     training = RunPool(opts.workers, bar)
+
+    def folder(method: str, budget: int | None) -> str:
+        return method if len(budgets) == 1 else f"{method}@{budget}"
+
+    def submit(method: str, budget: int | None) -> list[Future]:
+        config = (
+            configs[method] if budget is None else configs[method].with_overrides(max_steps=budget)
+        )
+        path = _write_config(config, opts, store, folder(method, budget))
+        return training.submit(
+            method, path, config.max_steps, opts.seeds, raw, opts.eval_episodes,
+            folder(method, budget),
+        )  # fmt: skip
+
     try:
         with bar:
             first = next(iter(configs.values()))
@@ -225,25 +278,29 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
                         f"The demonstrator grasped in only {summary['demos']['accepted']} of "
                         f"{summary['demos']['attempts']} random scenes (wanted {opts.demos})."
                     )
-            futures: dict[str, list[Future]] = {}
-            runs: dict[str, list[dict[str, Any]]] = {}
+            futures: dict[tuple[str, int | None], list[Future]] = {}
             late = [m for m, c in configs.items() if _needs_faults(c)]
-            for method in [m for m in configs if m not in late] + late:
-                if method in late and "rl" not in runs:  # first method needing faults
-                    runs["rl"] = training.wait(futures["rl"])
-                    summary["fault_search"], summary["clearance"] = _faults(
-                        opts, store, _pick(runs["rl"]), configs[method], bar
-                    )
-                path = _write_config(configs[method], opts, store)
-                futures[method] = training.submit(
-                    method, path, configs[method].max_steps, opts.seeds, raw
+            for budget in budgets:
+                for method in [m for m in configs if m not in late]:
+                    futures[(method, budget)] = submit(method, budget)
+            summary["references"] = _references(opts, first, raw, bar)
+            if late:  # the faults: RL's representative run at the largest budget fails them
+                top = training.wait(futures[("rl", budgets[-1])])
+                summary["fault_search"], summary["clearance"] = _faults(
+                    opts, store, _pick(top), configs[late[0]], bar
                 )
-            for method in configs:
-                runs[method] = training.wait(futures[method])
-            evals = {
-                m: _evaluate(m, _pick(runs[m]), opts.eval_episodes, raw, bar) for m in opts.methods
-            }
+            for budget in budgets:
+                for method in late:
+                    futures[(method, budget)] = submit(method, budget)
+            runs: dict[str, list[dict[str, Any]]] = {m: [] for m in configs}
+            for budget in budgets:
+                for method in configs:
+                    runs[method] += training.wait(futures[(method, budget)])
+            top_runs = {m: [r for r in rs if r["budget"] == rs[-1]["budget"]]
+                        for m, rs in runs.items()}  # fmt: skip
+            evals = {m: _evaluate(m, _pick(top_runs[m]), raw) for m in opts.methods}
         summary |= _summary(opts, configs, store, runs, evals, started)
+        summary["budgets"] = sorted({r["budget"] for rs in runs.values() for r in rs})
     finally:
         training.close()
         th.set_num_threads(threads)
@@ -278,6 +335,7 @@ def _summary(
     first = next(iter(configs.values()))
     options = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(opts).items()}
     options.pop("notes")
+    top = {m: max(r["budget"] for r in rs) for m, rs in runs.items()}
     return {
         "command": opts.command,
         "options": options,
@@ -287,7 +345,9 @@ def _summary(
         "env": {"id": first.env.id, "kwargs": first.env.kwargs},
         "methods": methods,
         "runs": {m: [_relative(r, opts.out) for r in rs] for m, rs in runs.items()},
-        "representative": {m: _pick(runs[m])["seed"] for m in runs},
+        "representative": {
+            m: _pick([r for r in rs if r["budget"] == top[m]])["seed"] for m, rs in runs.items()
+        },
         "evaluation": {
             m: {k: v for k, v in e.items() if k != "episodes"} for m, e in evals.items()
         },
@@ -308,6 +368,11 @@ def _summary(
             "faults": len(store.faults.list()),
             "resolved_faults": len(store.faults.list(status="resolved")),
         },
-        "configs": {m: f"raw/configs/{m}.yaml" for m in configs},
+        "configs": {
+            m: f"raw/configs/{m}.yaml"
+            if len(set(opts.budgets)) < 2
+            else f"raw/configs/{m}@{top[m]}.yaml"
+            for m in configs
+        },
         "notes": list(opts.notes),
     }

@@ -10,7 +10,13 @@ curves of `trainer.callbacks.TrainingMetrics`) and writes, next to them:
 - `report.md`: the table beside the paper's numbers, p-values, the fault search, the demos,
   seed ranges, notes, the exact command and the configs as run.
 
-Regenerate a report without rerunning anything: `python -m trainer.report reports/NAME`.
+- `validation_curves.png` and the sections on deployed policies (`trainer.report_deployed`):
+  pooled test success of every run's deployed and final policy per method and budget, the
+  reference controllers beside them, seed-level tests, steps to X %, forgetting.
+
+With several budgets the paper-comparable sections (representative run, training curves) show
+the largest one. Regenerate a report without rerunning anything:
+`python -m trainer.report reports/NAME`.
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+
+from trainer.report_deployed import deployed_sections
 
 # Blank et al., FAIM 2022: 10 runs of 3e7 steps, N = 51 inference runs.
 PAPER: dict[str, dict[str, float]] = {
@@ -300,7 +308,8 @@ def render(s: dict[str, Any], out: Path, speed: dict[str, dict[str, list]] | Non
         "steps × control period over the successful ones. Paper: 10 runs of 3e7 steps, N = 51.",
         "",
         *_headline(s),
-        "## Success rates and p-values",
+        *deployed_sections(s, out),
+        "## Success rates and p-values (representative runs)",
         "",
         "![success rates](success_rates.png)",
         "",
@@ -331,7 +340,8 @@ def render(s: dict[str, Any], out: Path, speed: dict[str, dict[str, list]] | Non
         "train": "training envs: run seed k seeds its envs k, k+1, ... (the config's fill pool)",
         "demos": "random-scene demos (fresh fills)",
         "fault_search": "RL fault search (fresh fills)",
-        "eval": "evaluation (fresh fills)",
+        "eval": "test: every evaluation in this report (fresh fills)",
+        "validation": "validation: which checkpoint each run deploys (fresh fills)",
     }
     for kind, (a, b) in s["seed_ranges"].items():
         lines.append(f"| [{a}, {b}) | {uses.get(kind, kind)} |")
@@ -346,10 +356,20 @@ def render(s: dict[str, Any], out: Path, speed: dict[str, dict[str, list]] | Non
     return "\n".join(lines) + "\n"
 
 
+def top_budget(s: dict[str, Any]) -> dict[str, Any]:
+    """The summary with `runs` cut to each method's largest budget (the classic sections);
+    every budget's runs stay in `all_runs` for the deployed sections."""
+    top = {m: max((r.get("budget") or 0) for r in rs) for m, rs in s["runs"].items() if rs}
+    cut = {
+        m: [r for r in rs if (r.get("budget") or 0) == top.get(m)] for m, rs in s["runs"].items()
+    }
+    return s | {"runs": cut, "all_runs": s["runs"]}
+
+
 def write_report(out: str | Path) -> Path:
     """Write `report.md` and the plots into `out`; returns the report's path."""
     out = Path(out)
-    s = json.loads((out / "experiment.json").read_text())
+    s = top_budget(json.loads((out / "experiment.json").read_text()))
     curves = {
         m: [json.loads((out / r["run_dir"] / "metrics.json").read_text()) for r in s["runs"][m]]
         for m in s["methods"]

@@ -5,12 +5,13 @@ workers are spawned (never forked: torch threads and SQLite handles are not fork
 thread each, so W workers use W cores. Each worker sends its env steps after every rollout;
 `RunPool.wait` turns them into a rich progress bar. `train_job` reuses a run whose
 `config.yaml` equals the one asked for, resumes an interrupted run of the same method, seed
-and length from its newest checkpoint, and starts any other from scratch.
+and length from its newest checkpoint, and starts any other from scratch. With
+`eval_episodes`, the worker then scores the run's deployed and final policies on the test
+scenes (`trainer.scoring.score_run`), so the evaluations run in parallel too.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import multiprocessing as mp
 import queue as queue_mod
@@ -26,6 +27,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from trainer.config import TrainerConfig, dump_config, load_config
 from trainer.demos import from_store
 from trainer.evaluate import final_value
+from trainer.scoring import file_hash, score_run
 from trainer.train import train
 
 _QUEUE: Any = None
@@ -91,11 +93,17 @@ def train_job(job: dict[str, Any]) -> dict[str, Any]:
             resume=state == "resume",
             progress_bar=False,
             torch_threads=1,
-            callbacks=[_ReportProgress(config.method, config.seed)],
+            callbacks=[_ReportProgress(job.get("task", config.method), config.seed)],
         ).metrics
     policy = run_dir / "policy.zip"
+    test = None
+    if job.get("eval_episodes"):
+        scored = score_run(run_dir, config.env.id, dict(config.env.kwargs), job["eval_episodes"])
+        test = {k: _without_episodes(scored[k]) for k in ("deployed", "final")}
     return {
         "method": config.method,
+        "task": job.get("task", config.method),
+        "budget": config.max_steps,
         "seed": config.seed,
         "run_dir": str(run_dir),
         "policy": str(policy),
@@ -107,12 +115,21 @@ def train_job(job: dict[str, Any]) -> dict[str, Any]:
         "wall_time_s": metrics.get("wall_time_s"),
         "fps": metrics.get("fps"),
         "reused": state == "done",
+        "bc_steps": metrics.get("bc_steps"),
+        "dense_until": metrics.get("dense_until"),
+        "validation": metrics.get("validation", []),
+        "deployed": metrics.get("deployed"),
+        "test": test,
     }
+
+
+def _without_episodes(evaluation: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in evaluation.items() if k != "episodes"}
 
 
 def policy_version(method: str, seed: int, policy: Path) -> str:
     """Names a trained policy by run and content, so faults know which policy failed."""
-    return f"{method}/seed-{seed}@{hashlib.sha256(policy.read_bytes()).hexdigest()[:12]}"
+    return f"{method}/seed-{seed}@{file_hash(policy)}"
 
 
 class RunPool:
@@ -133,21 +150,33 @@ class RunPool:
         self.pool.shutdown(wait=True, cancel_futures=True)
         self.reports.close()
 
-    def submit(self, method: str, config: Path, steps: int, k: int, out: Path) -> list[Future]:
-        """Queue runs of seeds 0..k-1 of one config into `out/runs/<method>/seed-<k>`."""
-        self.tasks[method] = self.progress.add_task(f"train {method} ({k} runs)", total=k * steps)
+    def submit(
+        self,
+        method: str,
+        config: Path,
+        steps: int,
+        k: int,
+        out: Path,
+        eval_episodes: int = 0,
+        folder: str | None = None,
+    ) -> list[Future]:
+        """Queue runs of seeds 0..k-1 of one config into `out/runs/<folder>/seed-<k>`
+        (`folder`: default the method), each scored on `eval_episodes` test scenes."""
+        folder = folder or method
+        self.tasks[folder] = self.progress.add_task(f"train {folder} ({k} runs)", total=k * steps)
         jobs = [
             {"config": str(config), "seed": seed, "data": str(out / "data"),
-             "run_dir": str(out / "runs" / method / f"seed-{seed}")}
+             "run_dir": str(out / "runs" / folder / f"seed-{seed}"),
+             "eval_episodes": eval_episodes, "task": folder}
             for seed in range(k)
         ]  # fmt: skip
         return [self.pool.submit(train_job, job) for job in jobs]
 
-    def _advance(self, method: str, seed: int, steps: int) -> None:
-        delta = steps - self.seen.get((method, seed), 0)
-        self.seen[(method, seed)] = steps
-        if delta > 0 and method in self.tasks:
-            self.progress.advance(self.tasks[method], delta)
+    def _advance(self, task: str, seed: int, steps: int) -> None:
+        delta = steps - self.seen.get((task, seed), 0)
+        self.seen[(task, seed)] = steps
+        if delta > 0 and task in self.tasks:
+            self.progress.advance(self.tasks[task], delta)
 
     def wait(self, futures: list[Future]) -> list[dict[str, Any]]:
         """The runs' results, in order, updating the bars meanwhile; a failed run raises."""
@@ -156,7 +185,7 @@ class RunPool:
             done, pending = wait(pending, timeout=0.5)
             for future in done:
                 result = future.result()  # a failed run stops the experiment here
-                self._advance(result["method"], result["seed"], result["num_timesteps"])
+                self._advance(result["task"], result["seed"], result["num_timesteps"])
             while True:
                 try:
                     self._advance(*self.reports.get_nowait())
