@@ -1,3 +1,4 @@
+# Default REF: RL-IL on VR + AV fault-clearance demos, GAIL with absorbing states and no time feature, validated deployment.
 # REF: weighted RL-IL refined with fault-clearance demonstrations (Blank et al., FAIM 2022).
 # Paper schedule as fractions of the run, so `avstudio train --steps N` scales it: BC strength 0.2
 # annealed to 0 over the first third, GAIL throughout (strength 0.01, not the paper's 0.1: see
@@ -47,6 +48,8 @@ reward_signals:
                           # rollout, 42 % overhead; 3 passes = 24 steps, see docs/benchmarks.md)
     batch_size: 256       # samples per discriminator step: one step per PPO minibatch (as
                           # ML-Agents) on half of it, for half the cost (docs/benchmarks.md)
+    absorbing: true       # DAC: terminal steps (not time-outs) lead to an absorbing state
+    time_feature: false   # D never sees t / max_steps (obs 31): no reward for the demos' pace
 behavioral_cloning:
   strength: 0.2
   steps_fraction: 0.3333333
@@ -64,3 +67,6 @@ demos:
   - {mode: av, status: accepted, fault: true, limit: 250}
 checkpoint_interval: 100000
 keep_checkpoints: 5
+validation:               # validated deployment (trainer/validation.py): the measurement, alike
+  checkpoint_every: 50000 # for every method: checkpoints scored on the validation seed range
+  episodes: 100           # (4e6+), the best deployed; 0 here = deploy the final policy

@@ -1,3 +1,4 @@
+# Default RL: PPO alone, the paper's schedule, validated deployment (best of the 50k-step checkpoints).
 # RL: PPO alone, the paper's baseline (Blank et al., FAIM 2022). Dense shaping for the first two
 # thirds of the run (paper: 2e7 / 3e7), as a fraction so `avstudio train --steps N` scales it.
 # Hyperparameters are identical in rl.yaml, rl_il.yaml and ref.yaml.
@@ -37,3 +38,6 @@ sample_weights:
 demos: []
 checkpoint_interval: 100000
 keep_checkpoints: 5
+validation:               # validated deployment (trainer/validation.py): the measurement, alike
+  checkpoint_every: 50000 # for every method: checkpoints scored on the validation seed range
+  episodes: 100           # (4e6+), the best deployed; 0 here = deploy the final policy

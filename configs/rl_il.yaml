@@ -1,3 +1,4 @@
+# Default RL-IL: PPO + BC (mean, log sigma left to PPO) + GAIL with absorbing states and no time feature, validated deployment.
 # RL-IL: weighted RL-IL on random-scene VR demonstrations (Blank et al., FAIM 2022).
 # Paper schedule as fractions of the run, so `avstudio train --steps N` scales it: BC strength 0.2
 # annealed to 0 over the first third, GAIL throughout (strength 0.01, not the paper's 0.1: see
@@ -47,6 +48,8 @@ reward_signals:
                           # rollout, 42 % overhead; 3 passes = 24 steps, see docs/benchmarks.md)
     batch_size: 256       # samples per discriminator step: one step per PPO minibatch (as
                           # ML-Agents) on half of it, for half the cost (docs/benchmarks.md)
+    absorbing: true       # DAC: terminal steps (not time-outs) lead to an absorbing state
+    time_feature: false   # D never sees t / max_steps (obs 31): no reward for the demos' pace
 behavioral_cloning:
   strength: 0.2
   steps_fraction: 0.3333333
@@ -63,3 +66,6 @@ demos:
   - {mode: vr, status: accepted, fault: false, limit: 350}
 checkpoint_interval: 100000
 keep_checkpoints: 5
+validation:               # validated deployment (trainer/validation.py): the measurement, alike
+  checkpoint_every: 50000 # for every method: checkpoints scored on the validation seed range
+  episodes: 100           # (4e6+), the best deployed; 0 here = deploy the final policy

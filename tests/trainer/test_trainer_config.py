@@ -156,3 +156,33 @@ def test_unreadable_files_are_config_errors(tmp_path):
         load_config(_write(tmp_path, "- just\n- a list\n"))
     with pytest.raises(ConfigError, match="method: required key is missing"):
         validate_config({})
+
+
+@pytest.mark.parametrize("folder", [CONFIGS, CONFIGS / "paper"])
+def test_every_preset_loads_and_opens_with_a_one_line_description(folder):
+    for method in ("rl", "rl_il", "ref"):
+        path = folder / f"{method}.yaml"
+        first = path.read_text().splitlines()[0]
+        assert first.startswith("# ") and len(first) > 20
+        config = load_config(path)
+        assert config.method == method and config.validation.enabled
+        assert config.validation.checkpoint_every == 50_000
+
+
+def test_the_paper_preset_differs_from_the_defaults_only_in_mlagents_gail():
+    for method in ("rl", "rl_il", "ref"):
+        default = load_config(CONFIGS / f"{method}.yaml").model_dump()
+        paper = load_config(CONFIGS / "paper" / f"{method}.yaml").model_dump()
+        if method == "rl":
+            assert paper == default
+            continue
+        gail, paper_gail = (
+            default["reward_signals"].pop("gail"),
+            paper["reward_signals"].pop("gail"),
+        )
+        assert paper == default
+        assert (gail["absorbing"], gail["time_feature"]) == (True, False)
+        assert (paper_gail["absorbing"], paper_gail["time_feature"]) == (False, True)
+        assert {k: v for k, v in gail.items() if k not in ("absorbing", "time_feature")} == {
+            k: v for k, v in paper_gail.items() if k not in ("absorbing", "time_feature")
+        }
