@@ -163,10 +163,8 @@ def _mean_curve(runs: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray] | N
     return grid, np.mean(values, axis=0)
 
 
-def _forgetting(top: dict[str, list[dict[str, Any]]]) -> list[str]:
-    """Largest fall of the mean validation curve after each schedule switch below its level
-    at the switch (the issue's ≤ 5 points)."""
-    lines = []
+def _drops(top: dict[str, list[dict[str, Any]]]):
+    """(method, switch label, step, level at the switch, largest fall below it after)."""
     for m, runs in top.items():
         curve = _mean_curve(runs)
         if curve is None:
@@ -177,13 +175,81 @@ def _forgetting(top: dict[str, list[dict[str, Any]]]) -> list[str]:
             if not switch or switch >= steps[-1] or switch < steps[0]:
                 continue
             before = mean[steps <= switch][-1]
-            drop = before - mean[steps > switch].min()
-            lines.append(
-                f"- {NAMES.get(m, m)}, after {label} ({switch / 1000:.0f}k): validation "
-                f"{_pct(before)} at the switch, at most {100 * max(drop, 0):.1f} points below "
-                f"it later ({'within' if drop <= 0.05 else 'beyond'} the 5-point limit)"
-            )
+            yield m, label, switch, before, before - mean[steps > switch].min()
+
+
+def _forgetting(top: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """Largest fall of the mean validation curve after each schedule switch below its level
+    at the switch (the issue's ≤ 5 points)."""
+    lines = []
+    for m, label, switch, before, drop in _drops(top):
+        lines.append(
+            f"- {NAMES.get(m, m)}, after {label} ({switch / 1000:.0f}k): validation "
+            f"{_pct(before)} at the switch, at most {100 * max(drop, 0):.1f} points below "
+            f"it later ({'within' if drop <= 0.05 else 'beyond'} the 5-point limit)"
+        )
     return [*(lines or ["- no schedule switch inside a validated run"]), ""]
+
+
+def _median_steps(runs: list[dict[str, Any]], level: float) -> float | None:
+    hits = [steps_to(r.get("validation") or [], level) for r in runs]
+    return None if not hits or None in hits else float(np.median(hits))
+
+
+def _targets(budgets: dict[int, dict[str, list[dict[str, Any]]]], refs: dict[str, Any]) -> list:
+    """Issue 14's targets, each met or not with its figure (or not measured here)."""
+
+    def rate(methods: dict, m: str) -> dict[str, Any] | None:
+        return pooled(_counts(methods[m], "deployed")) if m in methods else None
+
+    within = [b for b in budgets if b <= 1_000_000]
+    lines = []
+    line_up = refs.get(LINE_UP)
+    if within:
+        methods = budgets[max(within)]
+        for m, goal in (("ref", 0.97), ("rl_il", 0.95)):
+            d = rate(methods, m)
+            if d is None:
+                continue
+            above = (
+                ""
+                if m != "ref"
+                else (f" and above line-up: {_line_up_verdict(d, line_up)}" if line_up else "")
+            )
+            met = "yes" if d["success_rate"] >= goal else "no"
+            lines.append(f"- {NAMES[m]} deployed at {max(within):,} steps ≥ {100 * goal:.0f} %: "
+                         f"{met} ({_pct(d['success_rate'])}){above}")  # fmt: skip
+    if 200_000 in budgets:
+        methods = budgets[200_000]
+        for m, goal in (("ref", 0.90), ("rl_il", 0.85)):
+            d = rate(methods, m)
+            if d is None or "rl" not in methods:
+                continue
+            vs = compare(_counts(methods[m], "deployed"), _counts(methods["rl"], "deployed"))
+            ok = d["success_rate"] >= goal and vs["difference"] > 0
+            ok = ok and vs["fisher_p"] < 0.01 and (vs["mann_whitney_p"] or 1.0) < 0.01
+            lines.append(
+                f"- {NAMES[m]} at 200,000 steps ≥ {100 * goal:.0f} % and above RL with p < 0.01 "
+                f"(pooled and seed-level): {'yes' if ok else 'no'} ({_pct(d['success_rate'])}, "
+                f"Fisher p = {_p(vs['fisher_p'])}, Mann–Whitney p = {_p(vs['mann_whitney_p'])})"
+            )
+    top = budgets[max(budgets)]
+    if "ref" in top and "rl" in top:
+        ref, rl = _median_steps(top["ref"], 0.9), _median_steps(top["rl"], 0.9)
+        met = ref is not None and (rl is None or ref <= rl / 3)
+        lines.append(
+            f"- REF's median env steps to 90 % validation success ≤ 1/3 of RL's: "
+            f"{'yes' if met else 'no'} (REF {'never' if ref is None else f'{ref:,.0f}'}, "
+            f"RL {'never' if rl is None else f'{rl:,.0f}'})"
+        )
+    worst = max((drop for *_, drop in _drops(top)), default=None)
+    if worst is not None:
+        verdict = "yes" if worst <= 0.05 else "no"
+        lines.append(
+            f"- no fall > 5 points after a schedule switch: {verdict} "
+            f"(largest {100 * max(worst, 0):.1f})"
+        )
+    return ["### Issue 14's targets", "", *(lines or ["- none measured by this run"]), ""]
 
 
 def plot_validation(top: dict[str, list[dict[str, Any]]], path: Path) -> None:
@@ -237,6 +303,7 @@ def deployed_sections(s: dict[str, Any], out: Path) -> list[str]:
     for budget, methods in budgets.items():
         lines += _budget_table(budget, methods, refs)
     lines += [
+        *_targets(budgets, refs),
         "### Against the line-up controller",
         "",
         *_verdicts(top, refs),
