@@ -4,9 +4,12 @@ viser listens on 127.0.0.1 only; browsers reach it through the API port at ``/vi
 the token cookie (`server.viser_proxy`), and a client that did not come through that relay is
 closed at connect (`server.viser_gate`). A tab opened at ``/viser/?session=ID`` is bound to
 that session; a tab without one gets a new VR session of its own (closed when the tab goes).
-viser's WebSocket URL drops the query string, so on connect the server asks the page for
-``location.search`` (a one-line script writes it to localStorage under a one-time key, which
-the server then reads back).
+viser's WebSocket URL drops the query string, so the relay redirects ``?session=ID`` to the
+path ``/viser/s/ID/``, which the page's WebSocket URL keeps, and names the session to viser in
+a header (`server.viser_gate.session_asked`): binding asks nothing of the page and has no
+timeout, so a busy machine cannot put a tab in the wrong session. A tab whose session is gone
+gets a new VR session of its own and says so in a red banner on top of its panel and a
+notification that stays until closed, both naming the session it asked for and the one it got.
 
 Per tab (``client.scene``/``client.gui``, so tabs never see each other's nodes): the bin and
 parts as meshes (target in orange), the target's grasp area (green), the gripper at the TCP, a
@@ -24,13 +27,10 @@ import io
 import logging
 import threading
 import time
-import urllib.parse
-import uuid
 from typing import Any
 
 import numpy as np
 import viser
-from viser import _messages as viser_messages
 
 from server import geometry, viser_gate
 from server.errors import Conflict, StudioError
@@ -40,7 +40,6 @@ from server.teleop import KEYMAP, RECORD_KEY, TeleopError
 from server.viser_training import TrainingPanel
 
 log = logging.getLogger("avstudio.viser")
-BIND_TIMEOUT_S = 10.0  # the page answers through the relay; a busy machine is slow
 TARGET_COLOUR, PART_COLOUR, BIN_COLOUR = (240, 140, 40), (185, 188, 196), (41, 82, 158)
 GRIPPER_COLOUR, AREA_COLOUR, CLOUD_COLOUR = (220, 110, 30), (60, 210, 90), (90, 200, 140)
 
@@ -325,6 +324,25 @@ class ClientView:
         self.training.close()
 
 
+def fell_back(client: viser.ClientHandle, wanted: str, got: str) -> None:
+    """The loud part of a fallback: a red banner above the panel and a notification that stays,
+    both naming the session asked for, why it was not given, and the session the tab is on."""
+    why = f"session `{wanted}` is not open in this studio (closed, or never made)"
+    client.gui.add_markdown(
+        f"### ⚠ NOT THE SESSION YOU OPENED\n{why}. This tab is on a **new VR session "
+        f"`{got}`** with a random scene: what you record here goes there. Open the session "
+        "again from the studio page.",
+        order=-1.0,  # above the AV Studio folder
+    )
+    with contextlib.suppress(Exception):
+        client.add_notification(
+            f"Not session {wanted}", f"{why}; this tab is on new VR session {got}", color="red"
+        )
+    log.warning(
+        "viser tab %s asked for %s (not open): on new session %s", client.client_id, wanted, got
+    )
+
+
 INITIAL_CAMERA_POSITION = (0.32, -0.5, 0.5)  # m, in front of and above the bin
 INITIAL_CAMERA_LOOK_AT = (0.0, 0.0, 0.03)  # the bin's centre, just above its floor
 
@@ -351,20 +369,6 @@ class ViserFrontend:
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
 
-    def _page_search(self, client: viser.ClientHandle) -> str:
-        key = f"avstudio.bind.{uuid.uuid4().hex}"
-        script = (
-            f"try {{ localStorage.setItem('viser-user:{key}', window.location.search); }}"
-            " catch (e) {}"
-        )
-        client._websock_connection.queue_message(viser_messages.RunJavascriptMessage(source=script))
-        try:
-            value = client.local_storage.get_item(key, timeout=BIND_TIMEOUT_S)
-        except (TimeoutError, RuntimeError):
-            return ""
-        client.local_storage.remove_item(key)
-        return value or ""
-
     @property
     def relay_headers(self) -> dict[str, str]:
         """What a client sends to be let in (the relay does; tests speaking to viser too)."""
@@ -374,13 +378,9 @@ class ViserFrontend:
         if not viser_gate.from_relay(self.server, client, self.relay_secret):
             viser_gate.refuse(self.server, client)
             return
-        search = self._page_search(client)
-        wanted = urllib.parse.parse_qs(search.lstrip("?")).get("session", [None])[0]
+        wanted = viser_gate.session_asked(self.server, client)
         session = self.studio.sessions.get(wanted) if wanted else None
-        note = None
         if session is None:
-            if wanted:
-                note = f"session {wanted} not found: this tab got a new VR session"
             try:
                 session = self.studio.create_session(
                     mode="vr", operator=f"viser-{client.client_id}", input_device="keyboard"
@@ -393,8 +393,8 @@ class ViserFrontend:
         view = ClientView(self, client, session)
         with self._lock:
             self.views[client.client_id] = view
-        if note:
-            view.notify("New session", note, "yellow")
+        if wanted and session.id != wanted:
+            fell_back(client, wanted, session.id)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:

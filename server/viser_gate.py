@@ -6,6 +6,10 @@ studio's memory, as the ``X-AVStudio-Relay`` header; a viser client whose upgrad
 it is closed (4401) when it connects, before it is bound to a session or given a GUI. viser's
 share tunnel (``ShareUrlRequest``, a public URL for the viser port) is switched off, so no
 client can expose the internal port to the internet.
+
+The relay also names the session a tab asked for (``/viser/s/ID/``) in the
+``X-AVStudio-Session`` header of its upgrade request, so binding a tab needs nothing from the
+page itself (`session_asked`).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from viser import _messages as viser_messages
 
 log = logging.getLogger("avstudio.viser")
 RELAY_HEADER = "X-AVStudio-Relay"
+SESSION_HEADER = "X-AVStudio-Session"  # set by the relay only: the session the tab's URL names
 REFUSED = "connect through the studio's /viser/ page (it needs the token)"
 
 
@@ -44,6 +49,14 @@ def from_relay(server: viser.ViserServer, client: viser.ClientHandle, secret: st
         return False
     given = connection.request.headers.get(RELAY_HEADER)
     return given is not None and secrets.compare_digest(given.encode(), secret.encode())
+
+
+def session_asked(server: viser.ViserServer, client: viser.ClientHandle) -> str | None:
+    """The session id the relay passed for this client's tab (None: a tab without one)."""
+    connection = _connection(server, client)
+    if connection is None or connection.request is None:
+        return None
+    return connection.request.headers.get(SESSION_HEADER) or None
 
 
 def refuse(server: viser.ViserServer, client: viser.ClientHandle) -> None:

@@ -3,14 +3,16 @@
 viser's wire format (1.1.1): the client sends plain msgpack of a message dict (with its
 ``type``); the server sends batches as ``[u64 msgpack size][u64 zstd size][zstd msgpack]``
 followed by 8-byte-aligned raw buffers that numpy arrays in the messages point at. This
-client decodes both, answers the page-side requests our server makes (the localStorage read
-that tells it the page's ``?session=``), and lets tests trigger hotkeys and buttons.
+client decodes both, opens the socket a page at ``?session=ID`` opens (``/viser/s/ID`` through
+the relay; the relay's session header when it speaks to viser itself), and lets tests trigger
+hotkeys and buttons.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+import urllib.parse
 from collections.abc import Callable
 from typing import Any
 
@@ -20,6 +22,8 @@ import viser
 import zstandard
 from viser import _messages as m
 from websockets.sync.client import connect
+
+from server.viser_gate import SESSION_HEADER
 
 
 def decode_batch(raw: bytes) -> list[dict[str, Any]]:
@@ -56,10 +60,17 @@ class ViserProtocolClient:
         path: str = "",
         headers: dict[str, str] | None = None,
         scheme: str = "ws",
+        timeout: float = 10.0,
     ) -> None:
         """``path="/viser"`` and ``headers`` (``Cookie``, ``Origin``) speak through the studio's
-        proxy on the API port (server.viser_proxy); the defaults speak to viser itself."""
-        self.search = search
+        proxy on the API port (server.viser_proxy); the defaults speak to viser itself.
+        ``search`` is the page's query (``?session=ID``); ``timeout`` is `wait_for`'s default."""
+        self.search, self.timeout = search, timeout
+        session = urllib.parse.parse_qs(search.lstrip("?")).get("session", [None])[0]
+        if session and path:
+            path = f"{path}/s/{session}"  # where the page at /viser/s/ID/ opens its socket
+        elif session:
+            headers = {**(headers or {}), SESSION_HEADER: session}  # what the relay adds
         self.ws = connect(
             f"{scheme}://{host}:{port}{path}",
             subprotocols=[f"viser-v{viser.__version__}"],
@@ -95,14 +106,6 @@ class ViserProtocolClient:
         try:
             for raw in self.ws:
                 batch = decode_batch(raw)
-                for msg in batch:
-                    if msg["type"] == "LocalStorageGetItemRequestMessage":
-                        value = self.search if msg["key"].startswith("avstudio.bind.") else None
-                        self.send(
-                            m.LocalStorageGetItemResponseMessage(
-                                value=value, error=None, request_uuid=msg["request_uuid"]
-                            )
-                        )
                 with self._cond:
                     self.frames += 1
                     self.bytes += len(raw)
@@ -116,9 +119,13 @@ class ViserProtocolClient:
                 self._cond.notify_all()
 
     def wait_for(
-        self, predicate: Callable[[dict[str, Any]], bool], timeout: float = 10.0, start: int = 0
+        self,
+        predicate: Callable[[dict[str, Any]], bool],
+        timeout: float | None = None,
+        start: int = 0,
     ) -> dict[str, Any]:
         """The first message (from index ``start``) matching ``predicate``."""
+        timeout = self.timeout if timeout is None else timeout
         deadline = time.monotonic() + timeout
         seen = start
         with self._cond:

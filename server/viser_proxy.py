@@ -10,7 +10,12 @@ and this router relays to it on the API port (with TLS when the API has it):
 - ``GET /viser/...``: with the cookie, viser's own answer (its single-file client page);
   without it, 401 and the sign-in page (``webui/viser-signin.html``), which logs in with the
   token from ``#token=``, this origin's saved token or a form, then reloads.
-- WebSocket ``/viser``: the page derives it from its own URL (``ws[s]://host:port/viser``).
+- A tab for a session lives at ``/viser/s/ID/``: ``/viser/?session=ID`` redirects there (307,
+  after the cookie check), and viser's page derives its WebSocket from its own path
+  (``ws[s]://host:port/viser/s/ID``), so the relay sees the session in the upgrade and passes
+  it to viser as ``X-AVStudio-Session`` (`server.viser_gate`). Binding needs no script in the
+  page and no wait, however busy the machine. A malformed id is a 400.
+- WebSocket ``/viser`` (a tab of its own) or ``/viser/s/ID`` (the page derives it from its URL).
   No cookie → HTTP 401 on the upgrade, a foreign ``Origin`` → 403; then a connection to viser
   on loopback with the page's subprotocol (``viser-v{version}``) and the relay secret
   (`server.viser_gate`: the loopback port refuses anyone else), binary and text frames
@@ -23,7 +28,8 @@ import asyncio
 import contextlib
 import http.client
 import logging
-from urllib.parse import quote
+import re
+import urllib.parse
 
 import websockets
 from fastapi import APIRouter, Depends, Request, Response, WebSocket
@@ -39,7 +45,9 @@ from server.auth import (
     viser_cookie_value,
     websocket_origin_ok,
 )
+from server.models import ID_PATTERN
 from server.openapi_docs import GATED, errors
+from server.viser_gate import SESSION_HEADER
 
 log = logging.getLogger("avstudio.viser_proxy")
 PREFIX = "/viser"
@@ -52,6 +60,8 @@ NO_COOKIE = (
     "viser needs the studio token: open the studio page with the link avstudio serve printed "
     "(#token=...), or POST /api/login with 'Authorization: Bearer <token>'"
 )
+BAD_SESSION = "not a session id (letters, digits, _ and -; 1-128): open the tab from the studio"
+SESSION_PATH = re.compile(r"^s/([^/]*)(?:/(.*))?$")  # s/<id>[/<rest>]: a tab bound to <id>
 BAD_ORIGIN = "this page is not the studio's own (Origin refused): open viser from the studio"
 
 router = APIRouter()
@@ -122,6 +132,38 @@ def _fetch(port: int, path: str, accept_encoding: str | None) -> tuple[int, byte
         conn.close()
 
 
+def _bound(path: str) -> tuple[str | None, str]:
+    """(the session a ``s/<id>/...`` path names, the path viser serves); (None, path) if none."""
+    match = SESSION_PATH.match(path)
+    return (match.group(1), match.group(2) or "") if match else (None, path)
+
+
+def _valid_id(session_id: str) -> bool:
+    return re.fullmatch(ID_PATTERN, session_id) is not None
+
+
+def tab_path(session_id: str, query: list[tuple[str, str]]) -> str:
+    """A session's tab: ``/viser/s/ID/`` with the query, less viser's own ``websocket`` (a
+    stale one from an old URL would send the page to another socket path)."""
+    kept = [(k, v) for k, v in query if k != "websocket"]
+    return f"{PREFIX}/s/{session_id}/" + (f"?{urllib.parse.urlencode(kept)}" if kept else "")
+
+
+def _redirect_to_tab(request: Request, bound: str | None, rest: str) -> Response | None:
+    """The 307 that puts ``?session=ID`` into the path, where the WebSocket will carry it."""
+    wanted = request.query_params.get("session")
+    if rest or (wanted is None and bound is None):
+        return None  # an asset, or a tab of its own at /viser/
+    session_id = wanted if wanted is not None else bound
+    if not _valid_id(session_id):
+        return JSONResponse({"detail": f"session {session_id[:64]!r}: {BAD_SESSION}"}, 400)
+    websocket = request.query_params.get("websocket")
+    own = websocket is None or websocket.endswith(f"{PREFIX}/s/{session_id}")
+    if session_id == bound and own:
+        return None
+    return RedirectResponse(tab_path(session_id, request.query_params.multi_items()), 307)
+
+
 @router.get(PREFIX, include_in_schema=False)
 def viser_root(request: Request) -> Response:
     """``/viser`` → ``/viser/`` (the page derives its WebSocket URL from its own path)."""
@@ -136,9 +178,16 @@ async def viser_page(request: Request, path: str) -> Response:
         return _signin_page(studio)
     if studio.viser is None:
         return JSONResponse({"detail": "viser is not running in this studio"}, status_code=404)
+    bound, path = _bound(path)
+    redirect = _redirect_to_tab(request, bound, path)
+    if redirect is not None:
+        return redirect
     try:
         status, body, headers = await run_in_threadpool(
-            _fetch, studio.viser.port, quote("/" + path), request.headers.get("accept-encoding")
+            _fetch,
+            studio.viser.port,
+            urllib.parse.quote("/" + path),
+            request.headers.get("accept-encoding"),
         )
     except OSError as exc:
         log.warning("viser did not answer on 127.0.0.1:%s: %s", studio.viser.port, exc)
@@ -182,11 +231,18 @@ async def viser_socket(websocket: WebSocket, path: str = "") -> None:
     if studio.viser is None:
         await _deny(websocket, 404, "viser is not running in this studio")
         return
+    headers = dict(studio.viser.relay_headers)  # server.viser_gate lets it in
+    bound, _ = _bound(path)
+    if bound is not None:
+        if not _valid_id(bound):
+            await _deny(websocket, 400, BAD_SESSION)
+            return
+        headers[SESSION_HEADER] = bound  # the tab's session, for server.viser_app to bind
     try:
         upstream = await connect(
             f"ws://{UPSTREAM_HOST}:{studio.viser.port}/",
             subprotocols=websocket.scope.get("subprotocols") or None,
-            additional_headers=studio.viser.relay_headers,  # server.viser_gate lets it in
+            additional_headers=headers,
             max_size=MAX_FRAME,
             compression=None,
             open_timeout=UPSTREAM_TIMEOUT_S,

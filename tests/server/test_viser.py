@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -24,7 +23,8 @@ from server.auth import viser_cookie_name, viser_cookie_value
 from server.viser_app import ViserFrontend
 from server.viser_protocol import ViserProtocolClient
 from tests.e2e.studio import free_port
-from tests.polling import wait_for
+from tests.load import cpu_hogs
+from tests.polling import scaled, wait_for
 
 
 @dataclass
@@ -42,7 +42,9 @@ class Served:
     def tab(self, search: str = "", **headers: str) -> ViserProtocolClient:
         """A tab through the relay, signed in, from the studio's own page (or ``headers``)."""
         sent = {"Cookie": self.cookie, "Origin": self.origin, **headers}
-        return ViserProtocolClient(self.port, search=search, path="/viser", headers=sent)
+        return ViserProtocolClient(
+            self.port, search=search, path="/viser", headers=sent, timeout=scaled(30)
+        )
 
 
 @pytest.fixture
@@ -59,12 +61,12 @@ def frontend(studio) -> Iterator[Served]:
     cookie = f"{viser_cookie_name(port)}={viser_cookie_value(studio.token)}"
     yield Served(port, front, cookie)
     server.should_exit = True
-    thread.join(timeout=10)
+    thread.join(timeout=scaled(10))
     studio.viser = None
     front.stop()
 
 
-def _wait(predicate, timeout=10.0):
+def _wait(predicate, timeout=30.0):
     wait_for(predicate, timeout, 0.02)
 
 
@@ -131,6 +133,73 @@ def test_tab_without_a_session_gets_its_own_vr_session(studio, frontend):
     _wait(lambda: len(studio.sessions) == 0)  # closed with its tab
 
 
+def _banner(client: ViserProtocolClient) -> str:
+    """The text of the markdown placed above the panel (negative order), if any."""
+    top = client.wait_for(lambda x: x["type"] == "GuiMarkdownMessage" and x["props"]["order"] < 0)
+    update = client.wait_for(lambda x: x["type"] == "GuiUpdateMessage" and x["uuid"] == top["uuid"])
+    return update["updates"]["_markdown"]
+
+
+def test_tab_for_a_session_that_is_gone_says_so_loudly(studio, frontend):
+    closed = studio.create_session(mode="vr", operator="ann")
+    studio.close_session(closed.id)
+    client = frontend.tab(search=f"?session={closed.id}")
+    try:
+        _wait(lambda: len(studio.sessions) == 1)
+        (got,) = studio.sessions.values()
+        assert got.id != closed.id
+        banner = _banner(client)
+        assert "NOT THE SESSION YOU OPENED" in banner
+        assert closed.id in banner and got.id in banner and "not open" in banner
+        note = client.wait_for(lambda x: x["type"] == "NotificationShowMessage")["props"]
+        assert note["color"] == "red" and note["auto_close_seconds"] is None  # stays
+        assert closed.id in note["title"] and got.id in note["body"]
+    finally:
+        client.close()
+    _wait(lambda: len(studio.sessions) == 0)  # the fallback session goes with its tab
+
+
+def test_tabs_bind_to_their_sessions_on_a_busy_machine(studio, frontend):
+    """Two CPU-bound neighbours on the 2 cores: every tab still gets the session it names."""
+    sessions = [studio.create_session(mode="vr", operator=f"op{i}") for i in range(4)]
+    with cpu_hogs():
+        tabs = [frontend.tab(search=f"?session={s.id}") for s in sessions]
+        try:
+            for tab in tabs:
+                tab.wait_for(lambda x: x["type"] == "RegisterCommandMessage")
+            _wait(lambda: len(frontend.front.views) == len(tabs))
+            bound = sorted(v.session.id for v in frontend.front.views.values())
+            assert bound == sorted(s.id for s in sessions)
+            assert len(studio.sessions) == len(sessions)  # no tab made a session of its own
+            for tab in tabs:
+                kinds = {m["type"] for m in tab.messages}
+                assert "NotificationShowMessage" not in kinds  # no fallback, no warning
+        finally:
+            for tab in tabs:
+                tab.close()
+
+
+def test_the_page_puts_the_session_in_its_path(studio, frontend):
+    """``/viser/?session=ID`` redirects to ``/viser/s/ID/``, whose WebSocket URL keeps it."""
+    session = studio.create_session(mode="vr", operator="ann")
+    base = f"http://127.0.0.1:{frontend.port}"
+    cookies = {frontend.cookie.split("=", 1)[0]: frontend.cookie.split("=", 1)[1]}
+    with httpx.Client(base_url=base, cookies=cookies) as http:
+        stale = http.get(f"/viser/?session={session.id}&websocket=ws://old/viser&darkMode")
+        assert stale.status_code == 307
+        assert stale.headers["location"] == f"/viser/s/{session.id}/?session={session.id}&darkMode="
+        page = http.get(f"/viser/s/{session.id}/?session={session.id}")
+        assert page.status_code == 200 and "<title>Viser</title>" in page.text
+        own = f"ws://127.0.0.1:{frontend.port}/viser/s/{session.id}"
+        assert http.get(f"/viser/s/{session.id}/?websocket={own}").status_code == 200
+        other = http.get(f"/viser/s/{session.id}/?session=other")  # the query wins
+        assert other.headers["location"] == "/viser/s/other/?session=other"
+        bad = http.get("/viser/?session=../../etc")
+        assert bad.status_code == 400 and "not a session id" in bad.json()["detail"]
+    assert _refused_status(frontend, {"Cookie": frontend.cookie, "Origin": frontend.origin},
+                           path="/viser/s/a%20b") == 400  # fmt: skip
+
+
 def test_av_tab_shows_the_cloud_and_estimates(studio, frontend):
     import numpy as np
 
@@ -178,16 +247,16 @@ def test_gizmo_drag_servos_the_tcp(studio, frontend):
         )
         _wait(lambda: session.state()["step"] == 3)  # 25 mm at 10 mm a step
         assert session.state()["tcp"]["position"][1] == pytest.approx(goal[1], abs=1e-4)
-        time.sleep(0.15)  # reached: idle ticks do not step
-        assert session.state()["step"] == 3
+        _wait(lambda: session._target is None)  # reached: the loop drops the target...
+        assert session.state()["step"] == 3  # ...without another step
     finally:
         client.close()
 
 
 # -- the relay and the loopback port: who is let in ---------------------------------------------
-def _refused_status(frontend: Served, headers: dict[str, str]) -> int:
+def _refused_status(frontend: Served, headers: dict[str, str], path: str = "/viser") -> int:
     with pytest.raises(InvalidStatus) as refused:
-        ViserProtocolClient(frontend.port, path="/viser", headers=headers)
+        ViserProtocolClient(frontend.port, path=path, headers=headers)
     return refused.value.response.status_code
 
 
@@ -213,7 +282,7 @@ def test_relay_passes_the_subprotocol_and_the_close_code(frontend):
     )
     assert ws.subprotocol is None
     with pytest.raises(ConnectionClosed):
-        ws.recv(timeout=10)
+        ws.recv(timeout=scaled(10))
     assert ws.close_code == 1002
     assert "Version mismatch" in (ws.close_reason or "")
     tab = frontend.tab()
