@@ -116,6 +116,7 @@ def train_command(
         "wall_time_s": result.metrics.get("wall_time_s"),
         "fps": result.metrics.get("fps"),
         "final": curve[-1] if curve else None,
+        "deployed": result.metrics.get("deployed"),
     }
     if as_json:
         typer.echo(json.dumps(summary))
@@ -127,6 +128,13 @@ def train_command(
         f"{final.get('reward_mean', float('nan')):.3f}, "
         f"success {final.get('success_rate', float('nan')):.1%}; policy {summary['policy']}"
     )
+    deployed = summary["deployed"] or {}
+    if deployed.get("selected") == "validated":
+        typer.echo(
+            f"deployed: the checkpoint at step {deployed['timesteps']} "
+            f"({deployed['validation_success']:.1%} of {deployed['validation_episodes']} "
+            "validation episodes); the final policy is in final/"
+        )
 
 
 @app.command("experiment")
