@@ -19,10 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from trainer.evaluate import Evaluation, summarize
-from trainer.validation import Scenes
+from trainer.validation import Scenes, shared_scenes
 
 REFERENCES = ("demonstrator", "lunge", "line-up")
-_SCENES: dict[tuple[str, str, int], tuple[Any, Scenes]] = {}
 
 
 def file_hash(path: Path) -> str:
@@ -31,14 +30,8 @@ def file_hash(path: Path) -> str:
 
 
 def scenes_for(env_id: str, kwargs: dict[str, Any], n: int) -> Scenes:
-    """The first `n` test scenes of an env, cached for this process."""
-    from trainer.train import make_scoring_env
-
-    key = (env_id, json.dumps(kwargs, sort_keys=True), n)
-    if key not in _SCENES:
-        env = make_scoring_env(env_id, dict(kwargs))
-        _SCENES[key] = (env, Scenes(env, "eval", n))
-    return _SCENES[key][1]
+    """The first `n` test scenes of an env, made once per process."""
+    return shared_scenes(env_id, kwargs, "eval", n)
 
 
 def score_policy(path: str | Path, scenes: Scenes) -> Evaluation:

@@ -281,7 +281,9 @@ def train(
             out,
             config.validation.checkpoint_every,
             config.validation.episodes,
-            partial(make_scoring_env, spec, dict(config.env.kwargs)),
+            (spec, dict(config.env.kwargs))
+            if isinstance(spec, str)
+            else partial(make_scoring_env, spec, dict(config.env.kwargs)),
             metrics=metrics,
             history=validated,
         )

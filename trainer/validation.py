@@ -95,6 +95,20 @@ class Scenes:
         return results
 
 
+_SHARED: dict[tuple[str, str, str, int], Scenes] = {}
+
+
+def shared_scenes(env_id: str, kwargs: dict[str, Any], kind: str, n: int) -> Scenes:
+    """The first `n` scenes of a seed range for an env id, made once per process (a worker
+    that trains or scores several runs settles each fill once); dense shaping off."""
+    from trainer.train import make_scoring_env
+
+    key = (env_id, json.dumps(kwargs, sort_keys=True, default=str), kind, n)
+    if key not in _SHARED:
+        _SHARED[key] = Scenes(make_scoring_env(env_id, dict(kwargs)), kind, n)
+    return _SHARED[key]
+
+
 def point_of(timesteps: int, episodes: list[EpisodeResult]) -> dict[str, Any]:
     """One validation point: step, N, successes, rate, mean length and return."""
     wins = sum(e.success for e in episodes)
@@ -122,7 +136,8 @@ class ValidatedCheckpoints(BaseCallback):
     checkpoints). `metrics` (a `TrainingMetrics`) gets the points as `meta["validation"]`, so
     `metrics.json` has them even after a crash. On resume pass the earlier points as
     `history` (those up to the checkpoint); a best newer than the checkpoint is dropped with
-    the steps it came from, and validation starts over from there.
+    the steps it came from, and validation starts over from there. `make_env` is a factory,
+    or (env id, kwargs) to share the scenes with the process's other runs (`shared_scenes`).
     """
 
     def __init__(
@@ -130,7 +145,7 @@ class ValidatedCheckpoints(BaseCallback):
         out_dir: str | Path,
         every: int,
         episodes: int,
-        make_env: Callable[[], Any],
+        make_env: Callable[[], Any] | tuple[str, dict[str, Any]],
         metrics: Any = None,
         history: list[dict[str, Any]] | None = None,
     ) -> None:
@@ -171,12 +186,14 @@ class ValidatedCheckpoints(BaseCallback):
     def _on_training_end(self) -> None:
         if not self.points or self.points[-1]["timesteps"] != self.num_timesteps:
             self.validate()
-        if self._env is not None:
+        if self._env is not None:  # an env of its own (a shared one stays for the next run)
             self._env.close()
 
     def validate(self) -> dict[str, Any]:
         """Score the current policy on the validation scenes; keep it if it is the best."""
-        if self._scenes is None:
+        if self._scenes is None and isinstance(self.make_env, tuple):
+            self._scenes = shared_scenes(*self.make_env, "validation", self.episodes)
+        elif self._scenes is None:
             self._env = self.make_env()
             self._scenes = Scenes(self._env, "validation", self.episodes)
 
