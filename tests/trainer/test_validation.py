@@ -110,3 +110,18 @@ def test_the_registered_version_is_the_validated_one_with_its_figure(tmp_path):
     assert info.metrics["deployed_step"] == deployed["timesteps"] in (1024, 2048)
     assert info.metrics["validation_success"] == deployed["validation_success"]
     assert info.metrics["validation_episodes"] == 6
+
+
+def test_a_resumed_run_keeps_its_earlier_validation_points_and_best(tmp_path):
+    every = {"validation.checkpoint_every": 512, "validation.episodes": 8}
+    train(small_config("rl", steps=1024, **every), env=ENV_ID, out_dir=tmp_path,
+          progress_bar=False)  # fmt: skip
+    first = json.loads((tmp_path / "metrics.json").read_text())["validation"]
+    train(small_config("rl", steps=2048, **every), env=ENV_ID, out_dir=tmp_path,
+          progress_bar=False, resume=True)  # fmt: skip
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    points = metrics["validation"]
+    assert points[:2] == first and [p["timesteps"] for p in points] == [512, 1024, 1536, 2048]
+    assert metrics["deployed"]["timesteps"] == select_deployed(points)["timesteps"]
+    best = json.loads((tmp_path / "best/validated.json").read_text())
+    assert best == select_deployed(points)
