@@ -10,7 +10,7 @@ WEBUI_STAMP := webui/node_modules/.stamp-npm
 APT_PACKAGES ?= libusb-1.0-0 chromium
 NPM_PACKAGES := $(shell command -v npm >/dev/null 2>&1 || echo nodejs npm)
 
-.PHONY: run test install lint format bench fuzz clean system-deps
+.PHONY: run test test-fast install lint format bench fuzz clean system-deps
 
 run: install
 	$(BIN)/avstudio serve --data-dir data
@@ -19,6 +19,12 @@ test: install
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest
+
+# The unit tier (< 2 min): no real processes, no browser, no closed loop, no long training
+# (markers `process` in tests/conftest.py, `e2e`, `slow`). `make test` runs everything.
+test-fast: install
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q -m "not slow and not e2e and not process"
 
 install: system-deps $(STAMP) $(WEBUI_STAMP)
 

@@ -22,15 +22,16 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import httpx
 
+from tests.polling import scaled, wait_for
+
 REPO = Path(__file__).resolve().parents[1]
 TOKEN = "closed-loop-token"
-START_TIMEOUT_S = 60.0
+START_TIMEOUT_S = 60.0  # scaled by wait_for (AVSTUDIO_TEST_TIMEOUT_SCALE)
 ENV = {"pool_size": 2}  # two cached fills: envs start fast in both processes
 SMALL_JOB = {  # a few seconds of PPO on the twin: 2 envs, 256-step rollouts
     "env.n_envs": 2,
@@ -68,11 +69,11 @@ class _Process:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(self.process.pid, signal.SIGINT)
             try:
-                self.process.wait(timeout=timeout)
+                self.process.wait(timeout=scaled(timeout))
             except subprocess.TimeoutExpired:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(self.process.pid, signal.SIGKILL)
-                self.process.wait(timeout=5)
+                self.process.wait(timeout=scaled(5))
 
     def __enter__(self):
         return self
@@ -101,18 +102,21 @@ class StudioProcess(_Process):
                 start_new_session=True,
             )  # fmt: skip
         self.client = httpx.Client(
-            base_url=self.url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=30.0
+            base_url=self.url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=scaled(30.0)
         )
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while time.monotonic() < deadline:
+
+        def healthy() -> bool:
             if self.process.poll() is not None:
                 raise RuntimeError(f"avstudio serve exited:\n{self.log_tail()}")
             with contextlib.suppress(httpx.TransportError):
-                if self.client.get("/api/health", timeout=2.0).status_code == 200:
-                    return
-            time.sleep(0.2)
-        self.stop()
-        raise RuntimeError(f"avstudio serve not up after {START_TIMEOUT_S} s:\n{self.log_tail()}")
+                return self.client.get("/api/health", timeout=scaled(2.0)).status_code == 200
+            return False
+
+        try:
+            wait_for(healthy, START_TIMEOUT_S, 0.2, "avstudio serve to answer /api/health")
+        except AssertionError as late:
+            self.stop()
+            raise RuntimeError(f"{late}:\n{self.log_tail()}") from None
 
     def get(self, path: str, **kw) -> Any:
         r = self.client.get(path, **kw)

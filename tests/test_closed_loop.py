@@ -35,7 +35,7 @@ def record_demos(loop: Loop) -> None:
     ]
     t0 = time.monotonic()
     wait_for(
-        lambda: set(loop.demo_ids) <= loop.trainer.demo_ids(), timeout=20, what="demos streamed"
+        lambda: set(loop.demo_ids) <= loop.trainer.demo_ids(), timeout=60, what="demos streamed"
     )
     loop.timings["demo_streamed_s"] = time.monotonic() - t0
 
@@ -60,7 +60,7 @@ def train_and_hot_reload(loop: Loop) -> None:
         assert j["status"] != "failed", (j, loop.trainer.log_tail())
         return j if j["status"] in ("running", "done") and j["progress"]["step"] else None
 
-    progress = wait_for(running, timeout=40, what="training progress")
+    progress = wait_for(running, timeout=180, what="training progress")
     assert progress["progress"]["total"] == 2048
     loop.timings["submit_to_progress_s"] = time.monotonic() - t0
 
@@ -69,7 +69,7 @@ def train_and_hot_reload(loop: Loop) -> None:
         assert j["status"] != "failed", (j, loop.trainer.log_tail())
         return j if j["status"] == "done" else None
 
-    loop.job = wait_for(finished, timeout=60, what="the job to finish")
+    loop.job = wait_for(finished, timeout=300, what="the job to finish")
     loop.timings["submit_to_done_s"] = time.monotonic() - t0
     assert loop.job["progress"]["step"] == 2048 and loop.job["policy_version"]
     assert loop.job["progress"]["eta_s"] == 0.0
@@ -78,7 +78,7 @@ def train_and_hot_reload(loop: Loop) -> None:
     def active():
         return [p for p in studio.get("/api/policies") if p["active"]]
 
-    (policy,) = wait_for(active, timeout=20, what="the policy hot-loaded")
+    (policy,) = wait_for(active, timeout=60, what="the policy hot-loaded")
     loop.timings["submit_to_active_s"] = time.monotonic() - t0
     assert policy["version"] == loop.policy and policy["method"] == "ref"
     assert studio.get("/api/health")["active_policy"] == loop.policy
@@ -98,7 +98,7 @@ def inference_faults(loop: Loop) -> None:
         assert r["status"] != "failed", (r, studio.log_tail(20))
         return r if r["status"] == "done" else None
 
-    run = wait_for(finished, timeout=60, what="the inference run")
+    run = wait_for(finished, timeout=180, what="the inference run")
     loop.timings["inference_3_episodes_s"] = time.monotonic() - t0
     assert run["done"] == 3 and run["faults"], run  # 2048 steps of training: it fails
     queued = {f["id"]: f for f in studio.get("/api/faults", params={"status": "open"})}

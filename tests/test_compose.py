@@ -18,6 +18,7 @@ import yaml
 from typer.main import get_command
 
 from demos_store import credentials
+from tests.polling import scaled
 
 REPO = Path(__file__).resolve().parents[1]
 COMPOSE = REPO / "docker-compose.yml"
@@ -121,7 +122,7 @@ def test_each_command_line_parses_with_the_real_cli(compose, service):
         assert params["configs"] == Path("/app/configs")
     help_text = subprocess.run(
         [str(REPO / ".venv" / "bin" / "avstudio"), command[0], "--help"],
-        capture_output=True, text=True, cwd=REPO, timeout=120,
+        capture_output=True, text=True, cwd=REPO, timeout=scaled(120),
     ).stdout  # fmt: skip
     for option in (a for a in command if a.startswith("--")):
         assert option in help_text

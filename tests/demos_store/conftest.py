@@ -15,7 +15,7 @@ import pytest
 from demos_store import DemoStore, Episode
 from demos_store.bus import BusConfig, free_endpoint, open_session
 from demos_store.synthetic import synthetic_episode
-from tests.polling import wait_for
+from tests.polling import scaled, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 WORKERS = Path(__file__).with_name("workers.py")
@@ -86,7 +86,7 @@ class Worker:
             with contextlib.suppress(BrokenPipeError, OSError):
                 self.send({"cmd": "quit"})
             try:
-                return self.proc.wait(10)
+                return self.proc.wait(scaled(10))
             except subprocess.TimeoutExpired:
                 self.kill()
         return self.proc.returncode

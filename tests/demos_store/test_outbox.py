@@ -24,7 +24,7 @@ from demos_store import outbox as outbox_mod
 from demos_store.bus import BusConfig, free_endpoint, open_session
 from demos_store.stream import EpisodePublisher
 from demos_store.synthetic import synthetic_episode
-from tests.polling import wait_for
+from tests.polling import scaled, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -41,12 +41,12 @@ class Router:
 
     def kill(self) -> None:
         self.proc.send_signal(signal.SIGKILL)
-        self.proc.wait(10)
+        self.proc.wait(scaled(10))
 
     def stop(self) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
-            self.proc.wait(10)
+            self.proc.wait(scaled(10))
 
 
 class PlainSubscriber:

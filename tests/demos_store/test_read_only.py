@@ -21,6 +21,7 @@ from demos_store import DemoStore
 from demos_store.cli import demos_app
 from demos_store.errors import ReadOnlyStoreError
 from demos_store.synthetic import synthetic_episode
+from tests.polling import scaled
 
 REPO = Path(__file__).resolve().parents[2]
 runner = CliRunner()
@@ -82,7 +83,7 @@ def test_the_reading_commands_work_on_a_read_only_store(backup: Path, tmp_path: 
 def test_serve_on_a_read_only_data_dir_says_so_in_one_line_and_exits_2(backup: Path) -> None:
     result = subprocess.run(
         [sys.executable, "-m", "server.cli", "serve", "--data-dir", str(backup)],
-        capture_output=True, text=True, cwd=REPO, timeout=120,
+        capture_output=True, text=True, cwd=REPO, timeout=scaled(120),
         env=dict(os.environ, PYTHONPATH=str(REPO)),
     )  # fmt: skip
     assert result.returncode == 2, result.stderr

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from tests.e2e.studio import REPO, Studio, start_studio, stop_studio
+from tests.polling import scaled
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -24,7 +25,7 @@ CHROMIUM_ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-TIMEOUT_MS = 30_000
+TIMEOUT_MS = int(scaled(30) * 1000)  # every page action and expect() (AVSTUDIO_TEST_TIMEOUT_SCALE)
 VENDOR = REPO / "webui" / "node_modules"
 
 
@@ -39,7 +40,7 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(skip)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
     for module in ("three/build/three.module.js", "iwer/build/iwer.module.js"):
         if not (VENDOR / module).is_file():
@@ -51,10 +52,11 @@ def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
         stop_studio(s)
 
 
-@pytest.fixture(scope="session")
-def browser() -> Iterator:
-    from playwright.sync_api import sync_playwright
+@pytest.fixture(scope="package")  # ended with tests/e2e: one sync_playwright runs at a time,
+def browser() -> Iterator:  # and tests elsewhere (tests/security) start their own
+    from playwright.sync_api import expect, sync_playwright
 
+    expect.set_options(timeout=TIMEOUT_MS)  # expect()'s own default is 5 s
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
         try:

@@ -7,6 +7,7 @@ from urllib.parse import parse_qs, urlparse
 from playwright.sync_api import BrowserContext, Page, expect
 
 from tests.e2e.studio import Studio
+from tests.polling import scaled
 
 
 def open_studio(context: BrowserContext, studio: Studio, path: str = "/") -> Page:
@@ -25,4 +26,6 @@ def session_of(url: str) -> str:
 
 def wait_for_viser(page: Page) -> None:
     """Wait until viser's GUI panel is live (connected and bound to its studio session)."""
-    expect(page.get_by_role("button", name="Start recording")).to_be_visible(timeout=60_000)
+    expect(page.get_by_role("button", name="Start recording")).to_be_visible(
+        timeout=scaled(60) * 1000
+    )

@@ -13,7 +13,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,10 +21,10 @@ from typing import Any
 import httpx
 
 from demos_store import DemoStore
-from tests.polling import wait_for
+from tests.polling import scaled, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
-START_TIMEOUT_S = 120.0
+START_TIMEOUT_S = 120.0  # scaled by wait_for (AVSTUDIO_TEST_TIMEOUT_SCALE)
 
 
 def free_port() -> int:
@@ -50,7 +49,7 @@ class Studio:
         self.client = httpx.Client(
             base_url=self.base_url,
             headers={"Authorization": f"Bearer {self.token}"},
-            timeout=30.0,
+            timeout=scaled(30.0),
         )
 
     def call(self, method: str, path: str, json: Any = None, expect: int | None = None) -> Any:
@@ -135,20 +134,23 @@ def start_studio(tmp: Path, token: str = "e2e-token", host: str = "127.0.0.1") -
         cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
     )
     studio = Studio(f"http://127.0.0.1:{api_port}", token, data_dir, log_path, process, viser_port)
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while time.monotonic() < deadline:
+
+    def healthy() -> bool:
         if process.poll() is not None:
             raise RuntimeError(
                 f"avstudio serve exited with {process.returncode}:\n{studio.log_tail()}"
             )
         try:
-            if studio.client.get("/api/health", timeout=2.0).status_code == 200:
-                return studio
+            return studio.client.get("/api/health", timeout=scaled(2.0)).status_code == 200
         except httpx.TransportError:
-            pass
-        time.sleep(0.25)
-    stop_studio(studio)
-    raise RuntimeError(f"avstudio serve not up after {START_TIMEOUT_S} s:\n{studio.log_tail()}")
+            return False
+
+    try:
+        wait_for(healthy, START_TIMEOUT_S, 0.25, "avstudio serve to answer /api/health")
+    except AssertionError as late:
+        stop_studio(studio)
+        raise RuntimeError(f"{late}:\n{studio.log_tail()}") from None
+    return studio
 
 
 def stop_studio(studio: Studio) -> None:
@@ -157,8 +159,8 @@ def stop_studio(studio: Studio) -> None:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(studio.process.pid, signal.SIGINT)
         try:
-            studio.process.wait(timeout=15)
+            studio.process.wait(timeout=scaled(15))
         except subprocess.TimeoutExpired:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(studio.process.pid, signal.SIGKILL)
-            studio.process.wait(timeout=5)
+            studio.process.wait(timeout=scaled(5))

@@ -8,6 +8,7 @@ from playwright.sync_api import expect
 
 from tests.closed_loop_support import untrained_policy
 from tests.e2e.pages import open_studio
+from tests.polling import scaled
 from trainer.policies import PolicyRegistry
 
 pytestmark = pytest.mark.e2e
@@ -23,7 +24,9 @@ def test_training_panel_shows_a_refused_job_and_activates_a_policy(studio, conte
     page.locator("#train-steps").fill("4096")
     page.locator("#train-start").click()
     toast = page.locator(".toast.error")
-    expect(toast).to_contain_text("no trainer service is reachable on the bus", timeout=30_000)
+    expect(toast).to_contain_text(
+        "no trainer service is reachable on the bus", timeout=scaled(30) * 1000
+    )
     row = panel.locator("#jobs tbody tr[data-job]").first
     expect(row).to_have_attribute("data-status", "failed")
     expect(row).to_contain_text("rl")

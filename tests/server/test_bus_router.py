@@ -7,13 +7,14 @@ import queue
 import signal
 import subprocess
 import sys
-import time
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 
 from demos_store.bus import BusConfig, BusUnavailableError, free_endpoint, open_session
+from tests.polling import scaled, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -32,22 +33,22 @@ def test_two_clients_talk_through_the_python_router():
         b = open_session(BusConfig(mode="client", connect=[endpoint]))
         got: queue.Queue = queue.Queue()
         sub = b.declare_subscriber("avstudio/test/**", lambda s: got.put(s.payload.to_bytes()))
-        for attempt in range(50):
-            a.put("avstudio/test/hello", f"hi {attempt}".encode())
+
+        def went_through() -> bytes | None:
+            a.put("avstudio/test/hello", b"hi")  # again until the routes are up
             try:
-                assert got.get(timeout=0.1).startswith(b"hi ")
-                break
+                return got.get(timeout=0.1)
             except queue.Empty:
-                continue
-        else:
-            raise AssertionError("no sample went through the router")
+                return None
+
+        assert wait_for(went_through, 30, 0.0, "a sample through the router") == b"hi"
         assert [str(z) for z in a.info.routers_zid()] == [ready["zid"]]  # its only link
         sub.undeclare()
         a.close()
         b.close()
     finally:
         router.send_signal(signal.SIGTERM)
-        assert router.wait(10) == 0
+        assert router.wait(scaled(10)) == 0
 
 
 def test_a_client_waits_for_a_router_that_starts_late():
@@ -58,8 +59,10 @@ def test_a_client_waits_for_a_router_that_starts_late():
         open_session(BusConfig(mode="client", connect=[endpoint]), wait_s=0.3, on_wait=waits.append)
     assert len(waits) == 1 and endpoint in waits[0]
 
+    waiting = threading.Event()  # the client found no router and is retrying
+
     def late_router():
-        time.sleep(1.0)
+        assert waiting.wait(scaled(60)), "the client never said it was waiting"
         return subprocess.Popen(
             [sys.executable, "-m", "server.bus_cli", "router", "--listen", endpoint],
             stdout=subprocess.PIPE, text=True, cwd=REPO,
@@ -68,12 +71,13 @@ def test_a_client_waits_for_a_router_that_starts_late():
     with ThreadPoolExecutor(1) as pool:
         router_future = pool.submit(late_router)
         try:
-            session = open_session(BusConfig(mode="client", connect=[endpoint]), wait_s=30.0)
+            config = BusConfig(mode="client", connect=[endpoint])
+            session = open_session(config, wait_s=scaled(60), on_wait=lambda _: waiting.set())
             session.close()
         finally:
             router = router_future.result()
             router.send_signal(signal.SIGTERM)
-            router.wait(10)
+            router.wait(scaled(10))
 
 
 @pytest.mark.parametrize("command", ["trainer-service", "serve"])
@@ -83,7 +87,7 @@ def test_the_clis_say_which_router_is_missing(tmp_path, command):
     args += ["--zenoh-mode", "client", "--zenoh-connect", endpoint, "--zenoh-wait", "0.5"]
     if command == "serve":
         args += ["--api-port", "0", "--no-defaults"]
-    done = subprocess.run(args, capture_output=True, text=True, cwd=REPO, timeout=120)
+    done = subprocess.run(args, capture_output=True, text=True, cwd=REPO, timeout=scaled(120))
     assert done.returncode == 2, done.stderr
     assert f"error: no Zenoh router or studio answered at {endpoint}" in done.stderr
     assert "Traceback" not in done.stderr
@@ -93,18 +97,18 @@ def test_bus_credentials_makes_a_set_once(tmp_path):
     """`avstudio bus credentials --out DIR`: a router host's or compose volume's set."""
     out = tmp_path / "creds"
     args = [sys.executable, "-m", "server.cli", "bus", "credentials", "--out", str(out)]
-    first = subprocess.run(args, capture_output=True, text=True, cwd=REPO, timeout=120)
+    first = subprocess.run(args, capture_output=True, text=True, cwd=REPO, timeout=scaled(120))
     assert first.returncode == 0, first.stderr
     assert f"avstudio trainer-service --credentials {out / 'trainer.json'}" in first.stdout
     trainer = (out / "trainer.json").read_bytes()
     again = subprocess.run(
-        [*args, "--prefix", "site/a"], capture_output=True, text=True, cwd=REPO, timeout=120
+        [*args, "--prefix", "site/a"], capture_output=True, text=True, cwd=REPO, timeout=scaled(120)
     )
     assert again.returncode == 0 and "kept (already there)" in again.stdout
     assert (out / "trainer.json").read_bytes() == trainer  # never overwritten
     assert '"site/a/policy/*"' in (out / "router.json5").read_text()  # rules for the new prefix
     bad = subprocess.run(
-        [*args, "--prefix", "a/*"], capture_output=True, text=True, cwd=REPO, timeout=120
+        [*args, "--prefix", "a/*"], capture_output=True, text=True, cwd=REPO, timeout=scaled(120)
     )
     assert bad.returncode == 2 and "Invalid value" in bad.stderr  # a usage error, one box
     assert "Traceback" not in bad.stderr

@@ -15,7 +15,7 @@ import uvicorn
 
 from server.app import create_app
 from tests.e2e.studio import free_port
-from tests.polling import wait_for
+from tests.polling import scaled, wait_for
 
 
 @pytest.mark.parametrize(
@@ -67,7 +67,7 @@ def served(studio):
     wait_for(lambda: server.started, 30.0, 0.05, "uvicorn to start")
     yield port
     server.should_exit = True
-    thread.join(timeout=10)
+    thread.join(timeout=scaled(10))
 
 
 def _read_response(sock: socket.socket) -> tuple[int, dict[str, str], bytes]:
@@ -90,7 +90,7 @@ def _read_response(sock: socket.socket) -> tuple[int, dict[str, str], bytes]:
 
 
 def test_a_500_keeps_the_keep_alive_connection(served, caplog):
-    with socket.create_connection(("127.0.0.1", served), timeout=30) as sock:
+    with socket.create_connection(("127.0.0.1", served), timeout=scaled(30)) as sock:
         sock.sendall(b"GET /api/test-only/boom HTTP/1.1\r\nHost: t\r\n\r\n")
         status, headers, body = _read_response(sock)
         assert status == 500
@@ -106,7 +106,7 @@ def test_a_500_keeps_the_keep_alive_connection(served, caplog):
 
 def test_an_unauthenticated_huge_body_is_refused_before_it_is_sent(served):
     """Headers declaring 190 MB and a few bytes of body: the 401 comes back at once."""
-    with socket.create_connection(("127.0.0.1", served), timeout=30) as sock:
+    with socket.create_connection(("127.0.0.1", served), timeout=scaled(30)) as sock:
         sock.sendall(
             b"POST /api/scenes HTTP/1.1\r\nHost: t\r\n"
             b"Content-Type: multipart/form-data; boundary=x\r\n"

@@ -14,11 +14,12 @@ from demos_store.bus import BusConfig, free_endpoint, open_session
 from server.app import create_app
 from server.inference import InferenceRun
 from tests.demos_store.conftest import wait_routed
+from tests.polling import scaled
 from tests.server.conftest import make_studio
 from tests.server.tiny_policy import add_policy
 from twin.snapshot import Snapshot
 
-WAIT_S = 60.0
+WAIT_S = scaled(60.0)
 
 
 def wait_run(client: TestClient, run_id: str) -> dict:
@@ -103,7 +104,7 @@ def test_failures_become_faults_in_the_queue_and_on_zenoh(tmp_path):
                 env.close()
 
             published = {}
-            deadline = time.monotonic() + 10
+            deadline = time.monotonic() + scaled(10)
             while len(published) < len(run["faults"]) and time.monotonic() < deadline:
                 sample = arrived.get(timeout=max(0.01, deadline - time.monotonic()))
                 record = json.loads(sample.payload.to_bytes())

@@ -14,6 +14,7 @@ import pytest
 
 from server.errors import Conflict
 from server.teleop import TeleopError
+from tests.polling import scaled
 from tests.server.conftest import make_studio
 
 
@@ -70,7 +71,7 @@ def test_every_target_source_is_checked_before_the_loop(studio, caplog):
     ):
         with pytest.raises(TeleopError):
             session.set_target(position, rotation, "mouse")
-    assert session.submit_key("I").result(timeout=30)["step"] == 1
+    assert session.submit_key("I").result(scaled(30))["step"] == 1
     assert "control tick failed" not in caplog.text
 
 

@@ -24,6 +24,7 @@ from server.defaults import (
     SEEDING,
     seed_defaults,
 )
+from tests.polling import scaled
 from tests.server.conftest import make_studio
 
 REPO = Path(__file__).resolve().parents[2]
@@ -47,7 +48,8 @@ defaults.seed_defaults(studio)
 def killed_seeding(data: Path, moment: str) -> None:
     result = subprocess.run(
         [sys.executable, "-c", VICTIM, str(data), moment],
-        cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO)), capture_output=True, timeout=300,
+        cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO)), capture_output=True,
+        timeout=scaled(300),
     )  # fmt: skip
     assert result.returncode == -signal.SIGKILL, result.stderr.decode()[-2000:]
     assert (data / SEEDING).exists() and not (data / MARKER).exists()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import ssl
 import threading
-import time
 
 import zenoh
 from fastapi.testclient import TestClient
@@ -16,6 +15,7 @@ from server.defaults import seed_defaults
 from server.tls import self_signed
 from server.viser_app import ViserFrontend
 from server.viser_protocol import ViserProtocolClient
+from tests.polling import scaled, wait_for
 from tests.server.conftest import make_studio
 from twin.snapshot import Snapshot
 
@@ -83,13 +83,11 @@ def test_accepted_demos_go_out_on_zenoh(studio):
         studio.attach_bus(peer)
         session = studio.create_session(mode="vr", operator="ann")
         session.recording_command("start")
-        session.submit_key("I").result(5)
+        session.submit_key("I").result(scaled(5))
         session.recording_command("stop")
-        deadline = time.monotonic() + 5
-        while not peer.info.peers_zid() and time.monotonic() < deadline:
-            time.sleep(0.02)  # the link is up before the put, or the put is lost
+        wait_for(lambda: list(peer.info.peers_zid()), 10, 0.02, "the listener's link")
         state = session.recording_command("accept")
-        assert arrived.wait(10)
+        assert arrived.wait(scaled(10))
         sample = got[0]
         assert str(sample.key_expr) == f"avstudio/demos/vr/{state['last_episode_id']}"
         episode = decode(sample.payload.to_bytes())
@@ -117,7 +115,7 @@ def test_replay_plays_a_demo_in_the_sessions_tab(studio):
             session = studio.create_session(mode="vr", operator="ann")
             session.recording_command("start")
             for key in "OOI":
-                session.submit_key(key).result(5)
+                session.submit_key(key).result(scaled(5))
             episode_id = session.recording_command("stop")["last_episode_id"]
             # real-time playback (3 steps, 120 ms): at 10x the whole replay can fit in one of
             # viser's message flushes, where its moves are merged away before they are sent
@@ -125,7 +123,10 @@ def test_replay_plays_a_demo_in_the_sessions_tab(studio):
             refused = client.post(f"/api/demos/{episode_id}/replay", json=body, headers=auth)
             assert refused.status_code == 409  # no tab open on that session yet
             tab = ViserProtocolClient(
-                front.port, search=f"?session={session.id}", headers=front.relay_headers
+                front.port,
+                search=f"?session={session.id}",
+                headers=front.relay_headers,
+                timeout=scaled(30),
             )
             try:
                 tab.wait_for(lambda x: x["type"] == "TransformControlsMessage")

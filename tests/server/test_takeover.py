@@ -17,6 +17,7 @@ from server.app import create_app
 from server.handoff import TcpTargetPublisher
 from server.takeover import PRE_WINDOW
 from tests.demos_store.conftest import wait_routed
+from tests.polling import scaled
 from tests.server.conftest import make_studio
 from tests.server.test_handoff import PoseStamped
 from tests.server.tiny_policy import add_policy
@@ -48,7 +49,7 @@ class Steps:
     def wait(self, n: int, source: str, timeout: float = 20.0) -> None:
         goal = self.count(source) + n
         with self.cv:
-            assert self.cv.wait_for(lambda: self.by_source.get(source, 0) >= goal, timeout)
+            assert self.cv.wait_for(lambda: self.by_source.get(source, 0) >= goal, scaled(timeout))
 
 
 @pytest.fixture
@@ -100,7 +101,7 @@ def test_takeover_and_hand_back_label_the_recorded_episode(rig):
     policy_before = steps.count("policy")
     for key in ("J", "K"):
         client.post(f"/api/sessions/{sid}/teleop", json={"key": key}, headers=auth)
-    session.submit_action([0, 0, 0.2, 0, 0, 0], "api").result(5)
+    session.submit_action([0, 0, 0.2, 0, 0, 0], "api").result(scaled(5))
     assert steps.count("policy") == policy_before  # the policy did not step meanwhile
     assert client.get(f"/api/sessions/{sid}/autopilot", headers=auth).json()["takeovers"] == 1
 
@@ -137,7 +138,7 @@ def test_a_reset_gives_the_wheel_back_and_hand_back_needs_an_autopilot(rig):
     sid = client.post("/api/sessions", json={"mode": "vr", "operator": "o"}, headers=auth).json()
     session = studio.get_session(sid["id"])
     session.engage_autopilot(studio.policies.load())
-    session.submit_key("U").result(5)
+    session.submit_key("U").result(scaled(5))
     assert session.autopilot_state()["driver"] == "operator"
     session.reset(SEED)
     assert session.autopilot_state()["driver"] == "policy"
@@ -162,10 +163,10 @@ def test_every_session_step_is_handed_off_as_pose_stamped(tmp_path):
         steps = Steps(session)
         session.engage_autopilot(studio.policies.load())
         steps.wait(3, "policy")
-        state = session.submit_key("I").result(5)  # takeover: the operator's target now
+        state = session.submit_key("I").result(scaled(5))  # takeover: the operator's target now
         got = []
         while len(got) < 4 or json.loads(got[-1].attachment.to_bytes())["source"] != "operator":
-            got.append(received.get(timeout=10))
+            got.append(received.get(timeout=scaled(10)))
         sources = [json.loads(s.attachment.to_bytes())["source"] for s in got]
         assert sources[:3] == ["policy"] * 3 and sources[-1] == "operator"
         message = PoseStamped.deserialize(got[-1].payload.to_bytes())
@@ -198,7 +199,7 @@ def test_serve_wires_the_hand_off_key_only_with_a_bus(tmp_path):
         assert studio.handoff.key == "cell/robot/tcp_target"
         assert studio.handoff.frame_id == "base_link"
         session = studio.create_session(mode="vr", operator="o")
-        session.submit_key("I").result(5)
+        session.submit_key("I").result(scaled(5))
         assert studio.handoff.published == 1
     finally:
         studio.close()
@@ -219,7 +220,10 @@ def test_the_viser_tab_lets_the_policy_drive_takes_over_on_a_key_and_hands_back(
         session = studio.create_session(mode="vr", operator="o", seed=SEED)
         steps = Steps(session)
         client = ViserProtocolClient(
-            front.port, search=f"?session={session.id}", headers=front.relay_headers
+            front.port,
+            search=f"?session={session.id}",
+            headers=front.relay_headers,
+            timeout=scaled(30),
         )
         box = client.wait_for(
             lambda x: x["type"] == "GuiCheckboxMessage" and x["props"]["label"] == "Policy drives"
@@ -235,7 +239,7 @@ def test_the_viser_tab_lets_the_policy_drive_takes_over_on_a_key_and_hands_back(
         assert session.autopilot_state()["handbacks"] == 1
         client.send(m.GuiUpdateMessage(uuid=box["uuid"], updates={"value": False}))
         with steps.cv:
-            assert steps.cv.wait_for(lambda: session.autopilot is None, 10)
+            assert steps.cv.wait_for(lambda: session.autopilot is None, scaled(10))
     finally:
         if client is not None:
             client.close()

@@ -14,6 +14,7 @@ from server.app import create_app
 from server.jobs import JobStore
 from server.preview import PolicyCache, PolicyPreview, proposed_tcp_pose
 from tests.closed_loop_support import untrained_policy
+from tests.polling import scaled
 from tests.server.conftest import make_studio
 
 
@@ -168,12 +169,12 @@ def test_the_ghost_is_the_pose_the_policy_action_steps_to(studio, tmp_path):
             with session._lock:
                 obs, state = session.observation.copy(), session.env.replay_state()
             preview.request(obs, state[:3], state[3:7])
-            assert ready.wait(30)
+            assert ready.wait(scaled(30))
             position, wxyz, version = got[-1]
             assert version == info.version
             action = cache.get().act(obs)
             assert np.allclose(proposed_tcp_pose(session.env, action)[0], position)
-            after = session.submit_action(action, "policy").result(5)
+            after = session.submit_action(action, "policy").result(scaled(5))
             assert after["step"] >= 1
             with session._lock:
                 stepped = session.env.replay_state()
@@ -191,7 +192,10 @@ def test_a_viser_tab_shows_the_ghost_once_a_policy_is_active(studio, tmp_path):
     frontend = ViserFrontend(studio, host="127.0.0.1", port=0)
     session = studio.create_session(mode="vr", operator="ann", seed=1)
     client = ViserProtocolClient(
-        frontend.port, search=f"?session={session.id}", headers=frontend.relay_headers
+        frontend.port,
+        search=f"?session={session.id}",
+        headers=frontend.relay_headers,
+        timeout=scaled(30),
     )
     try:
         client.wait_for(lambda x: x.get("name") == "/scene/ghost/gripper")

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback
 
+from tests.polling import scaled
 from trainer.config import TrainerConfig, load_config
 from trainer.worker_process import worker_run_dir
 
@@ -77,12 +78,12 @@ class Service:
 
     def kill(self) -> None:
         self.proc.send_signal(signal.SIGKILL)
-        self.proc.wait(10)
+        self.proc.wait(scaled(10))
         self.log.close()
 
     def stop(self) -> None:
         self.proc.send_signal(signal.SIGTERM)
-        self.proc.wait(30)
+        self.proc.wait(scaled(30))
         self.log.close()
 
 

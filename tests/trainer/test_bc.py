@@ -73,6 +73,7 @@ def test_learning_rate_is_strength_times_base_and_reaches_zero_at_steps():
     assert constant.learning_rate(10**9) == pytest.approx(1e-3)
 
 
+@pytest.mark.slow  # seconds of training: make test, not test-fast
 @pytest.mark.parametrize(
     ("algo", "loss"),
     [(HybridPPO, "mse"), (HybridPPO, "nll"), (HybridSAC, "mse"), (HybridSAC, "nll")],
@@ -97,6 +98,7 @@ def test_demo_actions_are_mapped_into_the_policy_space():
     assert policy_space_actions(sac.policy, env_actions, "nll").max() < 1.0  # atanh stays finite
 
 
+@pytest.mark.slow  # seconds of training/allocation: make test, not test-fast
 def test_label_weights_decide_which_steps_are_cloned(demos):
     """Pre-intervention steps carry wrong actions; weighting them 0 clones only the corrections."""
     n = len(demos.obs)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from demos_store import DemoStore
+from tests.polling import scaled
 from tests.trainer.support import small_config
 from trainer.config import dump_config
 from trainer.evaluate import SEED_RANGES
@@ -34,7 +35,7 @@ def avstudio(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
     return subprocess.run(
         [sys.executable, "-m", "server.cli", *args],
-        capture_output=True, text=True, timeout=600, cwd=cwd, env=env,
+        capture_output=True, text=True, timeout=scaled(600), cwd=cwd, env=env,
     )  # fmt: skip
 
 

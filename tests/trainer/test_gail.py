@@ -34,6 +34,7 @@ def _trained(demos, settings: GAILSettings, steps: int = 800) -> GAIL:
     return gail
 
 
+@pytest.mark.slow  # seconds of training/allocation: make test, not test-fast
 @pytest.mark.parametrize(
     ("use_vail", "min_acc", "min_ratio"), [(False, 0.85, 2.0), (True, 0.75, 1.5)]
 )

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import functools
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ from demos_store import credentials as bus_credentials
 from demos_store.bus import BusConfig, free_endpoint, open_session
 from demos_store.stream import EpisodePublisher
 from demos_store.synthetic import synthetic_episode
+from tests.polling import scaled
 from tests.polling import wait_for as _wait_for
 from tests.trainer.support import SMALL, Service, workers_of
 from trainer.policies import PolicyRegistry
@@ -31,6 +31,7 @@ from trainer.service_client import (
     TrainingClient,
 )
 from trainer.signing import load_public_key
+from trainer.worker_process import worker_run_dir
 
 REPO = Path(__file__).resolve().parents[2]
 wait_for = functools.partial(_wait_for, timeout=60.0)  # a training job takes its time
@@ -53,7 +54,7 @@ def studio(tmp_path, creds):
     session = open_session(BusConfig(listen=[endpoint], dictionary_file=dictionary))
     store = DemoStore(tmp_path / "studio", durable=False)
     publisher = EpisodePublisher(session, store)
-    client = TrainingClient(session, timeout_s=5.0)
+    client = TrainingClient(session, timeout_s=scaled(5.0))
     yield endpoint, session, publisher, client
     client.close()
     publisher.close()
@@ -209,10 +210,15 @@ def test_a_cancelled_job_ends_its_worker_has_no_policy_and_is_not_resumed(
     service = Service(data, endpoint, tmp_path / "service.log", **signing[0])
     try:
         assert service.ready["recovered"] == []
-        time.sleep(1.0)  # a few scheduler ticks: nothing starts
         assert workers_of(service.proc.pid) == []
+        # a job submitted now starts on a scheduler tick that saw the cancelled rows too: by
+        # then, had the scheduler wanted to start them, it would have (one worker, FIFO)
+        sentinel = client.submit({"method": "rl", "steps": 10**6, "overrides": SMALL})
+        (worker,) = wait_for(lambda: workers_of(service.proc.pid), what="the new job's worker")
+        assert worker_run_dir(worker).parent.name == sentinel  # the only worker: the new job's
         for job_id in (long_job, behind):
             assert client.progress(job_id, refresh=True)["status"] == "cancelled"
+        assert client.cancel(sentinel)["status"] == "cancelled"
         assert policies == [] and not list((data / "policies").glob("v*"))
     finally:
         service.stop()

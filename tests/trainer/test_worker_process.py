@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from demos_store.bus import BusConfig, free_endpoint, open_session
+from tests.polling import scaled
 from tests.polling import wait_for as _wait_for
 from tests.trainer.support import REPO, SMALL, Service, workers_of, workers_under
 from trainer.service_client import TrainingClient
@@ -32,7 +33,7 @@ def studio():
     """(endpoint, training client) of a studio-side peer the service connects to."""
     endpoint = free_endpoint()
     session = open_session(BusConfig(listen=[endpoint]))
-    client = TrainingClient(session, timeout_s=10.0)
+    client = TrainingClient(session, timeout_s=scaled(10.0))
     yield endpoint, client
     client.close()
     session.close()
@@ -125,7 +126,7 @@ def test_a_stray_worker_holding_the_run_lock_is_ended_when_the_service_starts(st
     service = Service(data, endpoint, tmp_path / "s.log")
     try:
         assert service.ready["stray_workers"] == [stray.pid]
-        assert stray.wait(30) == -9  # SIGKILL, before the job resumed
+        assert stray.wait(scaled(30)) == -9  # SIGKILL, before the job resumed
         cancel_and_assert_nothing_left(client, service, job, data)
     finally:
         service.stop()

@@ -7,11 +7,13 @@ from pathlib import Path
 import pytest
 import trimesh
 
+from tests.polling import scaled
+
 AVSTUDIO = shutil.which("avstudio") or str(Path(sys.executable).parent / "avstudio")
 
 
 def avstudio(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([AVSTUDIO, *args], capture_output=True, text=True, timeout=300)
+    return subprocess.run([AVSTUDIO, *args], capture_output=True, text=True, timeout=scaled(300))
 
 
 def test_twin_demo_prints_its_figures_as_json():

@@ -10,6 +10,7 @@ def run(env, demo, seeds):
     return [record(env, demo.act, seed=s, on_reset=demo.reset) for s in seeds]
 
 
+@pytest.mark.slow  # seconds of training/allocation: make test, not test-fast
 def test_demonstrator_succeeds_on_a_ci_sized_sample():
     env = twin.BinPickingEnv(fill_cache_dir=None, pool_size=64)
     demo = ScriptedDemonstrator(env, seed=0)

@@ -107,6 +107,7 @@ def test_header_fields_are_type_checked(blob, fields, match):
         Snapshot.from_bytes(_with_header(blob, **fields))
 
 
+@pytest.mark.slow  # seconds of training/allocation: make test, not test-fast
 def test_a_1_gib_member_is_refused_without_inflating_it(blob):
     with pytest.raises(SnapshotError, match=r"member 'mj_state'.*1,073\.7 MB"):
         Snapshot.from_bytes(with_zero_member(blob, "mj_state", GIB))
