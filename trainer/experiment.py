@@ -54,6 +54,7 @@ from trainer.scoring import score_references
 from trainer.train import load_model, make_env
 
 METHODS = ("rl", "rl_il", "ref")
+PAPER_N = 51  # the paper's inference runs: the paper-comparable column
 ENV_ALIASES = {"v1": "avstudio/BinPicking-v1", "v2": "avstudio/BinPicking-v2"}
 _SCENES = {True: " of faults", False: " in random scenes", None: ""}
 
@@ -195,7 +196,12 @@ def _evaluate(method: str, run: dict[str, Any], raw: Path) -> dict[str, Any]:
     """The representative run's deployed policy on the test scenes, per episode (its worker
     scored it: `test.json`), kept as `raw/eval/<method>.json`."""
     scored = json.loads((Path(run["run_dir"]) / "test.json").read_text())
-    result = scored["deployed"] | {"policy_version": run["policy_version"], "run_seed": run["seed"]}
+    first = scored["deployed"]["episodes"][:PAPER_N]  # the paper's N, the first test scenes
+    result = scored["deployed"] | {
+        "policy_version": run["policy_version"],
+        "run_seed": run["seed"],
+        "paper_n": {"n": len(first), "successes": sum(e["success"] for e in first)},
+    }
     path = raw / "eval" / f"{method}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1))

@@ -205,12 +205,20 @@ def _num(x: float | None, digits: int = 3) -> str:
     return "—" if x is None or x != x else f"{x:.{digits}f}"
 
 
+def _first(ev: dict[str, Any]) -> str:
+    """The paper-comparable figure: success on the first 51 test scenes (older reports: —)."""
+    first = ev.get("paper_n")
+    if not first or not first["n"]:
+        return "—"
+    return f"{_pct(first['successes'] / first['n'])} ({first['successes']}/{first['n']})"
+
+
 def _result_table(s: dict[str, Any]) -> list[str]:
     rows = [
         "| method | runs × steps | final training reward, mean (SD) | paper | success "
-        "[Wilson 95 %] | paper | mean episode length | paper | grasp duration | paper | "
-        "mean return |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "[Wilson 95 %] | first 51 scenes | paper | mean episode length | paper | grasp "
+        "duration | paper | mean return |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for m in s["methods"]:
         runs, ev, paper = s["runs"][m], s["evaluation"][m], PAPER.get(m, {})
@@ -223,7 +231,7 @@ def _result_table(s: dict[str, Any]) -> list[str]:
             f"{_num(float(rewards.mean()))} ({_num(float(rewards.std()))}) | "
             f"{_num(paper.get('reward'))} ({_num(paper.get('reward_sd'))}) | "
             f"{_pct(ev['success_rate'])} ({ev['successes']}/{ev['n_episodes']}) "
-            f"[{_pct(lo)}, {_pct(hi)}] | {_pct(paper.get('success'))} | "
+            f"[{_pct(lo)}, {_pct(hi)}] | {_first(ev)} | {_pct(paper.get('success'))} | "
             f"{_num(ev['mean_length'], 1)} | {_num(paper.get('length'), 1)} | "
             f"{'—' if grasp is None else f'{grasp:.2f} s'} | "
             f"{paper_grasp} | "
@@ -304,7 +312,8 @@ def render(s: dict[str, Any], out: Path, speed: dict[str, dict[str, list]] | Non
         *_result_table(s),
         "",
         "Final training reward: mean over the last 10 % of each run's curve, then mean (SD) over "
-        "runs. Success, episode length and return: evaluation episodes; grasp duration: "
+        "runs. Success, episode length and return: the representative run's deployed policy on "
+        "the test episodes; first 51 scenes: the same on the paper's N; grasp duration: "
         "steps × control period over the successful ones. Paper: 10 runs of 3e7 steps, N = 51.",
         "",
         *_headline(s),

@@ -116,6 +116,14 @@ def test_the_report_pools_the_stored_episodes_per_method_and_budget(run):
             row = f"| {label} | 2 | {100 * d['success_rate']:.1f} % ({d['successes']}/8)"
             assert row in text
             assert f"| {100 * f['success_rate']:.1f} % ({f['successes']}/8) |" in text
+    for method in ("rl", "rl_il"):  # the paper-comparable column: the first (≤ 51) scenes
+        first = summary["evaluation"][method]["paper_n"]
+        rep = summary["runs"][method]
+        seed = summary["representative"][method]
+        run_ = next(r for r in rep if r["seed"] == seed and r["budget"] == 2048)
+        wins = sum(e["success"] for e in _test_episodes(out, run_, "deployed"))
+        assert first == {"n": 4, "successes": wins}
+        assert f"| {100 * wins / 4:.2f} % ({wins}/4) |" in text
     line_up = summary["references"]["line-up"]
     assert f"| line-up (reference) | — | {100 * line_up['success_rate']:.1f} %" in text
     for label in ("RL (PPO)", "RL-IL"):
