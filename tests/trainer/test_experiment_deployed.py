@@ -22,6 +22,7 @@ from trainer.report import write_report
 from trainer.stats import pooled
 from trainer.validation import select_deployed
 
+pytestmark = pytest.mark.slow  # real processes and training: make test, not test-fast
 ARGS = [
     *("--methods", "rl,rl_il", "--seeds", "2", "--workers", "2", "--budgets", "1024,2048"),
     *("--env", "v2", "--val-episodes", "3", "--checkpoint-every", "512"),

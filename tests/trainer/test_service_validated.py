@@ -7,6 +7,8 @@ import io
 import json
 import zipfile
 
+import pytest
+
 from demos_store import credentials as bus_credentials
 from demos_store.bus import BusConfig, free_endpoint, open_session
 from tests.polling import wait_for as _wait_for
@@ -15,6 +17,7 @@ from trainer.policies import PolicyRegistry
 from trainer.service_client import TrainingClient
 from trainer.signing import load_public_key
 
+pytestmark = pytest.mark.slow  # real processes and training: make test, not test-fast
 wait_for = functools.partial(_wait_for, timeout=120.0)  # a training job takes its time
 VALIDATED = {"validation.checkpoint_every": 512, "validation.episodes": 5}
 

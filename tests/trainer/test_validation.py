@@ -37,6 +37,7 @@ def test_the_seed_ranges_keep_training_test_and_validation_apart():
     assert SEED_RANGES["validation"][0] >= SEED_RANGES["eval"][1]
 
 
+@pytest.mark.slow  # seconds of training: make test, not test-fast
 def test_a_run_deploys_its_validated_best_and_keeps_the_final_policy(tmp_path):
     config = small_config(
         "rl", steps=3072, **{"validation.checkpoint_every": 512, "validation.episodes": 12}
@@ -60,6 +61,7 @@ def test_a_run_deploys_its_validated_best_and_keeps_the_final_policy(tmp_path):
         assert final != (tmp_path / "policy.safetensors").read_bytes()
 
 
+@pytest.mark.slow  # seconds of training: make test, not test-fast
 def test_without_validation_the_final_policy_is_deployed(tmp_path):
     config = small_config("rl", steps=1024, **{"validation.episodes": 0})
     train(config, env=ENV_ID, out_dir=tmp_path, progress_bar=False)
@@ -71,6 +73,7 @@ def test_without_validation_the_final_policy_is_deployed(tmp_path):
     assert (tmp_path / "policy.safetensors").read_bytes() == final
 
 
+@pytest.mark.slow  # settles fresh fills
 @pytest.mark.parametrize("version", [twin.ENV_ID, twin.ENV_ID_V2])
 def test_validation_scenes_are_fresh_fills_replayed_identically(version):
     """Seeds from the validation range; the second play restores the snapshots (same scenes,
@@ -88,6 +91,7 @@ def test_validation_scenes_are_fresh_fills_replayed_identically(version):
     env.close()
 
 
+@pytest.mark.slow  # seconds of training: make test, not test-fast
 def test_the_registered_version_is_the_validated_one_with_its_figure(tmp_path):
     """What the trainer service does with a finished job's run (`_finish`)."""
     from trainer.policies import PolicyRegistry
@@ -112,6 +116,7 @@ def test_the_registered_version_is_the_validated_one_with_its_figure(tmp_path):
     assert info.metrics["validation_episodes"] == 6
 
 
+@pytest.mark.slow  # seconds of training: make test, not test-fast
 def test_a_resumed_run_keeps_its_earlier_validation_points_and_best(tmp_path):
     every = {"validation.checkpoint_every": 512, "validation.episodes": 8}
     train(small_config("rl", steps=1024, **every), env=ENV_ID, out_dir=tmp_path,
