@@ -208,7 +208,8 @@ class ValidatedCheckpoints(BaseCallback):
             self.model.save(self.best_dir / "policy.zip")
             save_policy(self.model, self.best_dir)
             (self.best_dir / "validated.json").write_text(json.dumps(point))
-        self.logger.record("validation/success_rate", point["success_rate"])
+        if getattr(self.model, "_logger", None) is not None:  # none before a learn() call
+            self.logger.record("validation/success_rate", point["success_rate"])
         self._publish()
         return point
 
