@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 
 from server.auth import MISSING_TOKEN, WRONG_TOKEN, token_ok
+from server.openapi_docs import documented_methods
 
 MUTATING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 
@@ -43,6 +44,10 @@ class AuthGate:
             or not (scope["path"] == self.prefix or scope["path"].startswith(self.prefix + "/"))
         ):
             await self.app(scope, receive, send)
+            return
+        methods = documented_methods(scope["app"], scope["path"])
+        if methods is not None and scope["method"] not in methods:
+            await self.app(scope, receive, send)  # no route takes it: a 405, no body read
             return
         given = bearer_token(scope.get("headers", []))
         if given is None:

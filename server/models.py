@@ -17,6 +17,7 @@ from server.teleop import KEYMAP, MAX_COORDINATE_M, RECORD_KEY
 ID_PATTERN = r"^[A-Za-z0-9_-]{1,128}$"
 VERSION_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$"  # policy versions (may hold dots)
 Vec3 = list[float]
+MIN_QUATERNION = 1e-6  # the largest wxyz component must be over this (else: no rotation)
 # Characters no name or note may hold: line breaks, bidi overrides/isolates (they reorder what a
 # reviewer reads), and the zero-width ones (fine inside a word, but not a name on their own).
 _BIDI = frozenset("\u061c\u200e\u200f\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
@@ -74,6 +75,13 @@ def printable_text(value: str, what: str) -> str:
     if not any(not ch.isspace() and ch not in _INVISIBLE for ch in text):
         raise ValueError(f"{what} must not be blank")
     return text
+
+
+PRINTABLE = {  # the OpenAPI's name for what `printable_text` accepts
+    "format": "printable-text",
+    "description": "printable text with something visible in it (no control, line separator, "
+    "surrogate, private-use, unassigned or bidi-control characters)",
+}
 
 
 # -- errors (every 4xx; server/openapi_docs.py documents them on each route) ------------------
@@ -144,7 +152,7 @@ class SessionCreate(Strict):
     model_config = ConfigDict(json_schema_extra=SESSION_MODES)
 
     mode: Literal["vr", "av"]
-    operator: str = Field(min_length=1, max_length=128)
+    operator: str = Field(min_length=1, max_length=128, json_schema_extra=PRINTABLE)
     input_device: InputDevice = "keyboard"
     seed: Seed | None = None
     fault_id: str | None = Field(default=None, pattern=ID_PATTERN)
@@ -158,8 +166,20 @@ class SessionCreate(Strict):
 
 
 class Pose(BaseModel):
-    position: Vec3
-    wxyz: list[float]
+    position: Vec3 = Field(  # metres, bin frame; `_position` checks it
+        json_schema_extra={
+            "minItems": 3,
+            "maxItems": 3,
+            "items": {"type": "number", "minimum": -MAX_COORDINATE_M, "maximum": MAX_COORDINATE_M},
+        }
+    )
+    wxyz: list[float] = Field(  # a component over MIN_QUATERNION in size; `_wxyz` normalizes
+        json_schema_extra={
+            "minItems": 4,
+            "maxItems": 4,
+            "contains": {"not": {"minimum": -MIN_QUATERNION, "maximum": MIN_QUATERNION}},
+        }
+    )
 
     @field_validator("position")
     @classmethod
@@ -176,12 +196,12 @@ class Pose(BaseModel):
     def _wxyz(cls, value: list[float]) -> list[float]:
         _finite(value, 4, "wxyz")
         peak = max(abs(v) for v in value)  # scale first: 1e308 squared would overflow
-        if peak == 0.0:
-            raise ValueError("wxyz must be a non-zero quaternion")
+        if peak <= MIN_QUATERNION:
+            raise ValueError(
+                f"wxyz must be a non-zero quaternion (a component over {MIN_QUATERNION:g})"
+            )
         scaled = [v / peak for v in value]
         norm = math.sqrt(sum(v * v for v in scaled))
-        if peak * norm < 1e-6:
-            raise ValueError("wxyz must be a non-zero quaternion")
         return [v / norm for v in scaled]
 
 
@@ -300,8 +320,8 @@ class DemoRecord(BaseModel):
 
 
 class Review(Strict):
-    reviewer: str | None = Field(default=None, max_length=128)
-    note: str | None = Field(default=None, max_length=256)
+    reviewer: str | None = Field(default=None, max_length=128, json_schema_extra=PRINTABLE)
+    note: str | None = Field(default=None, max_length=256, json_schema_extra=PRINTABLE)
 
     @field_validator("reviewer", "note")
     @classmethod
@@ -330,7 +350,7 @@ class SceneInfo(BaseModel):
 # -- faults -----------------------------------------------------------------------------------
 class FaultReport(Strict):
     scene_id: str = Field(pattern=ID_PATTERN)
-    policy_version: str | None = Field(default=None, max_length=256)
+    policy_version: str | None = Field(default=None, max_length=256, json_schema_extra=PRINTABLE)
     rollout_episode_id: str | None = Field(default=None, pattern=ID_PATTERN)
     required_demos: DemoCount = 10
 
@@ -358,7 +378,7 @@ class FaultModel(BaseModel):
 
 
 class ClaimRequest(Strict):
-    operator: str = Field(min_length=1, max_length=128)
+    operator: str = Field(min_length=1, max_length=128, json_schema_extra=PRINTABLE)
 
     @field_validator("operator")
     @classmethod
@@ -377,7 +397,7 @@ class ReleaseRequest(Strict):
 
 
 class DiscardRequest(Strict):
-    reason: str = Field(min_length=1, max_length=512)
+    reason: str = Field(min_length=1, max_length=512, json_schema_extra=PRINTABLE)
 
     @field_validator("reason")
     @classmethod

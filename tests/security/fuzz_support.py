@@ -23,6 +23,7 @@ the viser proxy are not in it), and what the fuzzer creates or deletes is its ow
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -31,8 +32,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+REPO = Path(__file__).resolve().parents[2]
 SERVER_ERROR = "ST101"
 CONFIG = """\
+hooks = "tests.security.fuzz_hooks"
+
 [[operations]]
 include-name = ["POST /api/train", "POST /api/train/{job_id}/cancel"]
 checks.not_a_server_error.expected-statuses = ["2xx", "3xx", "4xx", "503"]
@@ -59,11 +63,14 @@ def run_once(
     seed: int,
     workers: int = 1,
     timeout_s: float = 3600.0,
+    extra_config: str = "",
 ) -> dict[str, Any]:
-    """One ``schemathesis run``; its figures from the JSON report, plus the text output."""
+    """One ``schemathesis run``; its figures from the JSON report, plus the text output.
+
+    ``extra_config``: more ``schemathesis.toml`` text (e.g. per-operation limits)."""
     with tempfile.TemporaryDirectory(prefix="avstudio-fuzz-") as tmp:
         config = Path(tmp) / "schemathesis.toml"
-        config.write_text(CONFIG)
+        config.write_text(CONFIG + extra_config)
         report = Path(tmp) / "report.json"
         cmd = [
             schemathesis_cli(),
@@ -92,8 +99,9 @@ def run_once(
         if token is not None:
             cmd += ["--header", f"Authorization: Bearer {token}"]
         started = time.monotonic()
+        env = {**os.environ, "PYTHONPATH": str(REPO)}  # for the hooks module
         done = subprocess.run(
-            cmd, cwd=tmp, capture_output=True, text=True, timeout=timeout_s, check=False
+            cmd, cwd=tmp, env=env, capture_output=True, text=True, timeout=timeout_s, check=False
         )
         wall_s = time.monotonic() - started
         if not report.is_file():
