@@ -22,7 +22,7 @@ def test_kill_9_writer_never_tears_an_episode(tmp_path: Path, workers) -> None:
     for trial in range(TRIALS):
         writer = workers("writer", str(data), str(trial))
         assert writer.read()["ready"]
-        time.sleep(rng.uniform(0.0, 0.15))
+        time.sleep(rng.uniform(0.0, 0.15))  # a random kill moment: what is varied, not a wait
         writer.kill()
         for line in writer.proc.stdout:  # everything printed before the kill was acknowledged
             event = json.loads(line)

@@ -57,7 +57,7 @@ def claimer(data: str, operator: str) -> None:
         won, lost = [], []
         starts = message.get("at") or [0.0] * len(message["faults"])
         for fault_id, start in zip(message["faults"], starts, strict=True):
-            time.sleep(max(0.0, start - time.time()))  # every racer goes at the same instant
+            time.sleep(max(0.0, start - time.time()))  # racers start together: the race, not a wait
             try:
                 store.faults.claim(fault_id, operator, lease_s=float(message.get("lease", 60)))
                 won.append(fault_id)
