@@ -70,7 +70,10 @@ def test_a_job_of_a_gone_service_says_so_and_a_resume_shows_its_own_progress(tmp
                 what="the resumed attempt, reachable again",
             )
             assert back["status"] == "running"
-            first = next(r for r in records if r["attempt"] == 2)
+            first = wait_for(  # listeners are told just after the record is written
+                lambda: next((r for r in records if r["attempt"] == 2), None),
+                what="the resumed attempt's first record for listeners",
+            )
             assert first["progress"]["step"] == resume_step  # where it resumes, not where it was
             assert first["progress"]["eta_s"] is None and first["progress"]["fps"] is None
             assert client.post(f"{url}/cancel", headers=auth).json()["status"] == "cancelled"
