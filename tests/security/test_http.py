@@ -27,6 +27,7 @@ import websockets
 from tests.e2e.studio import REPO, free_port, stop_studio
 from tests.e2e.studio import Studio as RunningStudio
 from tests.polling import wait_for
+from tests.raw_http import read_response
 from tests.security.conftest import assert_healthy
 
 BODY_190_MB = 190 * 2**20
@@ -66,25 +67,6 @@ def _address(studio) -> tuple[str, int]:
     return url.hostname, url.port
 
 
-def _read_response(sock: socket.socket) -> tuple[int, dict[str, str], bytes]:
-    data = b""
-    while b"\r\n\r\n" not in data:
-        chunk = sock.recv(65536)
-        if not chunk:
-            raise ConnectionError(f"closed before a response: {data!r}")
-        data += chunk
-    head, _, rest = data.partition(b"\r\n\r\n")
-    lines = head.decode("latin-1").split("\r\n")
-    headers = {k.strip().lower(): v.strip() for k, _, v in (h.partition(":") for h in lines[1:])}
-    length = int(headers.get("content-length", "0"))
-    while len(rest) < length:
-        chunk = sock.recv(65536)
-        if not chunk:
-            raise ConnectionError("closed inside the body")
-        rest += chunk
-    return int(lines[0].split()[1]), headers, rest[:length]
-
-
 # -- item 5: authentication before the body -----------------------------------------------------
 @pytest.mark.parametrize(
     ("path", "body"),
@@ -119,7 +101,7 @@ def test_an_unauthenticated_190_mb_upload_is_refused_before_its_body_is_sent(stu
                 + f"Content-Length: {BODY_190_MB}\r\n\r\n".encode()
                 + b"--b\r\n"
             )
-            status, headers, body = _read_response(sock)
+            status, headers, body = read_response(sock)
         assert status == 401 and "Bearer" in json.loads(body)["detail"]
         assert headers.get("connection") == "close"  # the unread rest is never parsed
 

@@ -16,6 +16,7 @@ import uvicorn
 from server.app import create_app
 from tests.e2e.studio import free_port
 from tests.polling import scaled, wait_for
+from tests.raw_http import read_response
 
 
 @pytest.mark.parametrize(
@@ -70,36 +71,17 @@ def served(studio):
     thread.join(timeout=scaled(10))
 
 
-def _read_response(sock: socket.socket) -> tuple[int, dict[str, str], bytes]:
-    data = b""
-    while b"\r\n\r\n" not in data:
-        chunk = sock.recv(65536)
-        if not chunk:
-            raise ConnectionError(f"closed before a response: {data!r}")
-        data += chunk
-    head, _, rest = data.partition(b"\r\n\r\n")
-    lines = head.decode("latin-1").split("\r\n")
-    headers = {k.strip().lower(): v.strip() for k, _, v in (h.partition(":") for h in lines[1:])}
-    length = int(headers.get("content-length", "0"))
-    while len(rest) < length:
-        chunk = sock.recv(65536)
-        if not chunk:
-            raise ConnectionError("closed inside the body")
-        rest += chunk
-    return int(lines[0].split()[1]), headers, rest[:length]
-
-
 def test_a_500_keeps_the_keep_alive_connection(served, caplog):
     with socket.create_connection(("127.0.0.1", served), timeout=scaled(30)) as sock:
         sock.sendall(b"GET /api/test-only/boom HTTP/1.1\r\nHost: t\r\n\r\n")
-        status, headers, body = _read_response(sock)
+        status, headers, body = read_response(sock)
         assert status == 500
         assert json.loads(body) == {
             "detail": "internal error (RuntimeError); the server log has details"
         }
         assert headers.get("connection", "").lower() != "close"
         sock.sendall(b"GET /api/health HTTP/1.1\r\nHost: t\r\n\r\n")  # the same connection
-        status, _, body = _read_response(sock)
+        status, _, body = read_response(sock)
         assert status == 200 and json.loads(body)["status"] == "ok"
     assert "a bug in a route" in caplog.text  # the traceback is in the log, not the answer
 
@@ -113,6 +95,6 @@ def test_an_unauthenticated_huge_body_is_refused_before_it_is_sent(served):
             + f"Content-Length: {190 * 2**20}\r\n\r\n".encode()
             + b"--x\r\n"
         )
-        status, headers, body = _read_response(sock)
+        status, headers, body = read_response(sock)
     assert status == 401 and "Bearer" in json.loads(body)["detail"]
     assert headers.get("connection", "").lower() == "close"
