@@ -27,7 +27,7 @@ from twin.scene import CATEGORY_NAMES, GRIPPER, PART, Scene, SceneConfig, parse_
 N_NEIGHBOURS = 4
 APPROACH_AT = 32 + 7 * N_NEIGHBOURS  # where the approach block starts
 OBS_SIZE = APPROACH_AT + 9
-_CONTACT_RANK = {"target": 0, "part": 1, "wall": 2, "floor": 3}
+CONTACT_RANK = {"target": 0, "part": 1, "wall": 2, "floor": 3}
 OBS_BOUND = 10.0  # every observation element is within ±10 by construction
 _ABSENT = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])  # an absent neighbour: 1 m away, size 0
 
@@ -390,17 +390,21 @@ class BinPickingEnv(gym.Env):
         if d.ncon == 0:
             return None
         # with several contacts, name the most telling: the target, another part, a wall, the floor
-        contact, cat, gpart = d.contact, self.scene.geom_category, self.scene.geom_part
+        contact = d.contact
         best = None
         for g1, g2 in zip(contact.geom1[: d.ncon], contact.geom2[: d.ncon], strict=True):
-            other = g2 if cat[g1] == GRIPPER else g1
-            if cat[other] == PART:
-                name = "target" if gpart[other] == self._target else "part"
-            else:
-                name = CATEGORY_NAMES[int(cat[other])]
-            if best is None or _CONTACT_RANK[name] < _CONTACT_RANK[best]:
+            name = self._contact_kind(int(g1), int(g2))
+            if best is None or CONTACT_RANK[name] < CONTACT_RANK[best]:
                 best = name
         return best
+
+    def _contact_kind(self, g1: int, g2: int) -> str:
+        """What the gripper touches in a contact: 'target', 'part', 'wall' or 'floor'."""
+        cat = self.scene.geom_category
+        other = g2 if cat[g1] == GRIPPER else g1
+        if cat[other] == PART:
+            return "target" if self.scene.geom_part[other] == self._target else "part"
+        return CATEGORY_NAMES[int(cat[other])]
 
     def _observe(self) -> np.ndarray:
         obs, p = self._obs, self._p

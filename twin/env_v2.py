@@ -9,13 +9,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from twin.env import BinPickingEnv, _unit_clip
+from twin.env import CONTACT_RANK, BinPickingEnv, _unit_clip
 from twin.grasping import CollisionProbe, GraspTarget, candidate_grasps
 from twin.lift_check import LiftCheck, LiftResult
 from twin.rotations import quat_axes, quat_mul, quat_to_mat, rotvec_quat
-from twin.scene import CATEGORY_NAMES, GRIPPER, PART
 
-_RANK = {"target": 0, "part": 1, "wall": 2, "floor": 3}
 GRASP_DEPTH = (0.002, 0.012)  # m the fingertips reach past the grasp centre (rod: its axis)
 
 
@@ -329,16 +327,10 @@ class BinPickingEnvV2(BinPickingEnv):
                 return None, True
         else:  # without a margin every reported contact touches
             pen = range(n)
-        cat, gpart = self.scene.geom_category, self.scene.geom_part
         best = None
         for i in pen:
-            g1, g2 = int(contact.geom1[i]), int(contact.geom2[i])
-            other = g2 if cat[g1] == GRIPPER else g1
-            if cat[other] == PART:
-                name = "target" if gpart[other] == self._target else "part"
-            else:
-                name = CATEGORY_NAMES[int(cat[other])]
-            if best is None or _RANK[name] < _RANK[best]:
+            name = self._contact_kind(int(contact.geom1[i]), int(contact.geom2[i]))
+            if best is None or CONTACT_RANK[name] < CONTACT_RANK[best]:
                 best = name
         return best, True
 
