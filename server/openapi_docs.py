@@ -31,11 +31,14 @@ DESCRIPTIONS = {
     409: "The resource is in the wrong state for this call (`detail` says which).",
     413: "The request body is over its size limit.",
     422: "Invalid input: `detail` names the field and the reason.",
-    503: "A service this call needs is not reachable (the trainer service on the bus).",
+    503: "A service this call needs is not reachable (the trainer service on the bus), or the "
+    "data directory refused the write (not writable): nothing was stored.",
     507: "The data directory's disk is full: nothing was stored.",
 }
-GATED = (401, 403, 413)
-"""A token-gated call without a body: auth, then the body limit (any non-GET method)."""
+STORED = (503, 507)
+"""A write the data directory can refuse (`server.storage_errors`): not writable, or full."""
+GATED = (401, 403, 413, *STORED)
+"""A token-gated call without a body: auth, the body limit (any non-GET method), its writes."""
 WRITE = (400, *GATED, 422)
 """A token-gated call with a JSON body: also unparseable (400) or invalid (422)."""
 FALLBACK_422 = "HTTPValidationError"

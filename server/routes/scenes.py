@@ -13,7 +13,7 @@ from demos_store.episode import ID_RE
 from server.auth import require_token
 from server.errors import Conflict, Invalid, NotFound
 from server.models import SceneInfo
-from server.openapi_docs import WRITE, errors
+from server.openapi_docs import STORED, WRITE, errors
 from server.routes import Id, StudioDep
 from server.scenes import (
     check_scene,
@@ -127,7 +127,7 @@ def get_scene(studio: StudioDep, scene_id: Id):
 @router.get(
     "/{scene_id}/thumbnail.png",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}}}, **errors(404, 409, 422)},
+    responses={200: {"content": {"image/png": {}}}, **errors(404, 409, 422, *STORED)},
 )
 def thumbnail(
     studio: StudioDep,
