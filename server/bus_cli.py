@@ -96,6 +96,14 @@ def router_command(
             help="Key prefix the access control is written for.",
         ),
     ] = DEFAULT_PREFIX,
+    no_auth: Annotated[
+        bool,
+        typer.Option(
+            "--no-auth",
+            help="Admit anyone who reaches the router (loopback experiments only; the default "
+            "refuses to start without --credentials).",
+        ),
+    ] = False,
 ) -> None:
     """Route Zenoh traffic until SIGINT / SIGTERM; prints {"ready": true, ...} once listening."""
     endpoints = split_endpoints(listen or ["tcp/127.0.0.1:7447"]) or []
@@ -107,8 +115,15 @@ def router_command(
             typer.echo(f"error: --credentials: {exc}", err=True)
             raise typer.Exit(2) from None
         dictionary = str(bus_credentials.dictionary_path(credentials).resolve())
+    elif not no_auth:
+        typer.echo(
+            "error: give --credentials DIR (a studio's <data>/credentials, or make one with "
+            "`avstudio bus credentials --out DIR`); --no-auth admits anyone who reaches it",
+            err=True,
+        )
+        raise typer.Exit(2)
     else:
-        typer.echo("warning: no --credentials: this router admits anyone who reaches it", err=True)
+        typer.echo("warning: --no-auth: this router admits anyone who reaches it", err=True)
     try:
         config = router_config(endpoints, multicast, dictionary_file=dictionary, prefix=prefix)
         session = zenoh.open(config)

@@ -34,7 +34,7 @@ class Router:
 
     def __init__(self, endpoint: str) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "server.bus_cli", "router", "--listen", endpoint],
+            [sys.executable, "-m", "server.bus_cli", "router", "--listen", endpoint, "--no-auth"],
             stdout=subprocess.PIPE, text=True, cwd=REPO,
         )  # fmt: skip
         assert json.loads(self.proc.stdout.readline())["ready"]

@@ -19,16 +19,26 @@ from tests.polling import scaled, wait_for
 REPO = Path(__file__).resolve().parents[2]
 
 
+def test_a_router_without_credentials_refuses_to_start():
+    result = subprocess.run(
+        [sys.executable, "-m", "server.bus_cli", "router", "--listen", free_endpoint()],
+        capture_output=True, text=True, cwd=REPO, timeout=scaled(60),
+    )  # fmt: skip
+    assert result.returncode == 2
+    assert "give --credentials DIR" in result.stderr and "Traceback" not in result.stderr
+    assert result.stdout == ""  # never printed ready: it did not listen
+
+
 def test_two_clients_talk_through_the_python_router():
     endpoint = free_endpoint()
     router = subprocess.Popen(
-        [sys.executable, "-m", "server.bus_cli", "router", "--listen", endpoint],
+        [sys.executable, "-m", "server.bus_cli", "router", "--listen", endpoint, "--no-auth"],
         stdout=subprocess.PIPE, text=True, cwd=REPO,
     )  # fmt: skip
     try:
         ready = json.loads(router.stdout.readline())
         assert ready["ready"] and ready["listen"] == [endpoint]
-        assert ready["authenticated"] is False  # no --credentials: it warns on stderr
+        assert ready["authenticated"] is False  # --no-auth: it warns on stderr
         a = open_session(BusConfig(mode="client", connect=[endpoint]))
         b = open_session(BusConfig(mode="client", connect=[endpoint]))
         got: queue.Queue = queue.Queue()
@@ -64,7 +74,7 @@ def test_a_client_waits_for_a_router_that_starts_late():
     def late_router():
         assert waiting.wait(scaled(60)), "the client never said it was waiting"
         return subprocess.Popen(
-            [sys.executable, "-m", "server.bus_cli", "router", "--listen", endpoint],
+            [sys.executable, "-m", "server.bus_cli", "router", "--listen", endpoint, "--no-auth"],
             stdout=subprocess.PIPE, text=True, cwd=REPO,
         )  # fmt: skip
 
