@@ -56,7 +56,7 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
-class EnvConfig(_Model):
+class TrainingEnvSettings(_Model):
     """Which env to train in and how many copies step in parallel."""
 
     id: str = "avstudio/BinPicking-v1"
@@ -246,7 +246,7 @@ class TrainerConfig(_Model):
     trainer_type: Literal["ppo", "sac"] = "ppo"
     max_steps: PositiveInt = 1_000_000
     seed: int = 0
-    env: EnvConfig = Field(default_factory=EnvConfig)
+    env: TrainingEnvSettings = Field(default_factory=TrainingEnvSettings)
     hyperparameters: Hyperparameters = Field(default_factory=PPOHyperparameters)
     network_settings: NetworkSettings = Field(default_factory=NetworkSettings)
     reward_signals: RewardSignals = Field(default_factory=RewardSignals)
