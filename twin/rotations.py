@@ -20,16 +20,6 @@ def mat_to_quat(mat: np.ndarray) -> np.ndarray:
     return quat
 
 
-def rotvec_to_quat(rotvec: np.ndarray) -> np.ndarray:
-    """Quaternion of a rotation vector (axis × angle)."""
-    angle = math.sqrt(float(rotvec @ rotvec))
-    if angle < 1e-12:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    half = 0.5 * angle
-    s = math.sin(half) / angle
-    return np.array([math.cos(half), rotvec[0] * s, rotvec[1] * s, rotvec[2] * s])
-
-
 def mat_to_rotvec(mat: np.ndarray) -> np.ndarray:
     """Rotation vector (axis × angle, angle in [0, pi]) of a rotation matrix."""
     quat = mat_to_quat(mat)
@@ -42,7 +32,8 @@ def mat_to_rotvec(mat: np.ndarray) -> np.ndarray:
 
 def rot_about(axis: np.ndarray, angle: float) -> np.ndarray:
     """3x3 rotation by ``angle`` about the unit ``axis``."""
-    return quat_to_mat(rotvec_to_quat(np.asarray(axis, dtype=float) * angle))
+    x, y, z = (float(v) * angle for v in np.asarray(axis, dtype=float))
+    return quat_to_mat(np.array(rotvec_quat(x, y, z)))
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
@@ -88,6 +79,7 @@ def quat_mul(a: list[float], b: list[float]) -> list[float]:
 
 
 def rotvec_quat(x: float, y: float, z: float) -> list[float]:
+    """Quaternion of the rotation vector (x, y, z) (axis × angle); the only such conversion."""
     angle = math.sqrt(x * x + y * y + z * z)
     if angle < 1e-12:
         return [1.0, 0.0, 0.0, 0.0]
