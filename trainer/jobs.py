@@ -1,11 +1,11 @@
-"""Training jobs: what a job asks for (`JobSpec`) and where its state lives (`JobStore`).
+"""Training jobs: what a job asks for (`JobSpec`) and where its state lives (`JobQueue`).
 
 A job names a method config (`rl`, `rl_il`, `ref`: a YAML file of the service's configs
 folder) and may change its length, seed, any config key (`overrides`, dotted keys as in
 `TrainerConfig.with_overrides`) and the demo selection. `resolve_config` turns it into the
 exact `TrainerConfig` the worker will run, so a bad job is refused before it is queued.
 
-`JobStore` is one SQLite file (WAL) in the service's data folder; a job's row is written before
+`JobQueue` is one SQLite file (WAL) in the service's data folder; a job's row is written before
 its status is published, so a crash can leave a job `running` but never lose it. Statuses:
 
     queued → running → done | failed        (running → queued again when resumed after a crash)
@@ -109,7 +109,7 @@ def resolve_config(spec: JobSpec, configs_dir: str | Path) -> TrainerConfig:
         raise JobError(f"invalid overrides: {exc}") from None
 
 
-class JobStore:
+class JobQueue:
     """Job rows in `<data>/jobs.sqlite`; thread-safe (one connection behind a lock)."""
 
     def __init__(self, path: str | Path) -> None:

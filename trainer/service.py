@@ -45,7 +45,7 @@ import zenoh
 from demos_store import DemoStore
 from demos_store.bus import DEFAULT_PREFIX, check_prefix
 from demos_store.stream import EpisodeSubscriber
-from trainer.jobs import JOB_ID_RE, JobError, JobSpec, JobStore, parse_job, resolve_config
+from trainer.jobs import JOB_ID_RE, JobError, JobQueue, JobSpec, parse_job, resolve_config
 from trainer.policies import PolicyError, PolicyRegistry
 from trainer.service_wire import (
     CANCEL_ENDED,
@@ -105,7 +105,7 @@ class TrainerService:
         self.workers, self.max_attempts = workers, max_attempts
         self.torch_threads, self.tick_s = torch_threads, tick_s
         self.store = DemoStore(self.data / "demos")
-        self.jobs = JobStore(self.data / "jobs.sqlite")
+        self.jobs = JobQueue(self.data / "jobs.sqlite")
         self.registry = PolicyRegistry(self.data / "policies")
         self._running: dict[str, _Running] = {}
         self._stop = threading.Event()
