@@ -5,6 +5,8 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp-install
 # The web UI's browser modules (three.js, iwer), installed exactly as webui/package-lock.json says.
 WEBUI_STAMP := webui/node_modules/.stamp-npm
+# The web UI's unit tests (view functions and helpers, no browser): Node's own test runner.
+WEBUI_TEST := node --test webui/test/*.test.mjs
 # Debian packages the stack needs (checked with dpkg, installed when missing): open3d loads
 # libusb, the browser tests drive Debian's chromium, the web UI's packages come from npm.
 APT_PACKAGES ?= libusb-1.0-0 chromium
@@ -18,12 +20,14 @@ run: install
 test: install
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(WEBUI_TEST)
 	$(BIN)/python -m pytest
 
 # The unit tier (< 2 min): no real processes, no browser, no closed loop, no long training
 # (markers `process` in tests/conftest.py, `e2e`, `slow`). `make test` runs everything.
 test-fast: install
 	$(BIN)/ruff check .
+	$(WEBUI_TEST)
 	$(BIN)/python -m pytest -q -m "not slow and not e2e and not process"
 
 install: system-deps $(STAMP) $(WEBUI_STAMP)
