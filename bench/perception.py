@@ -26,7 +26,7 @@ import numpy as np
 import twin
 from twin.perception.baseline import FpfhRansacEstimator
 from twin.perception.estimator import ClassicalEstimator
-from twin.perception.generate import observation_from_frame
+from twin.perception.frames import observation_from_frame
 from twin.perception.metrics import add_s, add_sym, pose_errors
 from twin.perception.pipeline import resolve_models
 from twin.sensor import VirtualSensor

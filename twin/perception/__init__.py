@@ -5,13 +5,22 @@ confidence, pose model → camera) with no trained weights; the estimator sits b
 :class:`~twin.perception.estimator.PoseEstimator` interface so a learned detector can replace
 it. See ``docs/perception.md``. Modules (each imported on demand; open3d loads lazily):
 
-- ``io``: point-cloud, depth-image and intrinsics loaders
-- ``models``: part models with cached surface samples, symmetries and features
+Core (no twin env, scene, sensor or MuJoCo import; a test holds it):
+
+- ``data``: ``Observation``, ``Estimate``, ``PerceptionResult``, ``BinPrior``
+- ``io`` / ``cloud_files``: point-cloud, depth-image and intrinsics loaders
+- ``models``: part models (``PartModel`` owns its derived-value cache: ``memo``)
+- ``lookup``, ``symmetry``, ``icp``: nearest-sample tables, symmetry groups, batched ICP
 - ``segment``: region of interest, bin/floor removal, instance segmentation
-- ``register``: hypotheses, normal-compatible ICP, visibility-aware scoring
-- ``estimator``: the ``PoseEstimator`` interface, the classical estimator, the FPFH baseline
-- ``metrics``: ADD, ADD-S and symmetry-aware pose errors
-- ``pipeline``: ``Observation`` → ``PerceptionResult`` (``perceive``)
+- ``register``: hypotheses, visibility-aware scoring
+- ``estimator``: the ``PoseEstimator`` interface and the classical estimator
+- ``baseline``: the FPFH + RANSAC baseline
+- ``metrics``: ADD, ADD-S, MSSD and symmetry-aware pose errors
+- ``pipeline``: ``perceive(observation, models)``
+
+Adapters to the twin (they may import its env, sensor and snapshots):
+
+- ``frames``: the virtual sensor's ``DepthFrame`` → ``Observation``
 - ``generate``: scene snapshots from the twin's sensor or from files, stored in demos_store
 - ``rebuild``: a physics twin with the parts at their estimated poses
 - ``thumbnail``: a top-view PNG of a snapshot

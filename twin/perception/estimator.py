@@ -31,10 +31,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.perception.data import BinPrior, Estimate, Observation, PerceptionResult
 from twin.perception.icp import icp_batch
 from twin.perception.linalg import apply, to_local
 from twin.perception.models import PartModel, dominant_direction
-from twin.perception.pipeline import Estimate, Observation, PerceptionResult
 from twin.perception.register import (
     DepthGrid,
     hypotheses,
@@ -43,7 +43,6 @@ from twin.perception.register import (
     score,
 )
 from twin.perception.segment import (
-    BinPrior,
     cluster,
     crop_to_bin,
     downsample,

@@ -25,40 +25,17 @@ from typing import Any
 import numpy as np
 
 from twin.klt import KLT_4147, Klt
+from twin.perception.data import BinPrior, Observation, PerceptionResult
 from twin.perception.errors import PerceptionError
+from twin.perception.frames import observation_from_frame, scene_models
 from twin.perception.io import Intrinsics, depth_to_cloud, load_cloud, load_depth
-from twin.perception.models import PartModel, get_model
-from twin.perception.pipeline import Observation, PerceptionResult, perceive, resolve_models
-from twin.perception.segment import BinPrior, estimate_bin_pose
-from twin.sensor import DepthCamera, DepthFrame, NoiseModel, VirtualSensor, slc_region
+from twin.perception.models import PartModel
+from twin.perception.pipeline import perceive, resolve_models
+from twin.perception.segment import estimate_bin_pose
+from twin.sensor import DepthCamera, NoiseModel, VirtualSensor
 from twin.snapshot import Snapshot
 
 PathLike = str | os.PathLike
-
-
-def observation_from_frame(frame: DepthFrame, scene, *, known_bin: bool = True) -> Observation:
-    """The pipeline's input from a sensor frame: the SLC-area cloud in the camera frame."""
-    cam = frame.camera
-    points = frame.points("camera", region=slc_region(scene)).astype(np.float64)
-    prior = BinPrior(scene.config.carrier, np.eye(4)) if known_bin else None
-    return Observation(
-        points,
-        intrinsics=Intrinsics(*cam.intrinsics),
-        image_size=(cam.width, cam.height),
-        extrinsics=cam.pose,
-        bin=prior,
-    )
-
-
-def scene_models(scene) -> list[PartModel]:
-    """The perception models of the part types in a twin scene (each type once)."""
-    out, seen = [], set()
-    for slot, spec in zip(scene.config.parts, scene.specs, strict=True):
-        if spec.name in seen:
-            continue
-        seen.add(spec.name)
-        out.append(get_model(slot if isinstance(slot, str) else spec))
-    return out
 
 
 def snapshot_from_env(

@@ -7,9 +7,18 @@ of the model), with Cauchy weights; one batched 6×6 solve per iteration for all
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
-from twin.perception.models import PartModel
+from twin.perception.lookup import NearestLookup
+
+
+class HasLookup(Protocol):
+    """What ICP needs of a model: its nearest-sample table (a PartModel has one)."""
+
+    @property
+    def lookup(self) -> NearestLookup: ...
 
 
 def _exp_batch(w: np.ndarray) -> np.ndarray:
@@ -29,7 +38,7 @@ def _exp_batch(w: np.ndarray) -> np.ndarray:
 def icp_batch(
     points: np.ndarray,
     normals: np.ndarray,
-    model: PartModel,
+    model: HasLookup,
     poses: np.ndarray,
     *,
     iterations: int = 12,
@@ -53,7 +62,7 @@ def icp_batch(
     alive = np.arange(h)  # which hypotheses the arrays below hold
     rot, t = poses[:, :3, :3].copy(), poses[:, :3, 3].copy()
     lookup = model.lookup
-    cols = _columns(model)  # (6, M): sample x, y, z, normal x, y, z
+    cols = lookup.columns  # (6, M): sample x, y, z, normal x, y, z
     sx, sy, sz = lookup.shape
     lo, inv = lookup.origin / lookup.cell, 1.0 / lookup.cell
     both = np.concatenate([points, normals]).T  # (3, 2n): one product moves both
@@ -104,11 +113,3 @@ def icp_batch(
     shares = np.full(h, -1.0)  # -1: pruned
     shares[alive] = inliers
     return (final, shares) if return_inliers else final
-
-
-def _columns(model: PartModel) -> np.ndarray:
-    """The lookup table's samples as (6, M) rows (cached): gathers stay contiguous."""
-    cols = model.__dict__.get("_lookup_columns")
-    if cols is None:
-        cols = model.__dict__["_lookup_columns"] = np.ascontiguousarray(model.lookup.samples.T)
-    return cols

@@ -46,3 +46,23 @@ def covariance_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if np.linalg.det(axes) < 0:
         axes[:, 2] *= -1
     return centroid, axes
+
+
+def rot_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    """3×3 rotation by ``angle`` about ``axis`` (Rodrigues; no MuJoCo needed)."""
+    a = np.asarray(axis, dtype=float)
+    a = a / (np.linalg.norm(a) + 1e-300)
+    k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
+
+
+def quat_to_mat(quat: np.ndarray) -> np.ndarray:
+    """3×3 rotation of a unit quaternion (w, x, y, z), MuJoCo's order; normalised first."""
+    w, x, y, z = np.asarray(quat, dtype=float) / np.linalg.norm(quat)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )

@@ -8,11 +8,14 @@ frame for a user model (``spec_offset`` maps it to the centred frame of the phys
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -21,92 +24,13 @@ from scipy.spatial import cKDTree
 from twin.parts import BUILTIN_PARTS, PartError, PartSpec, load_part_file
 from twin.perception.errors import PerceptionError
 from twin.perception.io import unit_scale
-from twin.perception.linalg import dot
-from twin.rotations import rot_about
+from twin.perception.linalg import dot, quat_to_mat
+from twin.perception.lookup import NearestLookup
+from twin.perception.symmetry import Symmetry, find_symmetry, near_symmetries
 
 MODEL_SUFFIXES = (".stl", ".obj", ".ply")
 SAMPLE_SPACING = 0.0025  # m between ICP/score samples
 RENDER_SPACING = 0.0015  # m between the samples a hypothesis is rendered from
-
-
-@dataclass(frozen=True)
-class Symmetry:
-    """Rotations about ``centre`` (model frame) that map the part onto itself.
-
-    ``axis``: a continuous symmetry axis (any rotation about it), or None. ``discrete``: the
-    other proper symmetries as 3×3 rotations, identity first.
-    """
-
-    centre: np.ndarray
-    axis: np.ndarray | None
-    discrete: np.ndarray  # (K, 3, 3)
-
-    def group(self, steps: int = 36) -> np.ndarray:
-        """(G, 4, 4) transforms of the group (the continuous part sampled at ``steps``)."""
-        rots = list(self.discrete)
-        if self.axis is not None:
-            about = [rot_about(self.axis, 2 * np.pi * k / steps) for k in range(steps)]
-            rots = [a @ d for a in about for d in self.discrete]
-        out = np.tile(np.eye(4), (len(rots), 1, 1))
-        for i, r in enumerate(rots):
-            out[i, :3, :3] = r
-            out[i, :3, 3] = self.centre - r @ self.centre
-        return out
-
-    def describe(self) -> str:
-        parts = []
-        if self.axis is not None:
-            parts.append(f"continuous about {np.round(self.axis, 3).tolist()}")
-        if len(self.discrete) > 1:
-            parts.append(f"{len(self.discrete) - 1} discrete")
-        return ", ".join(parts) or "none"
-
-
-@dataclass(frozen=True)
-class NearestLookup:
-    """The nearest model sample of every cell of a voxel grid around the part.
-
-    A k-d tree query costs about a microsecond a point; ICP asks for tens of thousands of
-    correspondences per instance. The table answers with an index gather instead; its answer
-    is the sample nearest to the cell's centre (at most half a cell diagonal from the true
-    nearest), and the distance returned is the exact one to that sample.
-    """
-
-    origin: np.ndarray  # (3,) corner of cell (0, 0, 0)
-    cell: float
-    shape: tuple[int, int, int]
-    index: np.ndarray  # flat (X*Y*Z,) int32 sample index
-    samples: np.ndarray  # (M, 6) the model's sample points and normals, side by side
-
-    @classmethod
-    def build(
-        cls,
-        points: np.ndarray,
-        normals: np.ndarray,
-        tree: cKDTree,
-        *,
-        cell: float = 0.0015,
-        margin: float = 0.018,  # > the largest ICP distance plus a cell
-    ) -> NearestLookup:
-        lo = points.min(axis=0) - margin
-        shape = tuple(int(np.ceil(e / cell)) + 1 for e in points.max(axis=0) + margin - lo)
-        axes = [lo[k] + cell * (np.arange(shape[k]) + 0.5) for k in range(3)]
-        centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        _, index = tree.query(centres, k=1)
-        return cls(lo, cell, shape, index.astype(np.int32), np.hstack([points, normals]))
-
-    def query(
-        self, points: np.ndarray, samples: np.ndarray, max_distance: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(distance, sample index) per point; distance inf beyond ``max_distance``/the grid."""
-        ijk = np.floor((points - self.origin) / self.cell).astype(np.int64)
-        sx, sy, sz = self.shape
-        inside = np.all((ijk >= 0) & (ijk < (sx, sy, sz)), axis=-1)
-        flat = np.where(inside, (ijk[..., 0] * sy + ijk[..., 1]) * sz + ijk[..., 2], 0)
-        idx = self.index[flat]
-        dist = np.linalg.norm(points - samples[idx], axis=-1)
-        dist = np.where(inside & (dist <= max_distance), dist, np.inf)
-        return dist, idx
 
 
 @dataclass
@@ -123,6 +47,7 @@ class PartModel:
     spec: PartSpec | None = field(default=None, repr=False)
     spec_offset: np.ndarray = field(default_factory=lambda: np.eye(4))  # model → spec frame
     source: tuple | None = None  # (path, units) of a mesh file, for its physics part
+    _derived: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @cached_property
     def tree(self) -> cKDTree:
@@ -162,37 +87,21 @@ class PartModel:
 
     @cached_property
     def near_symmetries(self) -> np.ndarray:
-        """(K, 4, 4) transforms that *almost* map the part onto itself (not its symmetries).
-
-        An L-bracket with legs of 40 and 46 mm, turned about the bisector of its L, occupies
-        nearly the same space; ICP settles in either. Found as quarter and half turns about the
-        principal axes and half turns about their diagonals, refined by ICP of the samples onto
-        themselves; kept where the samples then lie
-        within 10 % of the diameter of the surface on average (what ADD-S cannot tell apart).
-        The estimator tries ``pose @ g`` for each and lets the visibility score decide.
-        """
-        from twin.perception.icp import icp_batch  # icp imports this module
-
+        """(K, 4, 4) turns that *almost* map the part onto itself (see :mod:`.symmetry`)."""
         axes, _ = self.principal
-        turns = [(axes[:, k], a) for k in range(3) for a in (0.5 * np.pi, np.pi, 1.5 * np.pi)]
-        for i, j, sign in ((0, 1, 1), (0, 1, -1), (0, 2, 1), (0, 2, -1), (1, 2, 1), (1, 2, -1)):
-            turns.append(((axes[:, i] + sign * axes[:, j]) / np.sqrt(2.0), np.pi))  # diagonals
-        starts = []
-        for axis, angle in turns:
-            rot = rot_about(axis, angle)
-            g = np.eye(4)
-            g[:3, :3], g[:3, 3] = rot, self.centre - rot @ self.centre
-            starts.append(g)
-        refined = icp_batch(self.points, self.normals, self, np.array(starts), iterations=20)
-        out: list[np.ndarray] = []
-        for g in refined:
-            moved = self.points @ g[:3, :3].T + g[:3, 3]
-            if float(self.tree.query(moved, k=1)[0].mean()) > 0.1 * self.diameter:
-                continue
-            if _is_symmetry(self.symmetry, g) or any(_same_turn(self.symmetry, g, o) for o in out):
-                continue
-            out.append(g)
-        return np.array(out).reshape(-1, 4, 4)
+        return near_symmetries(
+            self, self.points, self.normals, self.tree, self.symmetry, axes, self.diameter
+        )
+
+    def memo(self, key: str, build: Callable[[], Any]) -> Any:
+        """A value derived from this model, built once (hypothesis turns, render samples...).
+
+        The model owns the cache, so callers never write into its attributes.
+        """
+        value = self._derived.get(key)
+        if value is None:
+            value = self._derived[key] = build()
+        return value
 
     @cached_property
     def centre(self) -> np.ndarray:
@@ -261,23 +170,6 @@ def dominant_direction(normals: np.ndarray, max_deg: float = 15.0, probes: int =
     return mean, members
 
 
-def _same_turn(sym: Symmetry, a: np.ndarray, b: np.ndarray, tol_deg: float = 10.0) -> bool:
-    """Do rotations ``a`` and ``b`` (4×4) agree up to the part's symmetry?"""
-    for d in sym.discrete:
-        ra, rb = a[:3, :3] @ d, b[:3, :3]
-        if sym.axis is not None:
-            cos = float((ra @ sym.axis) @ (rb @ sym.axis))
-        else:
-            cos = (float(np.trace(ra.T @ rb)) - 1.0) / 2.0
-        if cos > np.cos(np.deg2rad(tol_deg)):
-            return True
-    return False
-
-
-def _is_symmetry(sym: Symmetry, g: np.ndarray) -> bool:
-    return _same_turn(sym, g, np.eye(4))
-
-
 _CACHE: OrderedDict[tuple, PartModel] = OrderedDict()
 CACHE_SIZE = 64  # models kept; the oldest goes first (a cache must not grow per request)
 
@@ -328,9 +220,7 @@ def get_model(
 
 
 def _renamed(model: PartModel, name: str) -> PartModel:
-    import dataclasses
-
-    return dataclasses.replace(model, name=name)
+    return dataclasses.replace(model, name=name, _derived={})
 
 
 def _from_file(path: Path, name: str, units: str, scale: float, shown: str) -> PartModel:
@@ -362,8 +252,6 @@ def _from_file(path: Path, name: str, units: str, scale: float, shown: str) -> P
 
 def _inside(piece, pts: np.ndarray) -> np.ndarray:
     """Which points lie strictly inside a collision piece (cylinder, box or convex mesh)."""
-    from twin.rotations import quat_to_mat
-
     local = (pts - np.asarray(piece.pos)) @ quat_to_mat(np.asarray(piece.quat, float))
     if piece.kind == "cylinder":
         r, h = piece.size[0], piece.size[1]
@@ -390,7 +278,7 @@ def _build(name, mesh, spec, offset, pieces=None) -> PartModel:
     rpoints, rnormals = _surface_samples(mesh, RENDER_SPACING, pieces, seed=1)
     if len(points) < 20:
         raise PerceptionError(f"model {name!r} is too small to perceive ({len(points)} samples)")
-    symmetry = _find_symmetry(points)
+    symmetry = find_symmetry(points, SAMPLE_SPACING)
     return PartModel(name, mesh, points, normals, rpoints, rnormals, symmetry, spec, offset)
 
 
@@ -412,33 +300,3 @@ def _surface_samples(mesh, spacing, pieces, seed) -> tuple[np.ndarray, np.ndarra
     n = np.asarray(cloud.normals)
     n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-12
     return np.asarray(cloud.points), n
-
-
-def _find_symmetry(points: np.ndarray, tolerance: float = 0.0008) -> Symmetry:
-    """Continuous and 180° symmetries about the principal axes, tested on the samples."""
-    centre = points.mean(axis=0)
-    tree = cKDTree(points)
-    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
-    axes = list(vt)
-
-    def maps_onto_itself(rot: np.ndarray) -> bool:
-        moved = (points - centre) @ rot.T + centre
-        dist, _ = tree.query(moved, k=1)
-        return float(np.mean(dist)) < tolerance + 0.25 * SAMPLE_SPACING
-
-    axis = None
-    for a in axes:
-        if all(maps_onto_itself(rot_about(a, ang)) for ang in (0.61, 1.57, 2.3)):
-            axis = a / np.linalg.norm(a)
-            k = int(np.argmax(np.abs(axis)))
-            if abs(axis[k]) > np.cos(np.deg2rad(1.0)):  # snap to a frame axis (built-in parts)
-                axis = np.eye(3)[k] * np.sign(axis[k])
-            break
-    discrete = [np.eye(3)]
-    for a in axes:
-        if axis is not None and abs(float(a @ axis)) > 0.99:
-            continue  # a turn about the continuous axis is already in the group
-        rot = rot_about(a, np.pi)
-        if maps_onto_itself(rot):
-            discrete.append(rot)
-    return Symmetry(centre, axis, np.array(discrete))

@@ -111,14 +111,14 @@ def _project(intr: Intrinsics, points: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def _samples(model: PartModel, coarse: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(points, normals, n·p per sample) that a hypothesis is rendered from (cached)."""
-    key = "_render_coarse" if coarse else "_render_fine"
-    cached = model.__dict__.get(key)
-    if cached is None:
+
+    def build():
         pts, nrm = (
             (model.points, model.normals) if coarse else (model.render_points, model.render_normals)
         )
-        cached = model.__dict__[key] = (pts, nrm, np.einsum("ij,ij->i", nrm, pts))
-    return cached
+        return pts, nrm, np.einsum("ij,ij->i", nrm, pts)
+
+    return model.memo("render_coarse" if coarse else "render_fine", build)
 
 
 def render(
@@ -234,22 +234,22 @@ def _turns(model: PartModel, dedupe_deg: float) -> np.ndarray:
     """(K, 3, 3) rotations L: the hypotheses are ``instance axes @ L``, turned about the main
     axis and flipped, distinct under the model's symmetry (which a common left factor does not
     change, so the choice is made once per model)."""
-    key = ("_turns", dedupe_deg)
-    cached = model.__dict__.get(key)
-    if cached is not None:
-        return cached
-    m_axes, _ = model.principal
-    step = np.pi / 2 if model.symmetry.axis is not None else np.pi / 4
-    rotations: list[np.ndarray] = []
-    for flip in (np.eye(3), _FLIP):
-        for k in range(round(2 * np.pi / step)):
-            rot = _rx(k * step) @ flip @ m_axes.T
-            if all(
-                rotation_error(model, rot, other) > np.deg2rad(dedupe_deg) for other in rotations
-            ):
-                rotations.append(rot)
-    model.__dict__[key] = out = np.array(rotations)
-    return out
+
+    def build() -> np.ndarray:
+        m_axes, _ = model.principal
+        step = np.pi / 2 if model.symmetry.axis is not None else np.pi / 4
+        rotations: list[np.ndarray] = []
+        for flip in (np.eye(3), _FLIP):
+            for k in range(round(2 * np.pi / step)):
+                rot = _rx(k * step) @ flip @ m_axes.T
+                if all(
+                    rotation_error(model, rot, other) > np.deg2rad(dedupe_deg)
+                    for other in rotations
+                ):
+                    rotations.append(rot)
+        return np.array(rotations)
+
+    return model.memo(f"turns_{dedupe_deg}", build)
 
 
 def hypotheses(points: np.ndarray, model: PartModel, *, dedupe_deg: float = 20.0) -> list:
@@ -275,11 +275,11 @@ def _frame_from(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.column_stack([a, b, np.cross(a, b)])
 
 
-def _face_frames(model: PartModel) -> tuple[np.ndarray, np.ndarray, list]:
+def _face_frames(model: PartModel) -> tuple[np.ndarray, np.ndarray, dict]:
     """The model's face frames, cached: (|cos| between faces (F, F), (F, 3, 3) frames of
     (normal, main axis), {(i, j): frame of normals i, j})."""
-    cached = model.__dict__.get("_face_frames")
-    if cached is None:
+
+    def build():
         normals = np.array([f for f, _, _ in model.faces])
         pairs = {
             (i, j): _frame_from(normals[i], normals[j])
@@ -288,8 +288,9 @@ def _face_frames(model: PartModel) -> tuple[np.ndarray, np.ndarray, list]:
             if i != j
         }
         singles = np.array([_frame_from(f, fu) for f, _, fu in model.faces])
-        cached = model.__dict__["_face_frames"] = (np.abs(normals @ normals.T), singles, pairs)
-    return cached
+        return np.abs(normals @ normals.T), singles, pairs
+
+    return model.memo("face_frames", build)
 
 
 def plane_hypotheses(points: np.ndarray, normals: np.ndarray, model: PartModel) -> list:

@@ -14,24 +14,14 @@ touching parts; parts that stay merged are split later by explaining one part at
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from twin.klt import Klt
+from twin.perception.data import BinPrior
 from twin.perception.errors import PerceptionError
 from twin.perception.linalg import transform
-
-
-@dataclass(frozen=True)
-class BinPrior:
-    """A known bin: the carrier's dimensions and its pose (bin frame → world)."""
-
-    carrier: Klt
-    pose: np.ndarray  # 4×4; the bin frame has its origin at the centre of the inner floor
 
 
 def crop_to_bin(

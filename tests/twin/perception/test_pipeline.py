@@ -6,7 +6,7 @@ import pytest
 import twin
 from twin.perception import PerceptionError
 from twin.perception.estimator import ClassicalEstimator, PoseEstimator
-from twin.perception.generate import observation_from_frame, scene_models
+from twin.perception.frames import observation_from_frame, scene_models
 from twin.perception.metrics import add_s
 from twin.perception.pipeline import Observation, PerceptionResult, perceive
 from twin.sensor import VirtualSensor
