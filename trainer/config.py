@@ -25,13 +25,14 @@ from pydantic import (
 
 from trainer.bc import BCSettings
 from trainer.demos import SIRIUS_LABEL_WEIGHTS
+from trainer.errors import TrainerError
 from trainer.gail import GAILSettings
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
 PositiveInt = Annotated[int, Field(ge=1)]
 
 
-class ConfigError(ValueError):
+class ConfigError(TrainerError, ValueError):
     """A config that cannot run; `errors` lists (key, message) pairs."""
 
     def __init__(self, source: str, errors: list[tuple[str, str]]) -> None:

@@ -16,6 +16,8 @@ from typing import Any, Protocol
 import numpy as np
 from gymnasium import spaces
 
+from trainer.errors import TrainerError
+
 FIELDS = ("obs", "actions", "next_obs", "dones", "labels", "weights")
 
 # Provenance labels of a step (as in Sirius): who chose the action.
@@ -29,6 +31,10 @@ SIRIUS_LABEL_WEIGHTS: dict[int, float] = {
     INTERVENTION: 2.0,
     PRE_INTERVENTION: 0.1,
 }
+
+
+class DemosError(TrainerError, ValueError):
+    """Demos the trainer cannot use (missing fields, wrong shapes, actions out of space)."""
 
 
 class DemoArrays(Protocol):
@@ -46,33 +52,33 @@ def check_demos(demos: Any, observation_space: spaces.Space, action_space: space
     """Refuse demos that cannot be compared with the policy, with a message that says why."""
     missing = [f for f in FIELDS if not hasattr(demos, f)]
     if missing:
-        raise ValueError(f"demos lack field(s) {missing}; expected an object with {list(FIELDS)}")
+        raise DemosError(f"demos lack field(s) {missing}; expected an object with {list(FIELDS)}")
     n = len(demos.obs)
     if n == 0:
-        raise ValueError("demos are empty: select at least one demonstration step")
+        raise DemosError("demos are empty: select at least one demonstration step")
     for name in FIELDS:
         if len(getattr(demos, name)) != n:
-            raise ValueError(f"demos.{name} has {len(getattr(demos, name))} rows, obs has {n}")
+            raise DemosError(f"demos.{name} has {len(getattr(demos, name))} rows, obs has {n}")
     if tuple(demos.obs.shape[1:]) != tuple(observation_space.shape or ()):
-        raise ValueError(
+        raise DemosError(
             f"demos.obs rows have shape {demos.obs.shape[1:]}, the env observes "
             f"{observation_space.shape}: were the demos recorded with another env version?"
         )
     if not isinstance(action_space, spaces.Box):
-        raise ValueError(f"only Box action spaces are supported, got {action_space}")
+        raise DemosError(f"only Box action spaces are supported, got {action_space}")
     if tuple(demos.actions.shape[1:]) != tuple(action_space.shape):
-        raise ValueError(
+        raise DemosError(
             f"demos.actions rows have shape {demos.actions.shape[1:]}, "
             f"the env acts in {action_space.shape}"
         )
     for name in ("obs", "actions"):
         if not np.all(np.isfinite(getattr(demos, name))):
-            raise ValueError(f"demos.{name} contains NaN or inf")
+            raise DemosError(f"demos.{name} contains NaN or inf")
     tol = 1e-4
     below = demos.actions < action_space.low - tol
     above = demos.actions > action_space.high + tol
     if below.any() or above.any():
-        raise ValueError(
+        raise DemosError(
             "demos.actions lie outside the env action space "
             f"[{action_space.low.min()}, {action_space.high.max()}] (max |a| = "
             f"{np.abs(demos.actions).max():.3g}): demo actions must be in the space the policy "
@@ -94,9 +100,9 @@ def sample_weights(demos: Any, by_label: Mapping[int, float] | None) -> np.ndarr
         labels = np.asarray(demos.labels).astype(np.int64)
         w *= np.array([by_label.get(int(label), 1.0) for label in labels], dtype=np.float64)
     if np.any(w < 0) or not np.all(np.isfinite(w)):
-        raise ValueError("sample weights must be finite and >= 0")
+        raise DemosError("sample weights must be finite and >= 0")
     if w.sum() <= 0:
-        raise ValueError(f"every demo step has weight 0 under label weights {dict(by_label)}")
+        raise DemosError(f"every demo step has weight 0 under label weights {dict(by_label)}")
     return (w * (n / w.sum())).astype(np.float32)
 
 
@@ -114,7 +120,7 @@ def from_store(data_dir: str | Path, selection: Iterable[Any], strict: bool = Tr
         for s in selection
     ]
     if not parts:
-        raise ValueError("empty demo selection")
+        raise DemosError("empty demo selection")
     store = DemoStore(data_dir)
     try:
         return build_dataset(store, parts, strict=strict)
@@ -127,7 +133,7 @@ def load_npz(path: str | Path) -> SimpleNamespace:
     with np.load(path) as data:
         missing = [f for f in FIELDS if f not in data]
         if missing:
-            raise ValueError(f"{path}: missing array(s) {missing}; expected {list(FIELDS)}")
+            raise DemosError(f"{path}: missing array(s) {missing}; expected {list(FIELDS)}")
         return SimpleNamespace(**{f: data[f] for f in FIELDS})
 
 

@@ -28,6 +28,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from trainer.config import ConfigError, DemoSelection, TrainerConfig, load_config
+from trainer.errors import TrainerError
 
 JOB_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 METHOD_RE = re.compile(r"^[a-z0-9_]{1,32}$")
@@ -38,7 +39,7 @@ _STUDIO_FIELDS = ("status", "created_at", "progress")
 MAX_STEPS = 1_000_000_000
 
 
-class JobError(ValueError):
+class JobError(TrainerError, ValueError):
     """A job that cannot run; the message says which field and why."""
 
 

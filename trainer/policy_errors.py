@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from trainer.errors import TrainerError
+
 CONVERT_COMMAND = "avstudio policies convert --data-dir <data dir>"
 
 
-class PolicyError(ValueError):
+class PolicyError(TrainerError, ValueError):
     """Base of every registry problem; the message says what to do."""
 
 

@@ -30,6 +30,7 @@ from typing import Any
 import zenoh
 
 from demos_store.bus import DEFAULT_PREFIX, check_prefix
+from trainer.errors import TrainerError
 from trainer.jobs import JOB_ID_RE, JobSpec, new_job_id
 from trainer.policy_errors import PolicyError
 from trainer.service_wire import (
@@ -49,7 +50,7 @@ log = logging.getLogger(__name__)
 PolicyCallback = Callable[[bytes, dict[str, Any]], Any]
 
 
-class TrainingClientError(RuntimeError):
+class TrainingClientError(TrainerError, RuntimeError):
     """Base of the client's errors."""
 
 

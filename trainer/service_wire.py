@@ -26,12 +26,14 @@ from typing import Any
 
 import zenoh
 
+from trainer.errors import TrainerError
+
 POLICY_ENCODING = zenoh.Encoding.APPLICATION_OCTET_STREAM.with_schema("avstudio-policy-bundle")
 JSON = zenoh.Encoding.APPLICATION_JSON
 CANCEL_UNKNOWN, CANCEL_ENDED = "unknown", "ended"  # codes of a refused cancel's error reply
 
 
-class CancelRefused(Exception):
+class CancelRefused(TrainerError):
     """A cancel that cannot be done: `code` is CANCEL_UNKNOWN or CANCEL_ENDED (`row`: the job)."""
 
     def __init__(self, code: str, message: str, row: dict[str, Any] | None = None) -> None:

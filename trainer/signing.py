@@ -22,6 +22,8 @@ from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
+from trainer.errors import TrainerError
+
 KEY_BYTES = 32
 SIGNATURE_BYTES = 64
 CREDENTIALS_KIND = "avstudio-trainer-credentials"
@@ -30,7 +32,7 @@ TRAINER_CREDENTIALS_FILE = Path("credentials") / "trainer.json"
 _RAW = serialization.Encoding.Raw
 
 
-class SigningError(ValueError):
+class SigningError(TrainerError, ValueError):
     """A key or signature that cannot be used; the message says which and why."""
 
 
