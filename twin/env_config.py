@@ -8,10 +8,11 @@ import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
+from twin.errors import TwinError
 from twin.scene import SceneConfig
 
 
-class EnvConfigError(ValueError):
+class EnvConfigError(TwinError, ValueError):
     """An env option is unknown or out of range."""
 
 

@@ -18,13 +18,15 @@ import zipfile
 
 import numpy as np
 
+from twin.errors import TwinError
+
 MAX_MEMBERS = 64
 _EOCD = b"PK\x05\x06"
 _ZIP64_LOCATOR = b"PK\x06\x07"
 _NUMERIC = "biufc"  # bool, signed, unsigned, float, complex
 
 
-class NpzError(ValueError):
+class NpzError(TwinError, ValueError):
     """An npz is malformed or larger than allowed; the message says which member and why."""
 
 

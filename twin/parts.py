@@ -17,11 +17,13 @@ from typing import Literal
 import numpy as np
 import trimesh
 
+from twin.errors import TwinError
+
 STEEL_DENSITY = 7850.0  # kg/m^3
 ALUMINIUM_DENSITY = 2700.0
 
 
-class PartError(ValueError):
+class PartError(TwinError, ValueError):
     """A part definition or part file cannot be used."""
 
 

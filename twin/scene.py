@@ -20,7 +20,7 @@ import numpy as np
 
 from twin.gripper import Gripper
 from twin.klt import KLT_4147, Klt
-from twin.parts import PartSpec, resolve_part
+from twin.parts import PartError, PartSpec, resolve_part
 
 GRIPPER, FLOOR, WALL, PART = 0, 1, 2, 3
 CATEGORY_NAMES = {FLOOR: "floor", WALL: "wall", PART: "part"}
@@ -54,16 +54,16 @@ def parse_parts(parts) -> tuple[str | PartSpec, ...]:
             try:
                 items[name.strip()] = int(count) if count else 1
             except ValueError:
-                raise ValueError(f"bad part count in {chunk!r}; write name:count") from None
+                raise PartError(f"bad part count in {chunk!r}; write name:count") from None
         parts = items
     if isinstance(parts, dict):
         if any(not isinstance(n, int) or n < 0 for n in parts.values()):
-            raise ValueError(f"part counts must be integers >= 0, got {parts}")
+            raise PartError(f"part counts must be integers >= 0, got {parts}")
         slots = tuple(name for name, n in parts.items() for _ in range(n))
     else:
         slots = tuple(parts)
     if not slots:
-        raise ValueError("a scene needs at least one part")
+        raise PartError("a scene needs at least one part")
     for slot in slots:
         resolve_part(slot)  # raises PartError with the list of known parts
     return slots

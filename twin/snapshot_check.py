@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from twin.env_config import MAX_PART_SLOTS, OPTION_RANGES, EnvConfigError, check_options
+from twin.errors import TwinError
 
 SNAPSHOT_VERSION = 1
 MAX_SNAPSHOT_BYTES = 200_000_000  # all arrays of one snapshot, uncompressed
@@ -30,7 +31,7 @@ _NAME = re.compile(r"[A-Za-z0-9_.\-]{1,64}")
 CLOUD_NAMES = ("cloud", "points", "point_cloud")
 
 
-class SnapshotError(ValueError):
+class SnapshotError(TwinError, ValueError):
     """A snapshot is malformed or does not fit the env it is loaded into."""
 
 
