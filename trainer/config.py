@@ -27,6 +27,7 @@ from trainer.bc import BCSettings
 from trainer.demos import SIRIUS_LABEL_WEIGHTS
 from trainer.errors import TrainerError
 from trainer.gail import GAILSettings
+from trainer.rlpd_config import RLPDConfig, rlpd_problems
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
 PositiveInt = Annotated[int, Field(ge=1)]
@@ -255,6 +256,7 @@ class TrainerConfig(_Model):
     dense_reward: DenseRewardSchedule = Field(default_factory=DenseRewardSchedule)
     sample_weights: SampleWeights = Field(default_factory=SampleWeights)
     demos: list[DemoSelection] = Field(default_factory=list)
+    rlpd: RLPDConfig | None = None  # SAC in the RLPD recipe (trainer/rlpd.py)
     checkpoint_interval: PositiveInt = 100_000
     keep_checkpoints: PositiveInt = 5
     validation: ValidationConfig = Field(default_factory=ValidationConfig)
@@ -272,13 +274,15 @@ class TrainerConfig(_Model):
 
     @model_validator(mode="after")
     def _schedules_fit_the_run(self) -> TrainerConfig:
-        problems = schedule_problems(self)
+        problems = schedule_problems(self) + rlpd_problems(self)
         if problems:
             raise _CrossKeyError(problems)
         return self
 
     @property
     def uses_demos(self) -> bool:
+        if self.rlpd is not None and self.rlpd.demo_fraction > 0:
+            return True
         bc = self.behavioral_cloning is not None and self.behavioral_cloning.strength > 0
         gail = self.reward_signals.gail is not None and self.reward_signals.gail.strength > 0
         return bc or gail
@@ -421,4 +425,6 @@ def dump_config(config: TrainerConfig, path: str | Path) -> None:
     """Write a config as YAML that `load_config` reads back to an equal config."""
     data = config.model_dump(mode="json")
     data["hyperparameters"] = config.hyperparameters.model_dump(mode="json")
+    if data.get("rlpd") is None:  # off: the text of configs from before the key existed
+        data.pop("rlpd", None)
     Path(path).write_text(yaml.safe_dump(data, sort_keys=False))

@@ -37,6 +37,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.sac.policies import SACPolicy
 
 from trainer.policy_errors import PolicyDamagedError, PolicyError
+from trainer.rlpd import RLPDPolicy
 
 WEIGHTS_FILE = "policy.safetensors"
 SPEC_FILE = "policy.json"
@@ -44,6 +45,7 @@ SPEC_KIND = "avstudio-policy-spec"
 POLICY_CLASSES: dict[str, type[BasePolicy]] = {
     "ActorCriticPolicy": ActorCriticPolicy,
     "SACPolicy": SACPolicy,
+    "RLPDPolicy": RLPDPolicy,  # SAC with an ensemble critic (trainer/rlpd.py)
 }
 DTYPES = ("float32", "float64")
 MAX_SPACE_SIZE = 1 << 20  # entries of one space: far beyond any twin, small enough to parse
@@ -166,7 +168,7 @@ def rebuild(weights: bytes, spec: dict[str, Any], config: Any, device: str = "cp
 
     spec = parse_spec(spec)
     cls, kwargs = algorithm_kwargs(config)
-    wanted = "ActorCriticPolicy" if cls is HybridPPO else "SACPolicy"
+    wanted = "ActorCriticPolicy" if cls is HybridPPO else cls.policy_aliases["MlpPolicy"].__name__
     if spec["policy_class"] != wanted:
         raise PolicyDamagedError(
             f"{SPEC_FILE} holds a {spec['policy_class']}, config.yaml trains a {wanted}"

@@ -48,6 +48,7 @@ from trainer.demos import load_npz
 from trainer.hybrid import HybridMixin
 from trainer.policy_model import save_policy
 from trainer.ppo import HybridPPO
+from trainer.rlpd import RLPDSAC, RLPDPolicy
 from trainer.sac import HybridSAC
 from trainer.validation import FINAL, ValidatedCheckpoints, deploy
 
@@ -99,7 +100,7 @@ def make_scoring_env(env: EnvSpec, kwargs: dict[str, Any]) -> gym.Env:
 
 def algorithm_kwargs(
     config: TrainerConfig,
-) -> tuple[type[HybridPPO] | type[HybridSAC], dict[str, Any]]:
+) -> tuple[type[HybridPPO] | type[HybridSAC] | type[RLPDSAC], dict[str, Any]]:
     """The algorithm class and SB3 arguments a config implies (no env, demos, IL terms)."""
     hp = config.hyperparameters
     net = config.network_settings
@@ -142,6 +143,9 @@ def algorithm_kwargs(
         "ent_coef": hp.ent_coef,
         "policy_kwargs": policy_kwargs,
     }
+    if config.rlpd is not None:  # the ensemble's shape is the policy's: rebuild needs it
+        policy_kwargs |= {"n_critics": config.rlpd.n_critics, "layer_norm": config.rlpd.layer_norm}
+        return RLPDSAC, kwargs | {"rlpd": config.rlpd.settings()}
     return HybridSAC, kwargs
 
 
@@ -180,7 +184,9 @@ def load_model(
     `changes` replace saved attributes before the model is rebuilt (e.g. `bc_settings=...`).
     """
     data, _, _ = load_from_zip_file(path, device=device, load_data=True)
-    cls = HybridSAC if issubclass(data["policy_class"], SACPolicy) else HybridPPO
+    policy_class = data["policy_class"]
+    cls = HybridPPO if not issubclass(policy_class, SACPolicy) else HybridSAC
+    cls = RLPDSAC if issubclass(policy_class, RLPDPolicy) else cls
     return cls.load(path, env=env, demos=demos, device=device, **changes)
 
 
