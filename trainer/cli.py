@@ -190,6 +190,27 @@ def experiment_command(
         int, typer.Option(help="Budget of RL episodes in which to find the faults.")
     ] = 1000,
     progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
+    backend: Annotated[
+        str,
+        typer.Option(
+            help="local: spawned worker processes on this machine; ray: every run a Ray task "
+            "(docs/scale-out.md)."
+        ),
+    ] = "local",
+    ray_address: Annotated[
+        str | None,
+        typer.Option(
+            help="With --backend ray: a cluster to join (auto, or HOST:PORT of the head). "
+            "Default: start a local Ray instance of --workers CPUs."
+        ),
+    ] = None,
+    storage: Annotated[
+        str | None,
+        typer.Option(
+            help="With --backend ray: where runs and checkpoints are kept, a directory or a "
+            "pyarrow filesystem URI (s3://...). Default: OUT/raw/runs."
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Reproduce the paper's RL vs RL-IL vs REF procedure end to end, into OUT.
@@ -230,6 +251,9 @@ def experiment_command(
         references=references,
         fault_search_episodes=fault_search_episodes,
         progress=progress and not as_json,
+        backend=backend,
+        ray_address=ray_address,
+        storage=storage,
         command=shlex.join(["avstudio", *sys.argv[1:]]),
     )
     try:

@@ -14,11 +14,12 @@
 | `raw/eval/controller-<name>.json` | a reference controller on the same test scenes |
 
 Phases: (1) the scripted demonstrator records random-scene demos (`trainer.collect`);
-(2) K runs per method train in W spawned worker processes (`trainer.runs`), RL and RL-IL
-first; once RL is done, its representative run searches for faults, each cleared by
-demonstrator runs from the fault's snapshot, and the methods that select fault demos (REF)
-train on them; (3) every run's deployed (validated) and final policies are scored on the
-same `eval_episodes` test scenes in its worker (`trainer.scoring`), the reference controllers
+(2) K runs per method train in W spawned worker processes (`trainer.runs`), or as Ray tasks
+with `backend="ray"` (`trainer.ray_backend`: see docs/scale-out.md), RL and RL-IL first;
+once RL is done, its representative run searches for faults, each cleared by demonstrator
+runs from the fault's snapshot, and the methods that select fault demos (REF) train on
+them; (3) every run's deployed (validated) and final policies are scored on the same
+`eval_episodes` test scenes in its worker (`trainer.scoring`), the reference controllers
 (demonstrator, lunge, line-up) on those scenes in the main process meanwhile; the report pools
 them per method (`trainer.stats`). Each method's representative run (final training success
 closest to the method's median) stays the paper-comparable row. With `budgets`, each budget
@@ -41,18 +42,17 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from demos_store import DemoStore, EpisodeFilter
+from trainer.backends import check_backend, load_policy, make_pool
 from trainer.collect import clear_faults, record_random_demos, search_faults
 from trainer.config import TrainerConfig, dump_config, load_config
-from trainer.errors import TrainerError
 from trainer.evaluate import (
     SEED_RANGES,
     fisher_p_value,
     make_eval_env,
     representative,
 )
-from trainer.runs import RunPool
 from trainer.scoring import score_references
-from trainer.train import load_model, make_env
+from trainer.train import make_env
 
 METHODS = ("rl", "rl_il", "ref")
 PAPER_N = 51  # the paper's inference runs: the paper-comparable column
@@ -60,7 +60,7 @@ ENV_ALIASES = {"v1": "avstudio/BinPicking-v1", "v2": "avstudio/BinPicking-v2"}
 _SCENES = {True: " of faults", False: " in random scenes", None: ""}
 
 
-class ExperimentError(TrainerError, ValueError):
+class ExperimentError(ValueError):
     """The experiment cannot run as asked (bad method list, configs that disagree, ...)."""
 
 
@@ -86,6 +86,9 @@ class ExperimentOptions:
     references: bool = True  # score the reference controllers (twin envs only)
     fault_search_episodes: int = 1000  # budget of RL episodes to find the faults in
     progress: bool = True
+    backend: str = "local"  # "local" (spawned process pool) or "ray" (trainer.ray_backend)
+    ray_address: str | None = None  # None: a local Ray instance; "auto" or host:port: a cluster
+    storage: str | None = None  # Ray: where runs and checkpoints go (None: raw/runs)
     command: str = ""  # the command line, for the report
     notes: list[str] = field(default_factory=list)
 
@@ -166,7 +169,7 @@ def _faults(
     opts: ExperimentOptions, store: DemoStore, rl: dict[str, Any], config: TrainerConfig, bar: Any
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Fault search with RL's representative policy, then clearance demos for each fault."""
-    model = load_model(rl["policy"])
+    model = load_policy(rl)
     env = make_eval_env(rl["run_dir"])
     task = bar.add_task("fault search (failed RL grasps)", total=opts.faults)
     found = search_faults(
@@ -246,6 +249,10 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
     if any(getattr(opts, name) < 1 for name in counts):
         raise ExperimentError(f"{', '.join(counts)} must each be at least 1")
     budgets = _budgets(opts)
+    try:
+        check_backend(opts.backend, opts.ray_address, opts.storage)
+    except ValueError as exc:
+        raise ExperimentError(str(exc)) from None
     configs = _configs(opts)
     raw = opts.out / "raw"
     store = DemoStore(raw / "data")
@@ -255,7 +262,7 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeRemainingColumn())  # fmt: skip
     bar = Progress(*columns, console=console, disable=not opts.progress)
-    training = RunPool(opts.workers, bar)
+    training = make_pool(opts.backend, opts.workers, bar, opts.ray_address, opts.storage)
 
     def folder(method: str, budget: int | None) -> str:
         return method if len(budgets) == 1 else f"{method}@{budget}"
@@ -306,6 +313,7 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
             top_runs = {m: [r for r in rs if r["budget"] == rs[-1]["budget"]]
                         for m, rs in runs.items()}  # fmt: skip
             evals = {m: _evaluate(m, _pick(top_runs[m]), raw) for m in opts.methods}
+            opts.notes += training.notes() if hasattr(training, "notes") else []
         summary |= _summary(opts, configs, store, runs, evals, started)
         summary["budgets"] = sorted({r["budget"] for rs in runs.values() for r in rs})
     finally:

@@ -75,8 +75,11 @@ def _run_state(run_dir: Path, config: TrainerConfig) -> str:
     return "resume" if same and any((run_dir / "checkpoints").glob("step_*.zip")) else "fresh"
 
 
-def train_job(job: dict[str, Any]) -> dict[str, Any]:
-    """One training run in a worker: reuse, resume or train from scratch."""
+def train_job(
+    job: dict[str, Any], demos: Any = None, callbacks: list[BaseCallback] | None = None
+) -> dict[str, Any]:
+    """One training run in a worker: reuse, resume or train from scratch. `demos` (else read
+    from the store `job["data"]`) and `callbacks` come from the Ray backend."""
     config = load_config(job["config"], seed=job["seed"])
     run_dir = Path(job["run_dir"])
     state = _run_state(run_dir, config)
@@ -85,7 +88,8 @@ def train_job(job: dict[str, Any]) -> dict[str, Any]:
     else:
         if state == "fresh" and run_dir.exists():
             shutil.rmtree(run_dir)
-        demos = from_store(job["data"], config.demos) if config.uses_demos else None
+        if demos is None and config.uses_demos:
+            demos = from_store(job["data"], config.demos)
         metrics = train(
             config,
             out_dir=run_dir,
@@ -93,7 +97,7 @@ def train_job(job: dict[str, Any]) -> dict[str, Any]:
             resume=state == "resume",
             progress_bar=False,
             torch_threads=1,
-            callbacks=[_ReportProgress(job.get("task", config.method), config.seed)],
+            callbacks=callbacks or [_ReportProgress(job.get("task", config.method), config.seed)],
         ).metrics
     policy = run_dir / "policy.zip"
     test = None

@@ -1,0 +1,270 @@
+"""The experiment's training runs as Ray tasks (`avstudio experiment --backend ray`).
+
+Imported lazily, only with `--backend ray`: the local process pool (`trainer.runs.RunPool`)
+stays the embedded default and must work without Ray being imported or even installed.
+
+`RayRunPool` has `RunPool`'s interface (`submit`, `wait`, `close`, plus `notes`), so
+`trainer.experiment` drives either. Where things travel (no shared filesystem assumed):
+
+- demo arrays (one set per demo selection): `ray.put` once by the driver, every task gets
+  the reference;
+- a run's config: its YAML text inside the task's arguments;
+- progress and checkpoints: the `RunBoard` actor on the driver's node (`trainer.ray_worker`),
+  drained by the driver into storage;
+- a finished run: the task's result, its summary and data files (safetensors, JSON, YAML),
+  written by the driver;
+- storage: `trainer.run_storage.RunStorage`, the run folders under `raw/runs` by default, or
+  `--storage DIR|URI`.
+
+Failures: a task whose node dies is retried (`max_retries`, Ray's system-failure retries); the
+retry asks the board for the newest checkpoint that reached the driver and resumes from it.
+The driver seeds the board with the checkpoints it finds in storage, so a new driver (after the
+old one died) resumes the unfinished runs as well. A run that failed with an exception is not
+retried: it stops the experiment, as it does locally. `notes()` says which runs were retried.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import ray
+from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+from rich.progress import Progress
+
+from trainer.config import dump_config, load_config
+from trainer.demos import FIELDS, from_store
+from trainer.ray_worker import RUN_FILES, RunBoard, run_on_node
+from trainer.run_storage import RunStorage
+
+CHECKPOINT_DIR = "ray-checkpoint"
+RESULT = "result.json"  # written last: a finished run
+
+
+def connect(address: str | None, cpus: int) -> bool:
+    """Join the cluster at `address` (`auto`: the one `ray start` made here) or start a local
+    instance of `cpus` CPUs. Returns whether this call connected (so it should disconnect)."""
+    if ray.is_initialized():
+        return False
+    options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                               "logging_level": "WARNING"}  # fmt: skip
+    if address:
+        ray.init(address=address, **options)
+    else:
+        ray.init(num_cpus=cpus, **options)
+    return True
+
+
+class RayRunPool:
+    """Training runs as Ray tasks, one CPU each by default; reports advance `progress`."""
+
+    def __init__(
+        self,
+        workers: int,
+        progress: Progress,
+        address: str | None = None,
+        storage: str | None = None,
+        cpus_per_run: float = 1.0,
+        gpus_per_run: float = 0.0,
+        max_retries: int = 3,
+    ) -> None:
+        self._owns = connect(address, workers)
+        here = ray.get_runtime_context().get_node_id()
+        self.board = RunBoard.options(
+            scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False)
+        ).remote()
+        self.storage_uri = storage
+        self.options = {"num_cpus": cpus_per_run, "num_gpus": gpus_per_run,
+                        "max_retries": max_retries, "retry_exceptions": False}  # fmt: skip
+        self.progress = progress
+        self.tasks: dict[str, Any] = {}
+        self.seen: dict[str, int] = {}
+        self.demos: dict[str, Any] = {}
+        self.jobs: dict[Any, dict[str, Any]] = {}  # ObjectRef -> job
+        self.results: dict[str, dict[str, Any]] = {}
+        self.attempts: dict[str, int] = {}
+        self.storages: dict[Path, RunStorage] = {}
+
+    def _storage(self, out: Path) -> RunStorage:
+        root = Path(out) / "runs"
+        if root not in self.storages:
+            self.storages[root] = RunStorage(self.storage_uri or root)
+        return self.storages[root]
+
+    def _demo_ref(self, config: Any, data: Path) -> Any:
+        """The object-store reference of a config's demo arrays, put once per selection."""
+        key = json.dumps([s.model_dump() for s in config.demos], sort_keys=True)
+        if key not in self.demos:
+            arrays = from_store(data, config.demos)
+            self.demos[key] = ray.put({f: getattr(arrays, f) for f in FIELDS})
+        return self.demos[key]
+
+    def _finished(self, store: RunStorage, rel: str, config_text: str, n_eval: int) -> Any:
+        """The stored result of a run that finished with this config and test size, or None."""
+        stored = store.read(f"{rel}/{RESULT}")
+        if stored is None or store.read(f"{rel}/config.yaml") != config_text.encode():
+            return None
+        result = json.loads(stored)
+        test = store.read(f"{rel}/test.json")
+        if n_eval and (test is None or json.loads(test).get("key", {}).get("n") != n_eval):
+            return None
+        return result | {"reused": True}
+
+    def submit(
+        self,
+        method: str,
+        config: Path,
+        steps: int,
+        k: int,
+        out: Path,
+        eval_episodes: int = 0,
+        folder: str | None = None,
+    ) -> list[Any]:
+        """Queue runs of seeds 0..k-1 (like `RunPool.submit`); a run already finished in
+        storage with the same config is reused, an interrupted one resumes."""
+        folder = folder or method
+        self.tasks[folder] = self.progress.add_task(f"train {folder} ({k} runs)", total=k * steps)
+        store = self._storage(out)
+        futures: list[Any] = []
+        for seed in range(k):
+            run_config = load_config(config, seed=seed)
+            probe = Path(out) / "configs" / f".{folder}.seed-{seed}.yaml"
+            dump_config(run_config, probe)
+            text = probe.read_text()
+            probe.unlink()
+            rel = f"{folder}/seed-{seed}"
+            run_dir = Path(out) / "runs" / rel
+            done = self._finished(store, rel, text, eval_episodes)
+            if done is not None:
+                self._write_local(run_dir, store, rel)
+                futures.append(self._localize(done, run_dir))
+                self._advance(rel, done["num_timesteps"])
+                continue
+            self._seed_checkpoint(store, rel, run_config)
+            demos = (
+                self._demo_ref(run_config, Path(out) / "data") if run_config.uses_demos else None
+            )
+            job = {
+                "config_text": Path(config).read_text(), "seed": seed, "key": rel,
+                "eval_episodes": eval_episodes, "task": folder, "run_dir": str(run_dir),
+            }  # fmt: skip
+            ref = ray.remote(run_on_node).options(**self.options).remote(job, demos, self.board)
+            self.jobs[ref] = job
+            futures.append(ref)
+        return futures
+
+    def _seed_checkpoint(self, store: RunStorage, rel: str, config: Any) -> None:
+        """Hand the board a checkpoint of this very run found in storage (driver restart)."""
+        from trainer.checkpoint_data import STATE, WEIGHTS
+
+        names = (WEIGHTS, STATE, "metrics.json", "best/validated.json",
+                 "best/policy.safetensors", "best/policy.json")  # fmt: skip
+        files = {n: store.read(f"{rel}/{CHECKPOINT_DIR}/{n}") for n in names}
+        files = {n: data for n, data in files.items() if data is not None}
+        if WEIGHTS not in files or STATE not in files or "metrics.json" not in files:
+            return
+        meta = json.loads(files["metrics.json"])
+        if (meta.get("method"), meta.get("seed"), meta.get("max_steps")) == (
+            config.method, config.seed, config.max_steps,
+        ):  # fmt: skip
+            ray.get(self.board.seed.remote(rel, files))
+
+    def _write_local(self, run_dir: Path, store: RunStorage, rel: str) -> None:
+        """Copy a run's data files to the experiment folder when storage is elsewhere."""
+        if self.storage_uri is None:
+            return
+        for name in RUN_FILES:
+            data = store.read(f"{rel}/{name}")
+            if data is not None:
+                (run_dir / name).parent.mkdir(parents=True, exist_ok=True)
+                (run_dir / name).write_bytes(data)
+
+    @staticmethod
+    def _localize(result: dict[str, Any], run_dir: Path) -> dict[str, Any]:
+        # the deployed SB3 zip never leaves the node: `policy` names where it would be locally
+        return result | {"run_dir": str(run_dir), "policy": str(run_dir / "policy.zip")}
+
+    def _advance(self, key: str, steps: int) -> None:
+        task = key.rsplit("/", 1)[0]
+        delta = steps - self.seen.get(key, 0)
+        self.seen[key] = steps
+        if delta > 0 and task in self.tasks:
+            self.progress.advance(self.tasks[task], delta)
+
+    def _drain(self) -> None:
+        steps, fresh, attempts = ray.get(self.board.drain.remote())
+        self.attempts |= attempts
+        for key, n in steps.items():
+            self._advance(key, n)
+        for key, files in fresh.items():
+            if key in self.results:
+                continue
+            store = next(iter(self.storages.values()))
+            for name, data in files.items():
+                store.write(f"{key}/{CHECKPOINT_DIR}/{name}", data)
+
+    def _land(self, ref: Any) -> dict[str, Any]:
+        """Store a finished run's files (result.json last) and return its summary."""
+        job = self.jobs[ref]
+        result = ray.get(ref)  # a run that failed for good stops the experiment here
+        files = result.pop("files")
+        key, run_dir = job["key"], Path(job["run_dir"])
+        store = next(iter(self.storages.values()))
+        for name, data in files.items():
+            store.write(f"{key}/{name}", data)
+            if self.storage_uri is not None:
+                (run_dir / name).parent.mkdir(parents=True, exist_ok=True)
+                (run_dir / name).write_bytes(data)
+        result = self._localize(result, run_dir)
+        result["attempts"] = self.attempts.get(key, 1)
+        store.write(f"{key}/{RESULT}", json.dumps(result).encode())
+        self.results[key] = result
+        self._advance(key, result["num_timesteps"])
+        return result
+
+    def wait(self, futures: list[Any]) -> list[dict[str, Any]]:
+        """The runs' results, in order, updating the bars meanwhile; a failed run raises."""
+        pending = [f for f in futures if isinstance(f, ray.ObjectRef) and f not in self._landed]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=len(pending), timeout=0.5)
+            self._drain()
+            for ref in ready:
+                self._land(ref)
+        self._drain()
+        out = []
+        for future in futures:
+            if isinstance(future, ray.ObjectRef):
+                key = self.jobs[future]["key"]
+                self.results[key]["attempts"] = self.attempts.get(key, 1)
+                out.append(self.results[key])
+            else:
+                out.append(future)
+        return out
+
+    @property
+    def _landed(self) -> set[Any]:
+        return {ref for ref, job in self.jobs.items() if job["key"] in self.results}
+
+    def notes(self) -> list[str]:
+        """One line per run that needed more than one attempt (a node or worker died)."""
+        lines = []
+        for key, result in sorted(self.results.items()):
+            if result.get("attempts", 1) > 1:
+                start = result.get("resumed_from") or 0
+                how = f"resumed from step {start}" if start else "started over (no checkpoint"
+                how += "" if start else " had reached the driver)"
+                lines.append(
+                    f"Run {key} was retried on Ray: {result['attempts']} attempts (a node or "
+                    f"worker failed); the last one {how}."
+                )
+        return lines
+
+    def close(self) -> None:
+        """Cancel what is still queued (after a failure) and leave the cluster."""
+        for ref, job in self.jobs.items():
+            if job["key"] not in self.results:
+                ray.cancel(ref, force=True)
+        ray.kill(self.board)
+        if self._owns:
+            ray.shutdown()
