@@ -1,10 +1,11 @@
 """``avstudio demos ...`` and ``avstudio faults ...``: review and export from the shell.
 
 Every command takes ``--data DIR`` (env ``AVSTUDIO_DATA``, default ``data``) and ``--json``
-for machine-readable output. Errors print one line saying what to do and exit with status 1
-(2 for bad arguments, as typer does). `list`, `show` and `export` open the store read-only (a
-backup or a read-only mount works, and nothing is written); `check` repairs where it can write
-and only reports where it cannot.
+for machine-readable output. Errors print one line saying what to do (`demos_store.cli_exit`):
+exit 2 for a bad argument, id, selection or data directory, 1 for damage, a read-only medium
+or an OS failure. `list`, `show` and `export` open the store read-only (a backup or a
+read-only mount works, and nothing is written); `check` repairs where it can write and only
+reports where it cannot.
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from demos_store.cli_exit import RUNTIME, USAGE, fail
 from demos_store.datasets import parse_selection
-from demos_store.errors import StoreError
+from demos_store.errors import BlobError, ReadOnlyStoreError, StoreError
 from demos_store.records import EpisodeFilter
 from demos_store.store import DemoStore
 
@@ -45,30 +47,29 @@ _console = Console()
 @contextmanager
 def _open(data: Path, as_json: bool, read_only: bool | None = False) -> Iterator[DemoStore]:
     """Open the store (``read_only=None``: writable if it can be, else read-only); turn every
-    store error into one actionable line and exit 1."""
+    store error into one actionable line (exit code: `_code`)."""
     try:
         store = DemoStore(data, create=False, read_only=bool(read_only))
     except (StoreError, OSError, sqlite3.OperationalError) as exc:
         if read_only is not None or isinstance(exc, StoreError):
-            _fail(f"cannot open the store: {exc}", as_json)
+            fail(f"cannot open the store: {exc}", _code(exc), as_json=as_json)
         try:  # not writable (a backup, a read-only mount): report without repairing
             store = DemoStore(data, read_only=True)
         except (StoreError, OSError, sqlite3.OperationalError) as again:
-            _fail(f"cannot open the store: {again}", as_json)
+            fail(f"cannot open the store: {again}", _code(again), as_json=as_json)
     try:
         yield store
     except (StoreError, ValueError) as exc:
-        _fail(str(exc), as_json)
+        fail(str(exc), _code(exc), as_json=as_json)
     finally:
         store.close()
 
 
-def _fail(message: str, as_json: bool) -> None:
-    if as_json:
-        print(json.dumps({"error": message}))
-    else:
-        Console(stderr=True).print(f"[red]error:[/red] {message}")
-    raise typer.Exit(1)
+def _code(exc: Exception) -> int:
+    """Damage, a read-only medium and the OS are runtime failures; the rest is the input's."""
+    if isinstance(exc, BlobError | ReadOnlyStoreError | OSError | sqlite3.OperationalError):
+        return RUNTIME
+    return USAGE
 
 
 def _emit(value: Any, as_json: bool, render: Callable[[Any], None]) -> None:
@@ -191,7 +192,7 @@ def demos_export(
 ) -> None:
     """Export a selection as a Minari dataset (MINARI_DATASETS_PATH=OUT_DIR to load it)."""
     if fmt != "minari":
-        _fail(f"unknown export format {fmt!r}: use --format minari", as_json)
+        fail(f"unknown export format {fmt!r}: use --format minari", as_json=as_json)
     from demos_store.export import export_minari
 
     with _open(data, as_json, read_only=True) as store:
@@ -212,7 +213,7 @@ def demos_check(data: DataDir = Path("data"), as_json: AsJson = False) -> None:
         value["read_only"] = store.read_only
     _emit(value, as_json, lambda v: _console.print(v))
     if report.missing or report.corrupt:
-        raise typer.Exit(1)
+        raise typer.Exit(RUNTIME)
 
 
 _FAULT_COLUMNS = ["id", "status", "demos_accepted", "required_demos", "claimed_by", "created_at"]

@@ -61,7 +61,7 @@ def test_cli_export_defaults_to_accepted(data: Path, tmp_path: Path, monkeypatch
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(out))
     assert minari.load_dataset("avstudio/demos-v0").total_episodes == 2
     bad = runner.invoke(demos_app, ["export", str(out), "--format", "rlds", "--data", str(data)])
-    assert bad.exit_code == 1 and "unknown export format" in bad.output
+    assert bad.exit_code == 2 and "unknown export format" in bad.output
 
 
 def test_cli_list_show_review(data: Path) -> None:
@@ -87,14 +87,14 @@ def test_cli_list_show_review(data: Path) -> None:
 
 def test_cli_errors_are_one_clear_line(data: Path) -> None:
     result = runner.invoke(demos_app, ["show", "nope", "--data", str(data), "--json"])
-    assert result.exit_code == 1 and "no episode 'nope'" in json.loads(result.output)["error"]
+    assert result.exit_code == 2 and "no episode 'nope'" in json.loads(result.output)["error"]
     result = runner.invoke(faults_app, ["discard", "f1", "--reason", "x", "--data", str(data)])
-    assert result.exit_code == 1 and "resolved" in result.output
+    assert result.exit_code == 2 and "resolved" in result.output
     result = runner.invoke(demos_app, ["list", "--mode", "sim", "--data", str(data)])
-    assert result.exit_code == 1 and "mode" in result.output
+    assert result.exit_code == 2 and "mode" in result.output
     missing = data.parent / "nowhere"
     result = runner.invoke(faults_app, ["list", "--data", str(missing), "--json"])
-    assert result.exit_code == 1 and "no store at" in json.loads(result.output)["error"]
+    assert result.exit_code == 2 and "no store at" in json.loads(result.output)["error"]
     assert not missing.exists()  # reading never creates a store
 
 
