@@ -14,13 +14,10 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from demos_store.cli_exit import fail  # the house CLI failure (stdlib + typer only)
+
 app = typer.Typer(help="The MuJoCo bin-picking twin.", no_args_is_help=True)
 console = Console()
-
-
-def _fail(message: str) -> None:
-    console.print(f"[red]error:[/red] {message}")
-    raise typer.Exit(2)
 
 
 def make_env(parts: str | None, part_files: list[str] | None, **options):
@@ -65,7 +62,7 @@ def demo(
         env = make_env(parts, part_file, action_mode=action_mode)
         demonstrator = ScriptedDemonstrator(env, DemonstratorConfig(noise=noise), seed=seed)
     except (ValueError, OSError) as exc:
-        _fail(str(exc))
+        fail(exc)
     results = []
     started = time.perf_counter()
     with Progress(
@@ -176,7 +173,7 @@ def check_part(
         spec = load_part_file(path, unit=unit)
         Scene(SceneConfig(parts=(spec,) * 3))
     except ValueError as exc:
-        _fail(str(exc))
+        fail(exc)
     extent = np.ptp(spec.mesh().vertices, axis=0)
     result = {
         "name": spec.name,

@@ -42,8 +42,9 @@ def test_twin_demo_table_for_people():
 def test_bad_input_gives_an_error_line_not_a_traceback(args, message):
     out = avstudio("twin", "demo", "--episodes", "1", *args)
     assert out.returncode == 2
-    assert message in out.stdout + out.stderr
-    assert "Traceback" not in out.stdout + out.stderr
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+    assert message not in out.stdout  # errors go to stderr
 
 
 def test_user_part_file_runs_in_the_twin(tmp_path):
