@@ -3,6 +3,7 @@
 ``import twin`` registers ``gymnasium.make("avstudio/BinPicking-v1")`` (the default, the
 version the existing reports and policies were made in) and ``"avstudio/BinPicking-v2"`` (a
 held grasp, collision along the motion, potential-based shaping; :mod:`twin.env_v2`).
+What a version id fixes, and when a change needs a new one: :mod:`twin.versions`.
 """
 
 import gymnasium
@@ -14,6 +15,9 @@ from twin.scene import SceneConfig
 
 ENV_ID = "avstudio/BinPicking-v1"
 ENV_ID_V2 = "avstudio/BinPicking-v2"
+# The fingerprint of each registered version's reward, observation and action defaults
+# (twin.versions): a changed default fails tests/twin/test_versions.py until it is a new id.
+ENV_FINGERPRINTS = {ENV_ID: "aee4b33f347fc306", ENV_ID_V2: "3f5d2ac299498e43"}
 
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(id=ENV_ID, entry_point="twin.env:BinPickingEnv")
@@ -21,6 +25,7 @@ if ENV_ID_V2 not in gymnasium.registry:
     gymnasium.register(id=ENV_ID_V2, entry_point="twin.env_v2:BinPickingEnvV2")
 
 __all__ = [
+    "ENV_FINGERPRINTS",
     "ENV_ID",
     "ENV_ID_V2",
     "BinPickingEnv",

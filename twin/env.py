@@ -14,14 +14,8 @@ from gymnasium import spaces
 from twin.env_config import EnvConfig
 from twin.fill import Fill, FillPool, default_cache_dir, settle_fill
 from twin.grasping import PREGRASP_DISTANCE, GraspTarget, grasp_frame
-from twin.rotations import (
-    quat_axes,
-    quat_mul,
-    quat_to_mat,
-    rot_about,
-    rotvec_quat,
-    small_random_rotation,
-)
+from twin.kinematics import ActionLimits, apply_action
+from twin.rotations import quat_axes, quat_to_mat, rot_about, small_random_rotation
 from twin.scene import CATEGORY_NAMES, GRIPPER, PART, Scene, SceneConfig, parse_parts
 
 N_NEIGHBOURS = 4
@@ -56,7 +50,9 @@ class BinPickingEnv(gym.Env):
     magnitude is applied: each step is a single translation or rotation along one axis. The
     TCP stays inside the bin's inner footprint and between -0.02 m (fingertips in the
     floor) and 0.35 m; a rotation that would tilt the
-    approach axis more than 75° from straight down is not applied.
+    approach axis more than 75° from straight down is not applied. These rules are
+    :func:`twin.kinematics.apply_action` (its constants live there), which the studio's policy
+    preview uses too.
 
     ## Observation space
     ``Box(-10, 10, (69,), float32)``; positions in metres, "bin frame" = origin at the centre
@@ -98,24 +94,59 @@ class BinPickingEnv(gym.Env):
     angle ``pose_noise_angle`` (rad). Success is judged on the true pose.
 
     ## Rewards
-    - ``+success_reward`` (1.0) when the TCP is within the target's grasp area (position within
-      the part's ``position_tolerance`` of the allowed segment and orientation within its
-      ``angle_tolerance``) without contact: the episode terminates.
-    - ``-collision_penalty`` (0.1) on any contact of the gripper with the floor, a wall or a
-      part (the target included): the episode terminates.
-    - Dense shaping while approaching (on by default): ``dense_scale (5) × (phi(s') - phi(s))``
-      with
-      ``phi = -(distance + angle_weight × angle)`` on the goal grasp error (obs 24, 25);
+    The reward is the sum of the terms :meth:`_reward` returns; ``info["reward_terms"]``
+    reports them every step:
+
+    - ``success``: ``+success_reward`` (1.0) when the TCP is within the target's grasp area
+      (position within the part's ``position_tolerance`` of the allowed segment and orientation
+      within its ``angle_tolerance``) without contact: the episode terminates.
+    - ``collision``: ``-collision_penalty`` (0.1) on any contact of the gripper with the floor,
+      a wall or a part (the target included): the episode terminates.
+    - ``shaping`` (dense, on by default): ``dense_scale (5) × (phi(s') - phi(s))`` with
+      ``phi = -(distance + dense_angle_weight × angle)`` on the goal grasp error (obs 24, 25);
       switch it at run time with :meth:`set_dense_reward` (the paper turns it off at 2/3 of
       training).
 
-    ## Episode end
+    ## Starting State
+    A fill drawn uniformly from the pool (``pool_size`` fills settled by physics from
+    ``pool_seed``, cached on disk), or a freshly settled one with ``{"fresh_fill": True}``.
+    The target is drawn uniformly among the parts of largest grasp clearance (``"any"``: among
+    all parts with a collision-free grasp; no such part: among all parts in the bin). The
+    pose estimate is disturbed once (see above). The TCP starts uniformly in x ∈ [-0.08,
+    0.08], y ∈ [-0.06, 0.06], z ∈ [0.20, 0.25] m (bin frame), pointing straight down, its
+    closing axis at a yaw uniform in [-π, π]. ``t`` = 0.
+
+    ## Episode End
     Terminated on success or collision; truncated after ``max_steps`` (200) steps. One step is
     one control period of ``control_dt`` = 0.04 s, so grasp duration = steps × 0.04 s.
 
+    ## Arguments
+    ``gymnasium.make(ENV_ID, **kwargs)`` or ``BinPickingEnv(config, **kwargs)``; every keyword
+    is a :class:`twin.env_config.EnvConfig` field (ranges: ``OPTION_RANGES`` there):
+
+    | argument | default | meaning |
+    |---|---|---|
+    | ``scene`` | 10 shifting rods in a KLT 4147 | :class:`twin.scene.SceneConfig` |
+    | ``parts`` | - | shorthand for ``scene.parts``: names, ``{name: n}`` or ``"rod:8,disc:2"`` |
+    | ``max_steps`` | 200 | truncation limit |
+    | ``control_dt`` | 0.04 s | robot time of one step |
+    | ``max_translation``, ``max_rotation`` | 0.01 m, 0.1 rad | a step at action 1.0 |
+    | ``action_mode`` | ``"full"`` | or ``"single_axis"`` (the paper's) |
+    | ``target_selection`` | ``"accessible"`` | or ``"any"`` graspable part |
+    | ``success_reward``, ``collision_penalty`` | 1.0, 0.1 | sparse reward terms |
+    | ``dense_reward``, ``dense_scale``, ``dense_angle_weight`` | on, 5.0, 0.3 m/rad | shaping |
+    | ``pose_noise_position``, ``pose_noise_angle`` | 2 mm, 2° | camera noise of the estimate |
+    | ``pool_size``, ``pool_seed`` | 64, 0 | the fills reset draws from |
+    | ``fill_cache_dir`` | ``"default"`` | fill cache folder (``None``: memory only) |
+
+    A change of any default here, of the observation layout or of the action kinematics is a
+    new env version: ``twin.ENV_DEFAULTS`` holds each registered version's fingerprint of
+    them and ``tests/twin/test_versions.py`` fails until a changed one is registered anew.
+
     ## Info
     ``is_success``, ``collision`` (``None``, ``"floor"``, ``"wall"``, ``"part"`` or
-    ``"target"``), ``distance`` and ``angle_error`` (true pose), ``target`` (part slot).
+    ``"target"``), ``distance`` and ``angle_error`` (true pose), ``target`` (part slot),
+    ``reward_terms`` (zeros at reset).
 
     ## Reset options
     ``{"snapshot": Snapshot}`` restores a saved scene exactly; ``{"fresh_fill": True}`` settles a
@@ -125,9 +156,12 @@ class BinPickingEnv(gym.Env):
     ## Version history
     v0: first version, 60 observations. v1: observations 60-68 (the planned approach) added;
     v0 is no longer registered, and demos recorded in v0 are refused for their shape.
+    ``info["reward_terms"]`` was added to v1 later without a new version: rewards,
+    observations and dynamics are unchanged to the bit.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    REWARD_TERMS: ClassVar[tuple[str, ...]] = ("success", "collision", "shaping")
 
     def __init__(
         self, config: EnvConfig | None = None, render_mode: str | None = None, **overrides: Any
@@ -154,8 +188,7 @@ class BinPickingEnv(gym.Env):
         self._radii = np.array([s.bounding_radius for s in self.scene.specs])
         self._axes = np.array([s.main_axis for s in self.scene.specs])
         self._hx, self._hy = cfg.scene.carrier.half_inner
-        self._single_axis = cfg.action_mode == "single_axis"
-        self._min_cos_tilt = math.cos(math.radians(75.0))
+        self._limits_of: tuple[EnvConfig, ActionLimits] | None = None
         self._obs = np.zeros(OBS_SIZE, dtype=np.float32)
         self._fill: Fill | None = None
         self._t = 0
@@ -168,6 +201,13 @@ class BinPickingEnv(gym.Env):
     def replay_state(self) -> np.ndarray:
         """The per-step state needed to replay an episode: TCP position (3) + quaternion (4)."""
         return np.array(self._p + self._q)
+
+    @property
+    def action_limits(self) -> ActionLimits:
+        """What :func:`twin.kinematics.apply_action` needs of this env's config (cached)."""
+        if self._limits_of is None or self._limits_of[0] is not self.config:
+            self._limits_of = (self.config, ActionLimits.of(self.config))
+        return self._limits_of[1]
 
     @property
     def target(self) -> int:
@@ -259,38 +299,10 @@ class BinPickingEnv(gym.Env):
         return self._observe(), self._info(None, False)
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (6,):
-            raise ValueError(f"action must have shape (6,), got {a.shape}")
-        ax, ay, az, rx, ry, rz = a.tolist()
-        total = ax + ay + az + rx + ry + rz
-        if total != total or total in (math.inf, -math.inf):
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        if self._single_axis:
-            k = int(np.argmax(np.abs(a)))
-            ax, ay, az, rx, ry, rz = [v if i == k else 0.0 for i, v in enumerate(a.tolist())]
-        cfg = self.config
-        mt, mr = cfg.max_translation, cfg.max_rotation
-        dx, dy, dz = _unit_clip(ax) * mt, _unit_clip(ay) * mt, _unit_clip(az) * mt
-        n2 = dx * dx + dy * dy + dz * dz
-        if n2 > mt * mt:
-            scale = mt / math.sqrt(n2)
-            dx, dy, dz = dx * scale, dy * scale, dz * scale
-        p = self._p
-        hx, hy = self._hx, self._hy
-        x, y, z = p[0] + dx, p[1] + dy, p[2] + dz
-        self._p = p = [
-            hx if x > hx else (-hx if x < -hx else x),
-            hy if y > hy else (-hy if y < -hy else y),
-            0.35 if z > 0.35 else (-0.02 if z < -0.02 else z),
-        ]
-        if rx or ry or rz:
-            q = quat_mul(
-                rotvec_quat(_unit_clip(rx) * mr, _unit_clip(ry) * mr, _unit_clip(rz) * mr), self._q
-            )
-            axes = quat_axes(q)
-            if -axes[2][2] >= self._min_cos_tilt:
-                self._q, self._tcp_axes = q, axes
+        move = apply_action(self.action_limits, self._p, self._q, action)
+        self._p = p = move.position
+        if move.axes is not None:
+            self._q, self._tcp_axes = move.wxyz, move.axes
         self._t += 1
         collision = self._collide()
         _, ty, tz = self._tcp_axes
@@ -302,25 +314,11 @@ class BinPickingEnv(gym.Env):
             and (angle <= area.angle_tolerance)
         )
         obs = self._observe()
-        reward = 0.0
-        if self.dense_reward:
-            potential = self._potential()
-            reward += cfg.dense_scale * (potential - self._last_potential)
-            self._last_potential = potential
-        if success:
-            reward += cfg.success_reward
-        elif collision is not None:
-            reward -= cfg.collision_penalty
+        terms = self._reward(collision, success)
         terminated = success or collision is not None
-        truncated = not terminated and self._t >= cfg.max_steps
-        info = {
-            "is_success": success,
-            "collision": collision,
-            "distance": dist,
-            "angle_error": angle,
-            "target": self._target,
-        }
-        return obs, reward, terminated, truncated, info
+        truncated = not terminated and self._t >= self.config.max_steps
+        info = self._info(collision, success, terms, error=(dist, angle))
+        return obs, _total(terms), terminated, truncated, info
 
     def render(self):
         if self.render_mode is not None:
@@ -447,17 +445,52 @@ class BinPickingEnv(gym.Env):
         dist, angle = self._est_err
         return -(dist + self.config.dense_angle_weight * angle)
 
-    def _info(self, collision, success) -> dict[str, Any]:
-        _, ty, tz = self._tcp_axes
-        _, dist, _, angle = self._true_target.error(self._p, ty, tz)
+    # -- reward and info -------------------------------------------------------------------
+    def _reward(self, collision: str | None, success: bool) -> dict[str, float]:
+        """The step's reward terms (the reward is their sum); updates the shaping potential.
+
+        Called after ``_observe`` (the potential reads its goal error). With shaping off the
+        potential is not updated: switching it back on shapes from the last shaped state.
+        """
+        cfg = self.config
+        shaping = 0.0
+        if self.dense_reward:
+            potential = self._potential()
+            shaping = cfg.dense_scale * (potential - self._last_potential)
+            self._last_potential = potential
+        return {
+            "success": cfg.success_reward if success else 0.0,
+            "collision": -cfg.collision_penalty if collision is not None and not success else 0.0,
+            "shaping": shaping,
+        }
+
+    def _info(
+        self,
+        collision: str | None,
+        success: bool,
+        terms: dict[str, float] | None = None,
+        *,
+        error: tuple[float, float] | None = None,
+    ) -> dict[str, Any]:
+        """The info of a step (and, with no terms yet, of a reset): the one place it is built.
+
+        ``error``: (distance, angle) to the true grasp when the caller has it already.
+        """
+        if error is None:
+            _, ty, tz = self._tcp_axes
+            _, dist, _, angle = self._true_target.error(self._p, ty, tz)
+        else:
+            dist, angle = error
         return {
             "is_success": success,
             "collision": collision,
             "distance": dist,
             "angle_error": angle,
             "target": self._target,
+            "reward_terms": terms if terms is not None else dict.fromkeys(self.REWARD_TERMS, 0.0),
         }
 
 
-def _unit_clip(v: float) -> float:
-    return 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
+def _total(terms: dict[str, float]) -> float:
+    """The reward of a step: the sum of its terms (at most one of them is not shaping)."""
+    return float(sum(terms.values(), 0.0))

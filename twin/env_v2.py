@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
 
-from twin.env import CONTACT_RANK, BinPickingEnv, _unit_clip
+from twin.env import CONTACT_RANK, BinPickingEnv, _total
 from twin.grasping import CollisionProbe, GraspTarget, candidate_grasps
+from twin.kinematics import apply_action
 from twin.lift_check import LiftCheck, LiftResult
-from twin.rotations import quat_axes, quat_mul, quat_to_mat, rotvec_quat
+from twin.rotations import quat_mul, quat_to_mat, rotvec_quat
 
 GRASP_DEPTH = (0.002, 0.012)  # m the fingertips reach past the grasp centre (rod: its axis)
 
@@ -98,6 +99,7 @@ class BinPickingEnvV2(BinPickingEnv):
     Every :class:`twin.env_config.EnvConfig` option (``gymnasium.make(ENV_ID_V2, **kwargs)``),
     plus ``gamma`` (0.99, the shaping discount; match the learner's, PPO config default 0.99),
     ``grasp_depth`` ((0.002, 0.012) m) and ``sweep_resolution`` (0.0005 m).
+    As for v1, a change of any of these defaults is a new version id (:mod:`twin.versions`).
 
     ## Info
     v1's keys plus ``grasp_pose`` (the grasp pose was reached), ``lift`` (``None`` or a dict of
@@ -110,6 +112,8 @@ class BinPickingEnvV2(BinPickingEnv):
     collision along the motion, potential-based shaping with ``gamma`` and ``phi = 0`` at
     terminals, the goal grasp point 3-7 mm deeper, reward terms in ``info``.
     """
+
+    REWARD_TERMS: ClassVar[tuple[str, ...]] = ("success", "collision", "drop", "shaping")
 
     def __init__(
         self,
@@ -154,27 +158,12 @@ class BinPickingEnvV2(BinPickingEnv):
 
     # -- gymnasium API ---------------------------------------------------------------------
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (6,):
-            raise ValueError(f"action must have shape (6,), got {a.shape}")
-        values = a.tolist()
-        total = sum(values)
-        if total != total or total in (math.inf, -math.inf):  # NaN or inf, without numpy calls
-            raise ValueError(f"action must be finite, got {values}")
-        if self._single_axis:
-            k = int(np.argmax(np.abs(a)))
-            values = [v if i == k else 0.0 for i, v in enumerate(values)]
         p0, q0 = self._p, self._q
-        p1, rotvec = self._move(values)
-        q1, axes = q0, self._tcp_axes
-        if rotvec is not None:
-            q = quat_mul(rotvec_quat(*rotvec), q0)
-            axes = quat_axes(q)
-            if -axes[2][2] >= self._min_cos_tilt:
-                q1 = q
-            else:
-                rotvec, axes = None, self._tcp_axes
-        self._p, self._q, self._tcp_axes = p1, q1, axes
+        move = apply_action(self.action_limits, p0, q0, action)
+        p1, rotvec = move.position, move.rotvec
+        self._p = p1
+        if move.axes is not None:
+            self._q, self._tcp_axes = move.wxyz, move.axes
         self._t += 1
         self.counters["steps"] += 1
         collision = self._sweep(p0, q0, p1, rotvec)
@@ -192,18 +181,15 @@ class BinPickingEnvV2(BinPickingEnv):
         obs = self._observe()
         terms = self._reward(collision, grasp, lift, terminated)
         truncated = not terminated and self._t >= self.config.max_steps
-        info = {
-            "is_success": held,
-            "collision": collision,
-            "distance": dist,
-            "angle_error": angle,
-            "target": self._target,
-            "grasp_pose": grasp,
-            "lift": None if lift is None else vars(lift).copy(),
-            "depth": depth,
-            "reward_terms": terms,
-        }
-        return obs, float(sum(terms.values())), terminated, truncated, info
+        info = self._info(
+            collision,
+            held,
+            terms,
+            grasp_error=(dist, depth, lateral, angle),
+            grasp=grasp,
+            lift=lift,
+        )
+        return obs, _total(terms), terminated, truncated, info
 
     # -- reward ----------------------------------------------------------------------------
     def _reward(
@@ -252,25 +238,6 @@ class BinPickingEnvV2(BinPickingEnv):
             if not self._probe.collides(pos + rot[:, 2] * depth, rot):
                 return depth
         return depths[0]
-
-    def _move(self, a: list[float]):
-        """The clipped TCP position after an action, and the rotation vector to apply (or None)."""
-        cfg = self.config
-        mt, mr = cfg.max_translation, cfg.max_rotation
-        dx, dy, dz = _unit_clip(a[0]) * mt, _unit_clip(a[1]) * mt, _unit_clip(a[2]) * mt
-        n2 = dx * dx + dy * dy + dz * dz
-        if n2 > mt * mt:
-            scale = mt / math.sqrt(n2)
-            dx, dy, dz = dx * scale, dy * scale, dz * scale
-        d = (dx, dy, dz)
-        hx, hy, p = self._hx, self._hy, self._p
-        x, y, z = p[0] + d[0], p[1] + d[1], p[2] + d[2]
-        p1 = [min(hx, max(-hx, x)), min(hy, max(-hy, y)), min(0.35, max(-0.02, z))]
-        rx, ry, rz = a[3:]
-        rotvec = None
-        if rx or ry or rz:
-            rotvec = (_unit_clip(rx) * mr, _unit_clip(ry) * mr, _unit_clip(rz) * mr)
-        return p1, rotvec
 
     def _sweep(self, p0, q0, p1, rotvec) -> str | None:
         """The most telling contact along the motion p0,q0 -> p1 (rotated by rotvec), or None."""
@@ -334,20 +301,24 @@ class BinPickingEnvV2(BinPickingEnv):
                 best = name
         return best, True
 
-    def _info(self, collision, success) -> dict[str, Any]:
-        """Reset's info: the keys a step reports, none of them set yet."""
-        dist, depth, _, angle = self._grasp_error()
-        return {
-            "is_success": success,
-            "collision": collision,
-            "distance": dist,
-            "angle_error": angle,
-            "target": self._target,
-            "grasp_pose": False,
-            "lift": None,
-            "depth": depth,
-            "reward_terms": dict.fromkeys(("success", "collision", "drop", "shaping"), 0.0),
-        }
+    def _info(
+        self,
+        collision: str | None,
+        success: bool,
+        terms: dict[str, float] | None = None,
+        *,
+        error: tuple[float, float] | None = None,
+        grasp_error: tuple[float, float, float, float] | None = None,
+        grasp: bool = False,
+        lift: LiftResult | None = None,
+    ) -> dict[str, Any]:
+        """v1's info plus the grasp keys; at reset (no terms, no grasp) none of them set yet."""
+        dist, depth, _, angle = grasp_error if grasp_error is not None else self._grasp_error()
+        info = super()._info(collision, success, terms, error=(dist, angle))
+        info["grasp_pose"] = grasp
+        info["lift"] = None if lift is None else vars(lift).copy()
+        info["depth"] = depth
+        return info
 
     def _collide(self) -> str | None:
         return self._contacts(self._p, self._q, 0.0)[0]

@@ -215,3 +215,27 @@ def test_observation_hands_over_the_planned_approach():
     offset = np.array([-0.03, 0.0, 0.0])
     assert np.allclose(obs[60:63], offset, atol=1e-5)
     assert np.allclose(obs[63:66], offset - (offset @ approach) * approach, atol=1e-5)
+
+
+def test_docstring_has_the_gymnasium_sections():
+    doc = twin.BinPickingEnv.__doc__
+    for section in ("## Action space", "## Rewards", "## Starting State", "## Episode End"):
+        assert section in doc
+    assert "## Arguments" in doc and "## Version history" in doc
+    for name in ("max_steps", "success_reward", "dense_angle_weight", "pool_seed"):
+        assert f"``{name}``" in doc  # every reward and observation option in the table
+
+
+def test_reward_terms_are_reported_and_sum_to_the_reward(env):
+    _, info = env.reset(seed=4)
+    assert info["reward_terms"] == {"success": 0.0, "collision": 0.0, "shaping": 0.0}
+    plan = planned_grasp(env)
+    env.place_tcp(plan.pregrasp, plan.rotation)
+    _, reward, _, _, info = env.step(np.array([0, 0, -0.5, 0, 0, 0], np.float32))
+    terms = info["reward_terms"]
+    assert terms["shaping"] != 0.0 and terms["success"] == terms["collision"] == 0.0
+    assert reward == sum(terms.values())
+    env.place_tcp(plan.position, plan.rotation)
+    _, reward, terminated, _, info = env.step(ZERO)
+    assert terminated and info["reward_terms"]["success"] == env.config.success_reward
+    assert reward == pytest.approx(sum(info["reward_terms"].values()))
