@@ -1,4 +1,5 @@
 // The studio's REST client shared by every page: the token, JSON requests, errors and toasts.
+import { el } from "./util.js";
 
 const TOKEN_KEY = "avstudio.token";
 const OPERATOR_KEY = "avstudio.operator";
@@ -43,7 +44,8 @@ export class ApiError extends Error {
   }
 }
 
-function detailText(body, status) {
+/** The sentence to show for a refused answer: the server's `detail` (FastAPI's 422 list joined). */
+export function detailText(body, status) {
   if (!body || body.detail === undefined) return `the server answered ${status}`;
   const d = body.detail;
   if (typeof d === "string") return d;
@@ -102,10 +104,10 @@ export async function loginViser() {
  * The page a session opens in viser, on this page's own origin (`viser_url` may name the host
  * differently, e.g. localhost vs 127.0.0.1, and the viser cookie belongs to this origin).
  */
-export function viserSessionUrl(session) {
+export function viserSessionUrl(session, base = window.location.href) {
   if (!session.viser_url) throw new Error("the server runs without viser (no viser_url)");
-  const given = new URL(session.viser_url, window.location.href);
-  const url = new URL(given.pathname + given.search, window.location.href);
+  const given = new URL(session.viser_url, base);
+  const url = new URL(given.pathname + given.search, base);
   if (!url.searchParams.get("session")) url.searchParams.set("session", session.id);
   return url.toString();
 }
@@ -120,9 +122,9 @@ export async function openViser(session, label = "the session in viser") {
  * The WebXR client for a session, on this page's own origin: the pages and the API share a port,
  * and the token lives in this origin's localStorage (`xr_url` may name the host differently).
  */
-export function xrSessionUrl(session, { emulate = false } = {}) {
-  const given = new URL(session.xr_url || "/xr.html", window.location.href);
-  const url = new URL(given.pathname + given.search, window.location.href);
+export function xrSessionUrl(session, { emulate = false, base = window.location.href } = {}) {
+  const given = new URL(session.xr_url || "/xr.html", base);
+  const url = new URL(given.pathname + given.search, base);
   if (!url.searchParams.get("session")) url.searchParams.set("session", session.id);
   if (emulate) url.searchParams.set("emulate", "1");
   return url.toString();
@@ -131,32 +133,35 @@ export function xrSessionUrl(session, { emulate = false } = {}) {
 /** Open a URL in a new tab; if the browser blocks it, offer a link in a toast instead. */
 export function openTab(url, label) {
   const win = window.open(url, "_blank");
-  if (!win) toast(`Pop-up blocked: <a href="${escapeHtml(url)}" target="_blank">${escapeHtml(label)}</a>`, "info", 15000, true);
+  if (!win) {
+    const link = el("a", { href: url, target: "_blank", text: label });
+    toast(el("span", {}, "Pop-up blocked: ", link), "info", 15000);
+  }
   return win;
 }
 
 function toastBox() {
   let box = document.getElementById("toasts");
   if (!box) {
-    box = document.createElement("div");
-    box.id = "toasts";
-    box.setAttribute("role", "status");
-    box.setAttribute("aria-live", "polite");
+    box = el("div", { id: "toasts", attrs: { role: "status", "aria-live": "polite" } });
     document.body.append(box);
   }
   return box;
 }
 
-/** A short message in the corner; errors stay longer. */
-export function toast(message, kind = "info", ms = kind === "error" ? 8000 : 3000, html = false) {
-  const el = document.createElement("div");
-  el.className = `toast ${kind}`;
-  if (html) el.innerHTML = message;
-  else el.textContent = message;
-  el.addEventListener("click", () => el.remove());
-  toastBox().append(el);
-  window.setTimeout(() => el.remove(), ms);
-  return el;
+/** A short message in the corner (text, or a node such as a link); errors stay longer. */
+export function toast(message, kind = "info", ms = kind === "error" ? 8000 : 3000) {
+  const box = el("div", { className: `toast ${kind}` }, message);
+  box.addEventListener("click", () => box.remove());
+  toastBox().append(box);
+  window.setTimeout(() => box.remove(), ms);
+  return box;
+}
+
+/** What to tell a person about a failure: the server's `detail`, else the error's message. */
+export function errorText(err) {
+  if (err instanceof ApiError) return err.detail;
+  return err?.detail || err?.message || String(err);
 }
 
 /** Run an async action from a button; show the server's `detail` when it fails. */
@@ -164,21 +169,7 @@ export async function guarded(what, fn) {
   try {
     return await fn();
   } catch (err) {
-    const detail = err instanceof ApiError ? err.detail : err.message;
-    toast(`${what} failed: ${detail}`, "error");
+    toast(`${what} failed: ${errorText(err)}`, "error");
     return undefined;
   }
-}
-
-export function escapeHtml(text) {
-  return String(text ?? "").replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
-}
-
-export function formatAge(seconds) {
-  if (seconds === null || seconds === undefined) return "–";
-  const s = Math.max(0, Math.round(seconds));
-  if (s < 90) return `${s} s`;
-  if (s < 5400) return `${Math.round(s / 60)} min`;
-  if (s < 172800) return `${(s / 3600).toFixed(1)} h`;
-  return `${Math.round(s / 86400)} d`;
 }

@@ -1,8 +1,9 @@
-// The landing page: studio status, operator and token, and the buttons that open work.
+// The landing page: studio status, operator and token, the live sessions, the buttons that open
+// work. `healthView` and `sessionRow` are pure views; `main()` (index.html) wires the page.
 import {
   adoptTokenFromUrl,
   api,
-  escapeHtml,
+  errorText,
   getOperator,
   getToken,
   guarded,
@@ -14,8 +15,83 @@ import {
   toast,
   xrSessionUrl,
 } from "./api.js";
+import { $, badge, el, emptyRow, orDash, route } from "./util.js";
 
-const $ = (sel) => document.querySelector(sel);
+const REFRESH_MS = 5000;
+const SESSION_COLUMNS = 7;
+
+/** The status panel's texts for a `GET /api/health` answer (`base`: this page's URL). */
+export function healthView(health, base) {
+  return {
+    status: health.status,
+    badgeClass: `badge ${health.status === "ok" ? "ok" : "bad"}`,
+    version: health.version ? `version ${health.version}` : "",
+    sessions: orDash(health.sessions),
+    demos: orDash(health.counts?.demos),
+    faults: orDash(health.counts?.faults_open),
+    policy: health.active_policy || "none",
+    // on this page's origin: the viser cookie belongs to it (see api.js viserSessionUrl)
+    viserUrl: health.viser_url ? new URL(new URL(health.viser_url).pathname, base).toString() : null,
+  };
+}
+
+/** The status panel when the server cannot be asked. */
+export function unreachableView(err) {
+  return { status: "unreachable", badgeClass: "badge bad", version: errorText(err) };
+}
+
+/** One live session: id, mode, operator, input, step, recording, and its three buttons. */
+export function sessionRow(session, { onViser, onXr, onClose }) {
+  const button = (text, act, onclick, className) =>
+    el("button", { dataset: { act }, className, onclick }, text);
+  return el(
+    "tr",
+    { dataset: { session: session.id } },
+    el("td", { className: "mono", text: session.id }),
+    el("td", { text: session.mode }),
+    el("td", { text: session.operator }),
+    el("td", { text: session.input_device }),
+    el("td", { className: "num", text: orDash(session.state?.step) }),
+    el("td", {}, badge(session.state?.recording)),
+    el(
+      "td",
+      {},
+      el(
+        "div",
+        { className: "row" },
+        button("viser", "viser", onViser),
+        button("WebXR", "xr", onXr),
+        button("Close", "close", onClose, "danger"),
+      ),
+    ),
+  );
+}
+
+/** The sessions table's rows: one a session, or a sentence when there is none. */
+export function sessionRows(sessions, actionsFor) {
+  if (!sessions.length) return [emptyRow(SESSION_COLUMNS, "No sessions. Open one above.")];
+  return sessions.map((s) => sessionRow(s, actionsFor(s)));
+}
+
+function showHealth(view) {
+  const status = $("#status");
+  status.textContent = view.status;
+  status.className = view.badgeClass;
+  $("#version").textContent = view.version;
+  if (!("sessions" in view)) return; // unreachable: the counts keep what was last known
+  $("#sessions-count").textContent = view.sessions;
+  $("#demos-count").textContent = view.demos;
+  $("#faults-count").textContent = view.faults;
+  $("#active-policy").textContent = view.policy;
+  const link = $("#viser-link");
+  if (view.viserUrl) {
+    link.href = view.viserUrl;
+    link.textContent = view.viserUrl;
+  } else {
+    link.removeAttribute("href");
+    link.textContent = "not running";
+  }
+}
 
 function showTokenState() {
   $("#token-state").textContent = getToken()
@@ -23,87 +99,56 @@ function showTokenState() {
     : "No token saved: the studio can be looked at but not changed.";
 }
 
-async function refreshHealth() {
-  try {
-    const h = await api("/api/health");
-    const badge = $("#status");
-    badge.textContent = h.status;
-    badge.className = `badge ${h.status === "ok" ? "ok" : "bad"}`;
-    $("#version").textContent = h.version ? `version ${h.version}` : "";
-    $("#sessions-count").textContent = h.sessions ?? "–";
-    $("#demos-count").textContent = h.counts?.demos ?? "–";
-    $("#faults-count").textContent = h.counts?.faults_open ?? "–";
-    $("#active-policy").textContent = h.active_policy || "none";
-    const link = $("#viser-link");
-    if (h.viser_url) {
-      // on this page's origin: the viser cookie belongs to it (see api.js viserSessionUrl)
-      const url = new URL(new URL(h.viser_url).pathname, window.location.href).toString();
-      link.href = url;
-      link.textContent = url;
-    } else {
-      link.removeAttribute("href");
-      link.textContent = "not running";
-    }
-  } catch (err) {
-    const badge = $("#status");
-    badge.textContent = "unreachable";
-    badge.className = "badge bad";
-    $("#version").textContent = err.detail || err.message;
-  }
+/** Set the viser cookie whenever a token is known (the viser link then opens directly). */
+function loginQuietly() {
+  loginViser().catch((err) => toast(`viser sign-in failed: ${errorText(err)}`, "error"));
 }
 
-async function refreshSessions() {
-  let sessions;
-  try {
-    sessions = await api("/api/sessions");
-  } catch {
-    return;
-  }
-  const body = $("#sessions tbody");
-  body.innerHTML = sessions.length
-    ? ""
-    : '<tr><td colspan="7" class="muted">No sessions. Open one above.</td></tr>';
-  for (const s of sessions) {
-    const tr = document.createElement("tr");
-    tr.dataset.session = s.id;
-    tr.innerHTML = `<td class="mono">${escapeHtml(s.id)}</td><td>${escapeHtml(s.mode)}</td>
-      <td>${escapeHtml(s.operator)}</td><td>${escapeHtml(s.input_device)}</td>
-      <td class="num">${s.state?.step ?? "–"}</td>
-      <td><span class="badge ${escapeHtml(s.state?.recording)}">${escapeHtml(s.state?.recording)}</span></td>
-      <td><div class="row"><button data-act="viser">viser</button><button data-act="xr">WebXR</button>
-        <button data-act="close" class="danger">Close</button></div></td>`;
-    tr.querySelector('[data-act="viser"]').onclick = () =>
-      guarded("Opening viser", () => openViser(s, "viser"));
-    tr.querySelector('[data-act="xr"]').onclick = () =>
-      openTab(xrSessionUrl(s, { emulate: $("#emulate").checked }), "WebXR client");
-    tr.querySelector('[data-act="close"]').onclick = () =>
-      guarded("Closing the session", async () => {
-        await api(`/api/sessions/${encodeURIComponent(s.id)}`, { method: "DELETE" });
-        toast(`Session ${s.id} closed`, "ok");
-        refresh();
-      });
-    body.append(tr);
-  }
-}
-
-function refresh() {
-  refreshHealth();
-  refreshSessions();
-}
-
-async function openSession(inputDevice) {
+function openSession(inputDevice) {
   return api("/api/sessions", {
     method: "POST",
     body: { mode: "vr", operator: getOperator(), input_device: inputDevice },
   });
 }
 
-/** Set the viser cookie whenever a token is known (the viser link then opens directly). */
-function loginQuietly() {
-  loginViser().catch((err) => toast(`viser sign-in failed: ${err.detail || err.message}`, "error"));
-}
+/** Wire the landing page: forms, buttons, and a refresh every few seconds. */
+export function main() {
+  const emulated = () => $("#emulate").checked;
 
-function init() {
+  async function refreshHealth() {
+    try {
+      showHealth(healthView(await api("/api/health"), window.location.href));
+    } catch (err) {
+      showHealth(unreachableView(err));
+    }
+  }
+
+  const actionsFor = (s) => ({
+    onViser: () => guarded("Opening viser", () => openViser(s, "viser")),
+    onXr: () => openTab(xrSessionUrl(s, { emulate: emulated() }), "WebXR client"),
+    onClose: () =>
+      guarded("Closing the session", async () => {
+        await api(route`/api/sessions/${s.id}`, { method: "DELETE" });
+        toast(`Session ${s.id} closed`, "ok");
+        refresh();
+      }),
+  });
+
+  async function refreshSessions() {
+    let sessions;
+    try {
+      sessions = await api("/api/sessions");
+    } catch {
+      return;
+    }
+    $("#sessions tbody").replaceChildren(...sessionRows(sessions, actionsFor));
+  }
+
+  function refresh() {
+    refreshHealth();
+    refreshSessions();
+  }
+
   adoptTokenFromUrl();
   loginQuietly();
   $("#operator").value = getOperator();
@@ -127,12 +172,10 @@ function init() {
   $("#open-xr").addEventListener("click", () =>
     guarded("Opening the WebXR client", async () => {
       const s = await openSession("webxr");
-      openTab(xrSessionUrl(s, { emulate: $("#emulate").checked }), "the WebXR client");
+      openTab(xrSessionUrl(s, { emulate: emulated() }), "the WebXR client");
       refresh();
     }),
   );
   refresh();
-  window.setInterval(refresh, 5000);
+  window.setInterval(refresh, REFRESH_MS);
 }
-
-init();

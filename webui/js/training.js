@@ -1,145 +1,189 @@
 // The landing page's "Training & policies" panel: start a job, its live progress (polls
 // GET /api/train) with a Cancel button per queued or running job, the policy list with
 // activate buttons, and the per-version success plot (GET /api/inference/stats.png, shown
-// only when the server answers it).
-import { api, escapeHtml, guarded, toast } from "./api.js";
+// only when the server answers it). `jobRow` and `policyRow` are pure views; `main()`
+// (index.html) wires the panel.
+import { api, guarded, toast } from "./api.js";
+import {
+  $,
+  badge,
+  el,
+  emptyRow,
+  formatEta,
+  formatNumber,
+  formatPercent,
+  formatSteps,
+  route,
+} from "./util.js";
 
-const $ = (sel) => document.querySelector(sel);
 const POLL_MS = 1000;
+const STATS_POLL_MS = 10000;
 const STATS_URL = "/api/inference/stats.png";
 const CANCELLABLE = ["queued", "running"];
+const JOB_COLUMNS = 9;
+const POLICY_COLUMNS = 6;
 
-function fmt(value, digits = 3, sign = true) {
-  if (value === null || value === undefined) return "–";
-  return `${sign && value >= 0 ? "+" : ""}${Number(value).toFixed(digits)}`;
-}
-
-function eta(seconds, status) {
-  if (status !== "running" || seconds === null || seconds === undefined) return "–";
-  const s = Math.max(0, Math.round(seconds));
-  return s < 90 ? `${s} s` : `${Math.floor(s / 60)} min`;
-}
-
-function jobRow(job) {
+/** How far a job is: steps done, the total, and the progress bar's value (full once done). */
+export function jobProgress(job) {
   const p = job.progress || {};
   const total = p.total || job.steps || 0;
   const step = p.step || 0;
-  const value = job.status === "done" ? total || 1 : step;
-  const tr = document.createElement("tr");
-  tr.dataset.job = job.job_id;
-  tr.dataset.status = job.status;
-  const why = job.error ? ` title="${escapeHtml(job.error)}"` : "";
-  tr.innerHTML = `<td class="mono">${escapeHtml(job.job_id)}</td><td>${escapeHtml(job.method)}</td>
-    <td><span class="badge ${escapeHtml(job.status)}"${why}>${escapeHtml(job.status)}</span></td>
-    <td><progress max="${total || 1}" value="${value}"></progress>
-      <span class="step">${step.toLocaleString()}${total ? ` / ${total.toLocaleString()}` : ""}</span></td>
-    <td class="num">${fmt(p.mean_reward)}</td>
-    <td class="num">${p.success === null || p.success === undefined ? "–" : `${Math.round(100 * p.success)} %`}</td>
-    <td class="num">${eta(p.eta_s, job.status)}</td>
-    <td class="mono">${escapeHtml(job.policy_version || (job.error ? job.error.slice(0, 60) : ""))}</td>
-    <td>${CANCELLABLE.includes(job.status) ? '<button data-act="cancel">Cancel</button>' : ""}</td>`;
-  const cancel = tr.querySelector('[data-act="cancel"]');
-  if (cancel) {
-    cancel.onclick = () => {
-      cancel.disabled = true;
+  return { step, total, value: job.status === "done" ? total || 1 : step };
+}
+
+/** One training job; `onCancel(job, button)` is offered while it is queued or running. */
+export function jobRow(job, { onCancel }) {
+  const p = job.progress || {};
+  const { step, total, value } = jobProgress(job);
+  const status = badge(job.status);
+  if (job.error) status.title = job.error;
+  let cancel = null;
+  if (CANCELLABLE.includes(job.status)) {
+    cancel = el("button", { dataset: { act: "cancel" } }, "Cancel");
+    cancel.onclick = () => onCancel(job, cancel);
+  }
+  return el(
+    "tr",
+    { dataset: { job: job.job_id, status: job.status } },
+    el("td", { className: "mono", text: job.job_id }),
+    el("td", { text: job.method }),
+    el("td", {}, status),
+    el(
+      "td",
+      {},
+      el("progress", { max: total || 1, value }),
+      " ",
+      el("span", { className: "step", text: formatSteps(step, total) }),
+    ),
+    el("td", { className: "num", text: formatNumber(p.mean_reward) }),
+    el("td", { className: "num", text: formatPercent(p.success) }),
+    el("td", { className: "num", text: formatEta(p.eta_s, job.status) }),
+    el("td", { className: "mono", text: job.policy_version || (job.error ? job.error.slice(0, 60) : "") }),
+    el("td", {}, cancel),
+  );
+}
+
+/** One registered policy: the active one says so, the others offer `onActivate(policy)`. */
+export function policyRow(policy, { onActivate }) {
+  const m = policy.metrics || {};
+  const state = policy.active
+    ? badge("ok", "active")
+    : el("button", { dataset: { act: "activate" }, onclick: () => onActivate(policy) }, "Activate");
+  return el(
+    "tr",
+    { dataset: { version: policy.version } },
+    el("td", { className: "mono", text: policy.version }),
+    el("td", { text: policy.method }),
+    el("td", { text: policy.created_at }),
+    el("td", { className: "num", text: formatPercent(m.final_success) }),
+    el("td", { className: "num", text: formatNumber(m.final_reward) }),
+    el("td", {}, state),
+  );
+}
+
+/** The jobs table, newest first. */
+export function jobRows(jobs, actions) {
+  if (!jobs.length) return [emptyRow(JOB_COLUMNS, "No training jobs yet.")];
+  return jobs
+    .slice()
+    .reverse()
+    .map((job) => jobRow(job, actions));
+}
+
+/** The policies table, newest first. */
+export function policyRows(policies, actions) {
+  if (!policies.length) return [emptyRow(POLICY_COLUMNS, "No policies yet: train one above.")];
+  return policies
+    .slice()
+    .reverse()
+    .map((p) => policyRow(p, actions));
+}
+
+/** The body of a `POST /api/train` from the form's values (no steps: the server's default). */
+export function trainRequest(method, stepsText) {
+  const steps = Number.parseInt(stepsText, 10);
+  return Number.isFinite(steps) ? { method, steps } : { method };
+}
+
+/** Poll `GET path` and redraw `tbody` with `rows(answer)` only when the answer changed. */
+function tableRefresher(path, tbody, rows) {
+  let shown = "";
+  return async () => {
+    let answer;
+    try {
+      answer = await api(path);
+    } catch {
+      return;
+    }
+    const text = JSON.stringify(answer);
+    if (text === shown) return; // unchanged: leave the table alone
+    shown = text;
+    $(tbody).replaceChildren(...rows(answer));
+  };
+}
+
+/** The success plot, shown exactly when the server answers it with an image. */
+function statsRefresher() {
+  let version = "";
+  return async () => {
+    let res;
+    try {
+      res = await fetch(STATS_URL, { method: "GET", cache: "no-store" });
+    } catch {
+      res = null;
+    }
+    const figure = $("#stats-figure");
+    if (!res || !res.ok || !(res.headers.get("content-type") || "").startsWith("image/")) {
+      figure.hidden = true;
+      return;
+    }
+    const blob = await res.blob();
+    const seen = `${blob.size}:${res.headers.get("etag") || res.headers.get("last-modified") || ""}`;
+    if (seen !== version) {
+      version = seen;
+      const img = $("#stats-plot");
+      if (img.src.startsWith("blob:")) URL.revokeObjectURL(img.src);
+      img.src = URL.createObjectURL(blob);
+    }
+    figure.hidden = false;
+  };
+}
+
+/** Wire the training panel: the start form, the job and policy tables, the plot. */
+export function main() {
+  const jobActions = {
+    onCancel: (job, button) => {
+      button.disabled = true;
       guarded("Cancelling the training job", async () => {
-        const done = await api(`/api/train/${encodeURIComponent(job.job_id)}/cancel`, { method: "POST" });
+        const done = await api(route`/api/train/${job.job_id}/cancel`, { method: "POST" });
         toast(`Training job ${done.job_id} is ${done.status}`, "ok");
       }).finally(refreshJobs);
-    };
-  }
-  return tr;
-}
+    },
+  };
+  const policyActions = {
+    onActivate: (policy) =>
+      guarded("Activating the policy", async () => {
+        await api(route`/api/policies/${policy.version}/activate`, { method: "POST" });
+        toast(`Policy ${policy.version} is active`, "ok");
+        refreshPolicies();
+      }),
+  };
+  const refreshJobs = tableRefresher("/api/train", "#jobs tbody", (jobs) => jobRows(jobs, jobActions));
+  const refreshPolicies = tableRefresher("/api/policies", "#policies tbody", (policies) =>
+    policyRows(policies, policyActions),
+  );
+  const refreshStats = statsRefresher();
+  const refresh = () => {
+    refreshJobs();
+    refreshPolicies();
+  };
 
-let jobsShown = "";
-async function refreshJobs() {
-  let jobs;
-  try {
-    jobs = await api("/api/train");
-  } catch {
-    return;
-  }
-  const text = JSON.stringify(jobs);
-  if (text === jobsShown) return; // unchanged: leave the table alone
-  jobsShown = text;
-  const body = $("#jobs tbody");
-  body.innerHTML = jobs.length ? "" : '<tr><td colspan="9" class="muted">No training jobs yet.</td></tr>';
-  for (const job of jobs.slice().reverse()) body.append(jobRow(job));
-}
-
-let policiesShown = "";
-async function refreshPolicies() {
-  let policies;
-  try {
-    policies = await api("/api/policies");
-  } catch {
-    return;
-  }
-  const text = JSON.stringify(policies);
-  if (text === policiesShown) return;
-  policiesShown = text;
-  const body = $("#policies tbody");
-  body.innerHTML = policies.length ? "" : '<tr><td colspan="6" class="muted">No policies yet: train one above.</td></tr>';
-  for (const p of policies.slice().reverse()) {
-    const m = p.metrics || {};
-    const tr = document.createElement("tr");
-    tr.dataset.version = p.version;
-    const success = m.final_success === null || m.final_success === undefined ? "–" : `${Math.round(100 * m.final_success)} %`;
-    tr.innerHTML = `<td class="mono">${escapeHtml(p.version)}</td><td>${escapeHtml(p.method)}</td>
-      <td>${escapeHtml(p.created_at)}</td><td class="num">${success}</td><td class="num">${fmt(m.final_reward)}</td>
-      <td>${p.active ? '<span class="badge ok">active</span>' : '<button data-act="activate">Activate</button>'}</td>`;
-    const button = tr.querySelector('[data-act="activate"]');
-    if (button) {
-      button.onclick = () =>
-        guarded("Activating the policy", async () => {
-          await api(`/api/policies/${encodeURIComponent(p.version)}/activate`, { method: "POST" });
-          toast(`Policy ${p.version} is active`, "ok");
-          refreshPolicies();
-        });
-    }
-    body.append(tr);
-  }
-}
-
-let statsVersion = "";
-async function refreshStats() {
-  // The plot exists once the inference runner has statistics; show it only when it answers 200.
-  let res;
-  try {
-    res = await fetch(STATS_URL, { method: "GET", cache: "no-store" });
-  } catch {
-    res = null;
-  }
-  const figure = $("#stats-figure");
-  if (!res || !res.ok || !(res.headers.get("content-type") || "").startsWith("image/")) {
-    figure.hidden = true;
-    return;
-  }
-  const blob = await res.blob();
-  const version = `${blob.size}:${res.headers.get("etag") || res.headers.get("last-modified") || ""}`;
-  if (version !== statsVersion) {
-    statsVersion = version;
-    const img = $("#stats-plot");
-    if (img.src.startsWith("blob:")) URL.revokeObjectURL(img.src);
-    img.src = URL.createObjectURL(blob);
-  }
-  figure.hidden = false;
-}
-
-function refresh() {
-  refreshJobs();
-  refreshPolicies();
-}
-
-function init() {
   $("#train-form").addEventListener("submit", (ev) => {
     ev.preventDefault();
     const button = $("#train-start");
     button.disabled = true;
     guarded("Starting training", async () => {
-      const steps = Number.parseInt($("#train-steps").value, 10);
-      const body = { method: $("#train-method").value };
-      if (Number.isFinite(steps)) body.steps = steps;
+      const body = trainRequest($("#train-method").value, $("#train-steps").value);
       const job = await api("/api/train", { method: "POST", body });
       toast(`Training job ${job.job_id} is ${job.status}`, "ok");
     }).finally(() => {
@@ -150,7 +194,5 @@ function init() {
   refresh();
   refreshStats();
   window.setInterval(refresh, POLL_MS);
-  window.setInterval(refreshStats, 10000);
+  window.setInterval(refreshStats, STATS_POLL_MS);
 }
-
-init();

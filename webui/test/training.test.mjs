@@ -1,0 +1,90 @@
+// The training panel's views: a job's progress and buttons, a policy's row, the start request.
+import assert from "node:assert/strict";
+import { test } from "node:test";
+
+import { jobProgress, jobRow, jobRows, policyRow, policyRows, trainRequest } from "../js/training.js";
+import { withDocument } from "./fake_dom.mjs";
+
+const running = {
+  job_id: "j1",
+  method: "rl",
+  status: "running",
+  steps: 4096,
+  progress: { step: 1024, total: 4096, mean_reward: 0.25, success: 0.5, eta_s: 120 },
+};
+
+test("jobProgress: a done job's bar is full, an unknown total falls back to the asked steps", () => {
+  assert.deepEqual(jobProgress(running), { step: 1024, total: 4096, value: 1024 });
+  assert.deepEqual(jobProgress({ status: "done", steps: 100, progress: { step: 90 } }), {
+    step: 90,
+    total: 100,
+    value: 100,
+  });
+  assert.deepEqual(jobProgress({ status: "queued" }), { step: 0, total: 0, value: 0 });
+  assert.equal(jobProgress({ status: "done" }).value, 1);
+});
+
+test("jobRow: cells, progress bar and a Cancel button while the job can be cancelled", () =>
+  withDocument(() => {
+    const cancelled = [];
+    const row = jobRow(running, { onCancel: (job, button) => cancelled.push([job.job_id, button]) });
+    assert.deepEqual(row.dataset, { job: "j1", status: "running" });
+    const cells = row.children.map((td) => td.textContent);
+    const steps = ` ${(1024).toLocaleString()} / ${(4096).toLocaleString()}`;
+    assert.deepEqual(cells, ["j1", "rl", "running", steps, "+0.250", "50 %", "2 min", "", "Cancel"]);
+    const bar = row.querySelector("progress");
+    assert.deepEqual([bar.max, bar.value], [4096, 1024]);
+    const button = row.querySelector('button[data-act="cancel"]');
+    button.click();
+    assert.deepEqual(cancelled, [["j1", button]]);
+  }));
+
+test("jobRow: a failed job says why in the badge's title and the last cell, without Cancel", () =>
+  withDocument(() => {
+    const error = "no trainer service is reachable on the bus <script>alert(1)</script>".repeat(2);
+    const row = jobRow({ job_id: "j2", method: "ref", status: "failed", error }, { onCancel: () => {} });
+    assert.equal(row.querySelector(".badge").title, error);
+    assert.equal(row.children[7].textContent, error.slice(0, 60));
+    assert.equal(row.querySelector("button"), null);
+    assert.equal(row.querySelector("script"), null, "the error text is text, not markup");
+    assert.equal(row.children[4].textContent, "–");
+    assert.equal(row.children[6].textContent, "–");
+  }));
+
+test("policyRow: the active policy has a badge, others an Activate button", () =>
+  withDocument(() => {
+    const activated = [];
+    const policy = {
+      version: "v3",
+      method: "ref",
+      created_at: "2026-12-17T10:00:00Z",
+      active: false,
+      metrics: { final_success: 0.875, final_reward: -0.5 },
+    };
+    const row = policyRow(policy, { onActivate: (p) => activated.push(p.version) });
+    assert.equal(row.dataset.version, "v3");
+    assert.deepEqual(
+      row.children.map((td) => td.textContent),
+      ["v3", "ref", "2026-12-17T10:00:00Z", "88 %", "-0.500", "Activate"],
+    );
+    row.querySelector('button[data-act="activate"]').click();
+    assert.deepEqual(activated, ["v3"]);
+    const active = policyRow({ ...policy, active: true, metrics: undefined }, { onActivate: () => {} });
+    assert.equal(active.querySelector(".badge").className, "badge ok");
+    assert.equal(active.querySelector(".badge").textContent, "active");
+    assert.equal(active.children[3].textContent, "–");
+  }));
+
+test("jobRows and policyRows list the newest first, or say the table is empty", () =>
+  withDocument(() => {
+    const rows = jobRows([{ ...running, job_id: "old" }, { ...running, job_id: "new" }], { onCancel() {} });
+    assert.deepEqual(rows.map((r) => r.dataset.job), ["new", "old"]);
+    assert.equal(jobRows([], {})[0].textContent, "No training jobs yet.");
+    assert.equal(policyRows([], {})[0].textContent, "No policies yet: train one above.");
+  }));
+
+test("trainRequest sends steps only when the field holds a number", () => {
+  assert.deepEqual(trainRequest("rl", "4096"), { method: "rl", steps: 4096 });
+  assert.deepEqual(trainRequest("ref", ""), { method: "ref" });
+  assert.deepEqual(trainRequest("ref", "many"), { method: "ref" });
+});
