@@ -1,5 +1,6 @@
 // The head-up display: the same lines in a DOM box (desktop) and on a panel in the 3D scene (VR).
 import * as THREE from "three";
+import { el } from "./util.js";
 
 export class Hud {
   constructor(element) {
@@ -35,14 +36,8 @@ export class Hud {
   show(lines) {
     if (lines.join("\n") === this.lines.join("\n")) return;
     this.lines = lines;
-    this.element.replaceChildren(
-      ...lines.map((text, i) => {
-        const div = document.createElement("div");
-        if (i === 0) div.className = "title";
-        div.textContent = text;
-        return div;
-      }),
-    );
+    const rows = lines.map((text, i) => el("div", { className: i === 0 ? "title" : undefined, text }));
+    this.element.replaceChildren(...rows);
     const ctx = this.canvas.getContext("2d");
     ctx.clearRect(0, 0, this.canvas.width, this.canvas.height);
     ctx.fillStyle = "rgba(20, 24, 32, 0.82)";
