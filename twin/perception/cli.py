@@ -13,7 +13,7 @@ from rich.table import Table
 from twin.perception.errors import PerceptionError
 
 console = Console()
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)  # one line, however long
 
 
 def _parse_model(item: str) -> tuple[str, object]:

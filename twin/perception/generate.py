@@ -31,6 +31,7 @@ from twin.perception.frames import observation_from_frame, scene_models
 from twin.perception.io import Intrinsics, depth_to_cloud, load_cloud, load_depth
 from twin.perception.models import PartModel
 from twin.perception.pipeline import perceive, resolve_models
+from twin.perception.sanity import check_camera_frame, check_cloud_range
 from twin.perception.segment import estimate_bin_pose
 from twin.sensor import DepthCamera, NoiseModel, VirtualSensor
 from twin.snapshot import Snapshot
@@ -105,6 +106,8 @@ def load_observation(
             drop_invalid=drop_invalid,
         )
         intr = Intrinsics.parse(intrinsics) if intrinsics is not None else None
+        check_cloud_range(points, units)
+        check_camera_frame(points)
         return Observation(points, intrinsics=intr, extrinsics=ext, bin=prior)
     if depth_scale is None or intrinsics is None:
         raise PerceptionError("a depth image needs --depth-scale S and --intrinsics fx,fy,cx,cy")

@@ -19,6 +19,7 @@ import numpy as np
 
 from twin.perception.cloud_files import MAX_POINTS, parse_cloud
 from twin.perception.errors import PerceptionError
+from twin.perception.sanity import check_depth_scale
 
 CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
@@ -85,6 +86,17 @@ class Intrinsics:
                 f"focal lengths fx={self.fx}, fy={self.fy} px are implausible for a "
                 f"{width}×{height} image (field of view over 160° or under 1°): "
                 "intrinsics must be in pixels for this resolution"
+            )
+        if not 0.67 <= self.fx / self.fy <= 1.5:
+            raise PerceptionError(
+                f"fx={self.fx} and fy={self.fy} px differ by more than 1.5×: a depth camera's "
+                "pixels are square; check the order fx,fy,cx,cy"
+            )
+        if abs(self.cx - width / 2) > 0.3 * width or abs(self.cy - height / 2) > 0.3 * height:
+            raise PerceptionError(
+                f"principal point ({self.cx}, {self.cy}) is far from the centre of the "
+                f"{width}×{height} depth image: are the intrinsics for another resolution "
+                "(or cx, cy swapped)?"
             )
 
     @property
@@ -220,6 +232,7 @@ def load_depth(
             "points per scan (crop or bin the image)"
         )
     intr.check_image(width, height)
+    check_depth_scale(image, scale)
     depth = image.astype(np.float32)
     depth *= np.float32(scale)
     return depth, intr
