@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, NoReturn
+from typing import Annotated
 
 import typer
+
+from demos_store import StoreError
+from demos_store.cli_exit import fail
 
 app = typer.Typer(
     help="Train bin-picking policies with weighted RL-IL (PPO/SAC + BC + GAIL).",
@@ -77,27 +80,26 @@ def train_command(
         if n_envs is not None:
             cfg = cfg.with_overrides(**{"env.n_envs": n_envs})
     except ConfigError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+        fail(exc)
     arrays = None
     if demos is not None:
         if not demos.is_file():
-            _fail(f"--demos {demos}: no such file")
+            fail(f"--demos {demos}: no such file")
         try:
             arrays = load_npz(demos)
         except (OSError, ValueError) as exc:
-            _fail(f"--demos {demos}: {exc}")
+            fail(f"--demos {demos}: {exc}")
     elif cfg.uses_demos:
         selection = [d.model_dump(exclude_none=True) for d in cfg.demos]
         if not data.is_dir():
-            _fail(
+            fail(
                 f"{config} selects demos {selection} but the store {data} does not exist: "
                 "pass --data DIR (or AVSTUDIO_DATA), or --demos FILE.npz"
             )
         try:
             arrays = from_store(data, cfg.demos)
-        except Exception as exc:  # SelectionError, StoreError: the store's own messages
-            _fail(f"{config}: demos {selection} from {data}: {exc}")
+        except (StoreError, ValueError, OSError) as exc:  # SelectionError...: the store's words
+            fail(f"{config}: demos {selection} from {data}: {exc}")
     result = train(
         cfg,
         env=env,
@@ -231,7 +233,7 @@ def experiment_command(
     try:
         budget_steps = tuple(int(float(b)) for b in (budgets or "").split(",") if b.strip())
     except ValueError:
-        _fail(f"--budgets {budgets!r}: give env step counts such as 2e5,1e6")
+        fail(f"--budgets {budgets!r}: give env step counts such as 2e5,1e6")
     options = ExperimentOptions(
         out=out,
         methods=tuple(m.strip() for m in methods.split(",") if m.strip()),
@@ -259,7 +261,7 @@ def experiment_command(
     try:
         summary = run_experiment(options)
     except (ConfigError, ExperimentError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if as_json:
         typer.echo(json.dumps(summary))
         return
@@ -276,11 +278,6 @@ def experiment_command(
     for line in pooled_rows(summary):
         typer.echo(line)
     typer.echo(f"report: {summary['report']}")
-
-
-def _fail(message: str) -> NoReturn:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(2)
 
 
 if __name__ == "__main__":

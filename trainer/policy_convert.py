@@ -16,6 +16,7 @@ from typing import Annotated
 
 import typer
 
+from demos_store.cli_exit import RUNTIME, fail
 from trainer.policies import LEGACY, SPEC, WEIGHTS, PolicyError, PolicyInfo, PolicyRegistry
 
 policies_app = typer.Typer(
@@ -72,8 +73,7 @@ def convert_command(
     """Rewrite every old policy.zip version under DATA_DIR/policies as safetensors, once."""
     root = data_dir / "policies"
     if not root.is_dir():
-        typer.echo(f"error: {root} does not exist (is --data-dir the studio's data folder?)")
-        raise typer.Exit(2)
+        fail(f"{root} does not exist (is --data-dir the studio's data folder?)")
     done, failed = convert_registry(PolicyRegistry(root))
     for version in done:
         typer.echo(f"converted {version}")
@@ -81,4 +81,4 @@ def convert_command(
         typer.echo(f"error: {version}: {why}", err=True)
     if not done and not failed:
         typer.echo(f"nothing to convert in {root}")
-    raise typer.Exit(1 if failed else 0)
+    raise typer.Exit(RUNTIME if failed else 0)

@@ -393,7 +393,10 @@ def write_report(out: str | Path) -> Path:
 
 if __name__ == "__main__":
     if len(sys.argv) != 2 or not (Path(sys.argv[1]) / "experiment.json").is_file():
-        sys.exit(
-            "usage: python -m trainer.report OUT  (OUT: an experiment folder with experiment.json)"
+        print(
+            "error: usage: python -m trainer.report OUT  (OUT: an experiment folder with "
+            "experiment.json)",
+            file=sys.stderr,
         )
+        sys.exit(2)  # usage (the house convention: demos_store.cli_exit)
     print(write_report(sys.argv[1]))

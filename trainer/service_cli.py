@@ -13,6 +13,7 @@ import typer
 
 from demos_store import credentials as bus_credentials
 from demos_store.bus import CONNECT_WAIT_S, BusUnavailableError, open_session, resolve_bus
+from demos_store.cli_exit import fail
 
 REFUSED_HINT = (
     "give the studio's trainer credentials: --credentials <studio data>/credentials/trainer.json"
@@ -115,8 +116,7 @@ def trainer_service_command(
         try:
             trainer = bus_credentials.load_trainer(credentials)
         except bus_credentials.CredentialsError as exc:
-            typer.echo(f"error: --credentials: {exc}", err=True)
-            raise typer.Exit(2) from None
+            fail(f"--credentials: {exc}")
     try:
         bus = resolve_bus(
             listen=zenoh_listen,
@@ -127,9 +127,9 @@ def trainer_service_command(
             allow_router=True,
         )
     except ValueError as exc:
-        raise typer.BadParameter(str(exc)) from None
+        fail(exc)
     if bus is None:
-        raise typer.BadParameter("the trainer service needs the bus: --zenoh-listen off is no use")
+        fail("the trainer service needs the bus: --zenoh-listen off is no use")
     try:
         session = open_session(
             bus,
@@ -138,8 +138,7 @@ def trainer_service_command(
             refused_hint=REFUSED_HINT,
         )
     except BusUnavailableError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+        fail(exc)
     service = TrainerService(
         session,
         data_dir,

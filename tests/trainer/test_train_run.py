@@ -202,3 +202,4 @@ def test_cli_reports_config_errors_and_missing_demos(tmp_path):
     assert result.exit_code == 2 and "does not exist: pass --data DIR" in result.output
     result = _cli("--config", str(CONFIGS / "ref.yaml"), "--demos", str(tmp_path / "none.npz"))
     assert result.exit_code == 2 and "no such file" in result.output
+    assert result.stdout == "" and result.stderr.strip().count("\n") == 0  # one line, stderr
