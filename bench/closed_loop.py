@@ -21,7 +21,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from demos_store.bus import BusConfig, free_endpoint, open_session
-from server.handoff import TcpTargetPublisher
+from server.core.handoff import TcpTargetPublisher
 from trainer.policies import PolicyRegistry
 from trainer.service import TrainerService
 from trainer.service_client import TrainingClient

@@ -5,7 +5,7 @@
 1. **policy**: PPO with `configs/rl.yaml` for `--steps` (or `--policy RUN_DIR`, a finished
    `trainer.train` run: `policy.safetensors` or `policy.zip` + `config.yaml`), added to a
    studio's registry, active;
-2. **faults**: the studio's inference runner (`server.inference`, its own thread, fault-search
+2. **faults**: the studio's inference runner (`server.core.inference`, its own thread, fault-search
    seeds from 2,000,000) runs it until `--faults` failed grasps are in the queue;
 3. **clearance**: the simulated operator (the scripted demonstrator,
    `trainer.collect.clear_faults`) clears each fault `--demos-per-fault` times from its
@@ -38,7 +38,7 @@ sys.path.insert(0, str(REPO))
 from safetensors.torch import load_file  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
-from server.studio import Studio, StudioConfig  # noqa: E402
+from server.core.studio import Studio, StudioConfig  # noqa: E402
 from trainer.collect import clear_faults, record_random_demos  # noqa: E402
 from trainer.config import load_config  # noqa: E402
 from trainer.demos import from_store  # noqa: E402

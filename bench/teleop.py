@@ -110,8 +110,8 @@ def bench_teleop(seconds: float) -> dict:
     from fastapi import WebSocket, WebSocketDisconnect
     from starlette.routing import WebSocketRoute
 
-    from server.app import create_app
-    from server.studio import Studio, StudioConfig
+    from server.core.studio import Studio, StudioConfig
+    from server.web.app import create_app
     from twin import BinPickingEnv
 
     # baseline 1: a bare env step
@@ -188,7 +188,7 @@ async def _echo_at(port):
 def bench_cloud(seconds: float, n_points: int = 200_000) -> dict:
     import viser
 
-    from server.viser_protocol import ViserProtocolClient
+    from server.viser.protocol import ViserProtocolClient
 
     rng = np.random.default_rng(0)
     clouds = [rng.uniform(-0.2, 0.2, (n_points, 3)).astype(np.float32) for _ in range(4)]

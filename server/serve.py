@@ -3,7 +3,7 @@
 On a fresh data directory it stores a default VR scene and one example fault, generates the
 token (printed once, kept in ``<data-dir>/token``) and, with ``--tls``, a self-signed
 certificate. Binds 127.0.0.1 unless ``--host`` says otherwise; viser always listens on
-127.0.0.1 and browsers reach it through the API port at ``/viser/`` (server/viser_proxy.py).
+127.0.0.1 and browsers reach it through the API port at ``/viser/`` (server/web/viser_proxy.py).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Annotated
 import typer
 
 from demos_store.bus import CONNECT_WAIT_S
-from server.studio import StudioConfig
+from server.core.studio import StudioConfig
 
 log = logging.getLogger("avstudio.serve")
 
@@ -101,11 +101,11 @@ def serve_command(
     """Start the operator studio: REST API + web pages, viser scenes, Zenoh, the store."""
     import uvicorn
 
-    from server.app import create_app
-    from server.defaults import seed_defaults
-    from server.storage_errors import unwritable_reason
-    from server.studio import Studio
-    from server.viser_app import ViserFrontend
+    from server.core.defaults import seed_defaults
+    from server.core.storage import unwritable_reason
+    from server.core.studio import Studio
+    from server.viser.app import ViserFrontend
+    from server.web.app import create_app
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     os.umask(0o077)  # everything the studio writes in its data dir is the owner's alone
@@ -141,7 +141,7 @@ def serve_command(
     ssl = {}
     if tls:
         if cert is None:
-            from server.tls import self_signed
+            from server.web.tls import self_signed
 
             cert, key = self_signed(
                 data_dir / "tls", [host] if host not in ("0.0.0.0", "::") else []
@@ -161,7 +161,7 @@ def serve_command(
         if handoff_key:
             _attach_handoff(studio, handoff_key, handoff_frame)
         # viser has no auth and no Origin check: loopback only, whatever --host says; the API
-        # port relays it behind the token cookie (server/viser_proxy.py)
+        # port relays it behind the token cookie (server/web/viser_proxy.py)
         ViserFrontend(studio, host="127.0.0.1", port=viser_port)
         app = create_app(studio)
         _banner(studio)
@@ -206,8 +206,8 @@ def _credentials(folder: Path) -> Path:
 
 
 def _attach_handoff(studio, key: str, frame_id: str) -> None:
-    """Every session step's TCP pose to a robot (server.handoff; docs/closed_loop.md)."""
-    from server.handoff import TcpTargetPublisher
+    """Every session step's TCP pose to a robot (server.core.handoff; docs/closed_loop.md)."""
+    from server.core.handoff import TcpTargetPublisher
 
     if studio.bus is None:
         typer.echo("warning: --handoff-key needs the Zenoh bus; no hand-off", err=True)

@@ -47,11 +47,11 @@ PROCESS_MODULES = {
     # trainer service, its workers and training runs
     "trainer/test_service.py", "trainer/test_worker_process.py", "trainer/test_train_run.py",
     "trainer/test_hybrid.py", "trainer/test_experiment.py", "trainer/test_twin_training.py",
-    "server/test_train_api.py", "server/test_train_status.py",
+    "server/web/test_train_api.py", "server/web/test_train_status.py",
     # store writers, readers and racers in their own processes; kill -9 trials
     "demos_store/test_stream_processes.py", "demos_store/test_crash.py",
     "demos_store/test_faults.py", "demos_store/test_outbox.py", "demos_store/test_read_only.py",
-    "server/test_seeding.py", "server/test_bus_router.py", "twin/test_cli.py",
+    "server/core/test_seeding.py", "server/test_bus_router.py", "twin/test_cli.py",
 }  # fmt: skip
 
 

@@ -1,8 +1,8 @@
 """schemathesis hooks for the studio's OpenAPI (loaded by tests/security/fuzz_support.py).
 
-``format: printable-text`` is this API's own string format (`server.models.PRINTABLE`): the
+``format: printable-text`` is this API's own string format (`server.web.models.PRINTABLE`): the
 fuzzer draws such strings from every Unicode category the format allows and keeps those that
-`server.models.printable_text` accepts, so valid-data checks send valid names and notes.
+`server.web.models.printable_text` accepts, so valid-data checks send valid names and notes.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import schemathesis
 from hypothesis import strategies as st
 
-from server.models import PRINTABLE, printable_text
+from server.web.models import PRINTABLE, printable_text
 
 REFUSED_CATEGORIES = ("Cc", "Cs", "Co", "Cn", "Zl", "Zp")
 

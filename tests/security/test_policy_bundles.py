@@ -1,6 +1,6 @@
 """Policy bundles from the bus: only the trainer's signed safetensors bundles are accepted.
 
-A real studio (`server.studio.Studio` on a real Zenoh peer session, the trainer's public key in
+A real studio (`server.core.studio.Studio` on a real Zenoh peer session, the trainer's public key in
 ``<data>/credentials/policy-signing.pub``) follows ``avstudio/policy/*``. Another real Zenoh
 session, playing an attacker on the bus, puts bundles there: an SB3 zip whose pickle would
 create a file when loaded, an unsigned bundle, one signed with the attacker's own key, and a
@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 from demos_store.bus import BusConfig, free_endpoint, open_session
-from server.preview import PolicyCache
+from server.core.preview import PolicyCache
 from tests.keys import keypair, write_key_files
 from tests.polling import wait_for
 from tests.server.conftest import make_studio

@@ -7,7 +7,7 @@ with the cookie, from the studio's own origin, is the positive control.
 
 "On loopback" means: no other machine can reach the internal port, but every local process,
 of any user, can. So the internal port must refuse clients itself; it does, by the relay's
-secret header (server/viser_gate.py), which only the studio process knows.
+secret header (server/viser/gate.py), which only the studio process knows.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import viser
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
-from server.viser_protocol import ViserProtocolClient
+from server.viser.protocol import ViserProtocolClient
 from tests.e2e.studio import free_port, start_studio, stop_studio
 from tests.polling import wait_for
 from tests.security.conftest import assert_healthy

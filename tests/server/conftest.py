@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from server.app import create_app
-from server.defaults import seed_defaults
-from server.studio import Studio, StudioConfig
+from server.core.defaults import seed_defaults
+from server.core.studio import Studio, StudioConfig
+from server.web.app import create_app
 
 ENV = {"pool_size": 2}  # two fills: sessions start fast (fills are cached on disk)
 

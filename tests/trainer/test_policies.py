@@ -14,7 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from server.cli import app
-from server.preview import PolicyCache
+from server.core.preview import PolicyCache
 from tests.keys import keypair
 from tests.trainer.reach_env import ENV_ID, ReachEnv
 from tests.trainer.support import small_config

@@ -93,7 +93,7 @@ def test_a_job_trains_in_the_service_and_its_policy_reaches_a_late_studio(
         client.on_policy(lambda bundle, meta: received.append((bundle, meta)))
 
         job_id = client.submit({"method": "rl", "steps": 1024, "seed": 1, "overrides": SMALL})
-        # a plain put of the studio's job record (server/jobs.py's fields) is taken as well
+        # a plain put of the studio's job record (server/core/jobs.py's fields) is taken as well
         session.put(
             "avstudio/train/jobs/abc123",
             json.dumps({"job_id": "abc123", "status": "queued", "method": "nope", "steps": 5,

@@ -1,0 +1,211 @@
+"""Stored scenes as twin envs: load a snapshot, build the env it fits, draw a top view.
+
+A scene in the store is a twin ``Snapshot`` blob (from the twin itself, or from the perception
+pipeline, which adds the point cloud and pose estimates). :func:`env_for_snapshot` builds an
+env with the snapshot's own part slots and options, so restoring it rebuilds exactly that
+scene.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+import numpy as np
+
+from server.core.errors import Invalid
+from twin.env import BinPickingEnv
+from twin.env_config import EnvConfig
+from twin.klt import KLT_4147, KLT_6429
+from twin.parts import BUILTIN_PARTS, resolve_part
+from twin.rotations import quat_to_mat
+from twin.scene import SceneConfig
+from twin.snapshot import Snapshot
+
+CARRIERS = {KLT_4147.name: KLT_4147, KLT_6429.name: KLT_6429}
+
+
+MODEL_NAME = re.compile(r"[A-Za-z0-9_\-]{1,64}")
+MAX_MODELS = 8  # model fields of one upload
+MODEL_SUFFIXES = (".stl", ".obj", ".ply")
+
+
+def load_snapshot(blob: bytes) -> Snapshot:
+    """A stored or uploaded snapshot, checked (``Snapshot.from_bytes``): SnapshotError → 422."""
+    return Snapshot.from_bytes(blob)
+
+
+def check_scene(snapshot: Snapshot) -> None:
+    """Refuse a snapshot this studio cannot make a session of (unknown carrier, part, option)."""
+    env_config_for(snapshot)
+
+
+def parse_models(items: list[str], models_dir: Path) -> dict[str, str | Path | None]:
+    """Upload ``model`` fields ``NAME=builtin``, ``NAME=<built-in part>`` or ``NAME=<file>``.
+
+    A file is a path relative to ``models_dir`` (``<data-dir>/models``); absolute paths, ``..``
+    and symlinks out of it are refused with the same message as a missing file, so the answer
+    never tells whether some server path exists. Values: None (built-in by NAME), a built-in
+    part name, or the resolved file.
+    """
+    if len(items) > MAX_MODELS:
+        raise Invalid(f"give at most {MAX_MODELS} model fields, got {len(items)}")
+    out: dict[str, str | Path | None] = {}
+    for item in items:
+        name, sep, source = (part.strip() for part in item.partition("="))
+        if not sep or not source or not MODEL_NAME.fullmatch(name):
+            raise Invalid(
+                f"model {item[:80]!r} must be NAME=builtin, NAME=<built-in part> or "
+                "NAME=<file in the studio's models folder>; NAME is 1-64 of A-Z a-z 0-9 _ -"
+            )
+        if source == "builtin":
+            if name not in BUILTIN_PARTS:
+                raise Invalid(
+                    f"model {name!r}=builtin: no built-in part is called {name!r} "
+                    f"(built-in: {', '.join(sorted(BUILTIN_PARTS))})"
+                )
+            out[name] = None
+        elif source in BUILTIN_PARTS:
+            out[name] = source
+        else:
+            out[name] = _model_file(name, source, models_dir)
+    return out
+
+
+def _model_file(name: str, source: str, models_dir: Path) -> Path:
+    refusal = Invalid(
+        f"model {name!r}: {source[:80]!r} is neither a built-in part "
+        f"({', '.join(sorted(BUILTIN_PARTS))}) nor a {'/'.join(MODEL_SUFFIXES)} file in the "
+        "studio's models folder (<data-dir>/models/; give the path relative to it)"
+    )
+    rel = PurePosixPath(source)
+    if (
+        rel.is_absolute()
+        or any(c in source for c in ("\\", "\x00", ":"))
+        or any(p in ("..", ".") for p in rel.parts)
+        or rel.suffix.lower() not in MODEL_SUFFIXES
+    ):
+        raise refusal
+    try:
+        root = models_dir.resolve(strict=True)
+        real = (root / rel).resolve(strict=True)
+    except (OSError, RuntimeError):
+        raise refusal from None
+    if not real.is_relative_to(root) or not real.is_file():
+        raise refusal
+    return real
+
+
+def load_models(models: dict[str, str | Path | None], models_dir: Path) -> dict[str, Any]:
+    """PartModels of parsed ``model`` fields; messages name files as ``models/<file>``."""
+    from twin.perception.models import get_model
+
+    out = {}
+    for name, source in models.items():
+        if isinstance(source, Path):
+            label = f"models/{source.relative_to(models_dir.resolve()).as_posix()}"
+            out[name] = get_model(source, name, label=label)
+        else:
+            out[name] = get_model(source or name, name)
+    return out
+
+
+def model_labels(models: dict[str, Any], models_dir: Path) -> dict[str, str]:
+    """How a scene's meta names its models: "builtin" or ``models/<file>``, never a server path."""
+    root = models_dir.resolve()
+    out = {}
+    for name, model in models.items():
+        source = getattr(model, "source", None)
+        out[name] = (
+            f"models/{Path(source[0]).relative_to(root).as_posix()}" if source else "builtin"
+        )
+    return out
+
+
+def env_config_for(snapshot: Snapshot, **overrides: Any) -> EnvConfig:
+    cfg = dict(snapshot.config)
+    scene = cfg.pop("scene", {}) or {}
+    carrier = CARRIERS.get(scene.get("carrier", KLT_4147.name))
+    if carrier is None:
+        raise Invalid(f"scene uses carrier {scene.get('carrier')!r}, which this studio lacks")
+    parts = tuple(scene.get("parts") or ())
+    if not parts:
+        raise Invalid("scene snapshot names no part slots")
+    for name in parts:
+        resolve_part(name)  # PartError (422) names the known parts
+    cfg["fill_cache_dir"] = "default"
+    known = set(EnvConfig.__dataclass_fields__)
+    options = {k: v for k, v in cfg.items() if k in known}
+    options.update(overrides)
+    return EnvConfig(
+        scene=SceneConfig(parts=parts, carrier=carrier, friction=scene.get("friction", 0.6)),
+        **options,
+    )
+
+
+def env_for_snapshot(snapshot: Snapshot, **overrides: Any) -> BinPickingEnv:
+    return BinPickingEnv(env_config_for(snapshot, **overrides))
+
+
+def top_view_png(snapshot: Snapshot, size: int = 256) -> bytes:
+    """A top view of the bin: walls, parts (target in orange), the point cloud if any.
+
+    Uses the perception engineer's ``twin.perception.thumbnail.top_view_png`` when present.
+    A snapshot that still cannot be drawn (it passed the load checks) is a 422, never a 500.
+    """
+    try:
+        from twin.perception.thumbnail import top_view_png as perception_view
+    except ImportError:
+        perception_view = None
+    try:
+        if perception_view is not None:
+            return perception_view(snapshot, size)
+        return _draw_top_view(snapshot, size)
+    except (IndexError, KeyError, TypeError, ValueError, AttributeError) as exc:
+        why = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+        raise Invalid(f"this scene's snapshot cannot be drawn: {why}") from None
+
+
+def _draw_top_view(snapshot: Snapshot, size: int) -> bytes:
+    from PIL import Image, ImageDraw
+
+    scene = snapshot.config.get("scene", {})
+    carrier = CARRIERS.get(scene.get("carrier"), KLT_4147)
+    ox, oy = carrier.outer_length / 2, carrier.outer_width / 2
+    margin = 0.01
+    scale = (size - 8) / (2 * (max(ox, oy) + margin))
+    img = Image.new("RGB", (size, size), (36, 38, 42))
+    draw = ImageDraw.Draw(img)
+
+    def px(x: float, y: float) -> tuple[float, float]:
+        return size / 2 + x * scale, size / 2 - y * scale
+
+    draw.rectangle([*px(-ox, oy), *px(ox, -oy)], fill=(41, 82, 158))
+    hx, hy = carrier.half_inner
+    draw.rectangle([*px(-hx, hy), *px(hx, -hy)], fill=(70, 72, 78))
+    cloud = None
+    for name in ("points", "cloud", "point_cloud"):
+        if name in snapshot.arrays:
+            cloud = np.asarray(snapshot.arrays[name])[:, :3]
+            break
+    if cloud is not None and len(cloud):
+        pick = cloud[:: max(1, len(cloud) // 4000)]
+        for x, y in pick[:, :2]:
+            draw.point(px(float(x), float(y)), fill=(120, 200, 140))
+    parts = list(scene.get("parts") or ())
+    order = np.argsort(snapshot.fill_qpos[:, 2])  # lower parts first
+    for slot in order:
+        if slot >= len(parts) or not snapshot.fill_in_bin[slot]:
+            continue
+        spec = resolve_part(parts[slot])
+        mesh = spec.mesh()
+        qpos = snapshot.fill_qpos[slot]
+        verts = np.asarray(mesh.vertices) @ quat_to_mat(qpos[3:]).T + qpos[:3]
+        colour = (240, 140, 40) if slot == snapshot.target else (185, 188, 196)
+        for face in mesh.faces[:: max(1, len(mesh.faces) // 400)]:
+            draw.polygon([px(*verts[i, :2]) for i in face], fill=colour)
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    return buf.getvalue()

@@ -1,0 +1,518 @@
+"""Pydantic models of every REST request and response (the contract in docs/api.md).
+
+Requests forbid unknown fields, so a typo in a body is a 422 that names the field instead of
+a silently ignored option.
+"""
+
+from __future__ import annotations
+
+import math
+import unicodedata
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator
+
+from server.core.teleop import KEYMAP, MAX_COORDINATE_M, RECORD_KEY
+
+ID_PATTERN = r"^[A-Za-z0-9_-]{1,128}$"
+VERSION_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$"  # policy versions (may hold dots)
+Vec3 = list[float]
+MIN_QUATERNION = 1e-6  # the largest wxyz component must be over this (else: no rotation)
+# Characters no name or note may hold: line breaks, bidi overrides/isolates (they reorder what a
+# reviewer reads), and the zero-width ones (fine inside a word, but not a name on their own).
+_BIDI = frozenset("\u061c\u200e\u200f\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
+_INVISIBLE = frozenset("\u200b\u200c\u200d\u2060\ufeff\u00ad\u180e")
+
+
+def _json_int(value: Any) -> Any:
+    """JSON's integers (``3``, and ``3.0`` as JSON Schema counts it), never ``true`` or ``"3"``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError("Input should be a valid integer")
+    return value
+
+
+def json_int(ge: int, le: int) -> Any:
+    """An integer field of a request body within ``[ge, le]``: ``3`` or ``3.0``, not ``true``.
+
+    `Strict` models are strict (no coercion), but JSON Schema counts ``3.0`` as an integer; the
+    bounds sit before the check so that the OpenAPI shows them as minimum/maximum.
+    """
+    return Annotated[int, Field(strict=False, ge=ge, le=le), BeforeValidator(_json_int)]
+
+
+Seed = json_int(0, 2**31 - 1)
+Count = json_int(1, 10**9)
+DemoCount = json_int(1, 1000)
+
+
+class Strict(BaseModel):
+    """A request body: unknown fields refused, and no type coercion (``0`` is not ``false``,
+    ``false`` is not ``0``, ``"1"`` is not ``1``), so what passes is what the OpenAPI says."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+def _finite(values: list[float], n: int, what: str) -> list[float]:
+    if len(values) != n:
+        raise ValueError(f"{what} needs {n} numbers, got {len(values)}")
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{what} must be finite numbers")
+    return values
+
+
+def printable_text(value: str, what: str) -> str:
+    """``value`` stripped, or ValueError: printable text only, something visible in it.
+
+    Refused: control characters (NUL, newlines, tabs, ESC …), line/paragraph separators,
+    surrogates and private-use characters, bidi overrides and isolates (U+202A–U+202E,
+    U+2066–U+2069, LRM/RLM/ALM), and a value that is only whitespace or zero-width characters.
+    """
+    for ch in value:
+        category = unicodedata.category(ch)
+        if category in ("Cc", "Zl", "Zp", "Cs", "Co", "Cn") or ch in _BIDI:
+            raise ValueError(f"{what} must be printable text (no U+{ord(ch):04X})")
+    text = value.strip()
+    if not any(not ch.isspace() and ch not in _INVISIBLE for ch in text):
+        raise ValueError(f"{what} must not be blank")
+    return text
+
+
+PRINTABLE = {  # the OpenAPI's name for what `printable_text` accepts
+    "format": "printable-text",
+    "description": "printable text with something visible in it (no control, line separator, "
+    "surrogate, private-use, unassigned or bidi-control characters)",
+}
+
+
+# -- errors (every 4xx; server/web/openapi_docs.py documents them on each route) ------------------
+class ErrorResponse(BaseModel):
+    """Every error answer of this API: one line a person can act on."""
+
+    detail: str
+
+
+class FieldError(BaseModel):
+    """One failing field of a request (``loc`` as strings: ``["body", "operator"]``)."""
+
+    loc: list[str]
+    msg: str
+    type: str
+
+
+class ValidationErrorResponse(ErrorResponse):
+    """A 422: ``detail`` sums up the failing fields; ``errors`` lists them when the request
+    failed validation (a 422 raised from a typed error has ``detail`` only)."""
+
+    errors: list[FieldError] | None = None
+
+
+# -- health -----------------------------------------------------------------------------------
+class Counts(BaseModel):
+    demos: int
+    faults_open: int
+
+
+class Health(BaseModel):
+    status: Literal["ok"] = "ok"
+    version: str
+    viser_url: str | None
+    sessions: int
+    active_policy: str | None
+    counts: Counts
+
+
+# -- sessions ---------------------------------------------------------------------------------
+InputDevice = Literal["keyboard", "mouse", "webxr", "api"]
+
+
+_GIVEN = {"not": {"type": "null"}}
+SESSION_MODES = {  # the rules `Studio.create_session` enforces, for the OpenAPI
+    "oneOf": [
+        {
+            "properties": {
+                "mode": {"const": "vr"},
+                "fault_id": {"type": "null"},
+                "claim_token": {"type": "null"},
+            }
+        },
+        {
+            "properties": {"mode": {"const": "av"}},
+            "anyOf": [
+                {"required": ["fault_id"], "properties": {"fault_id": _GIVEN}},
+                {"required": ["scene_id"], "properties": {"scene_id": _GIVEN}},
+            ],
+        },
+    ]
+}
+
+
+class SessionCreate(Strict):
+    """VR: a random twin scene (no fault); AV: a fault's scene (``fault_id``) or a scene."""
+
+    model_config = ConfigDict(json_schema_extra=SESSION_MODES)
+
+    mode: Literal["vr", "av"]
+    operator: str = Field(min_length=1, max_length=128, json_schema_extra=PRINTABLE)
+    input_device: InputDevice = "keyboard"
+    seed: Seed | None = None
+    fault_id: str | None = Field(default=None, pattern=ID_PATTERN)
+    claim_token: str | None = Field(default=None, max_length=128)
+    scene_id: str | None = Field(default=None, pattern=ID_PATTERN)
+
+    @field_validator("operator")
+    @classmethod
+    def _operator(cls, value: str) -> str:
+        return printable_text(value, "operator")
+
+
+class Pose(BaseModel):
+    position: Vec3 = Field(  # metres, bin frame; `_position` checks it
+        json_schema_extra={
+            "minItems": 3,
+            "maxItems": 3,
+            "items": {"type": "number", "minimum": -MAX_COORDINATE_M, "maximum": MAX_COORDINATE_M},
+        }
+    )
+    wxyz: list[float] = Field(  # a component over MIN_QUATERNION in size; `_wxyz` normalizes
+        json_schema_extra={
+            "minItems": 4,
+            "maxItems": 4,
+            "contains": {"not": {"minimum": -MIN_QUATERNION, "maximum": MIN_QUATERNION}},
+        }
+    )
+
+    @field_validator("position")
+    @classmethod
+    def _position(cls, value: list[float]) -> list[float]:
+        _finite(value, 3, "position")
+        if max(abs(v) for v in value) > MAX_COORDINATE_M:
+            raise ValueError(
+                f"position must be within ±{MAX_COORDINATE_M:g} m of the bin (metres, bin frame)"
+            )
+        return value
+
+    @field_validator("wxyz")
+    @classmethod
+    def _wxyz(cls, value: list[float]) -> list[float]:
+        _finite(value, 4, "wxyz")
+        peak = max(abs(v) for v in value)  # scale first: 1e308 squared would overflow
+        if peak <= MIN_QUATERNION:
+            raise ValueError(
+                f"wxyz must be a non-zero quaternion (a component over {MIN_QUATERNION:g})"
+            )
+        scaled = [v / peak for v in value]
+        norm = math.sqrt(sum(v * v for v in scaled))
+        return [v / norm for v in scaled]
+
+
+class TargetPose(Pose):
+    """A pose in a request: its numbers as JSON numbers (no ``true`` for 1)."""
+
+    model_config = ConfigDict(strict=True)
+
+
+class SessionStateModel(BaseModel):
+    episode: int
+    step: int
+    reward: float
+    return_: float = Field(alias="return")
+    collision: str | None
+    success: bool
+    done: bool
+    recording: Literal["idle", "recording", "review"]
+    recorded_steps: int
+    last_episode_id: str | None
+    autopilot: dict[str, Any] | None = None  # `Autopilot` (routes/inference.py): who drives
+    tcp: Pose
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class SessionModel(BaseModel):
+    id: str
+    mode: Literal["vr", "av"]
+    operator: str
+    input_device: str
+    fault_id: str | None
+    scene_id: str | None
+    viser_url: str | None
+    xr_url: str
+    state: SessionStateModel
+
+
+class SessionReset(Strict):
+    seed: Seed | None = None
+
+
+class RecordingCommand(Strict):
+    action: Literal["start", "stop", "accept", "discard"]
+
+
+def _exactly_one(*names: str) -> dict[str, Any]:
+    """JSON Schema for "exactly one of these fields is given (not null)", for the OpenAPI."""
+    return {
+        "oneOf": [
+            {
+                "required": [name],
+                "properties": {n: _GIVEN if n == name else {"type": "null"} for n in names},
+            }
+            for name in names
+        ]
+    }
+
+
+TELEOP_KEYS = [k for key in (*KEYMAP, RECORD_KEY) for k in (key, key.lower())]
+
+
+class Teleop(Strict):
+    """Exactly one of ``key``, ``action`` or ``target``."""
+
+    model_config = ConfigDict(json_schema_extra=_exactly_one("key", "action", "target"))
+
+    key: str | None = Field(
+        default=None, min_length=1, max_length=1, json_schema_extra={"enum": [*TELEOP_KEYS, None]}
+    )
+    action: list[float] | None = Field(  # the env's action space; `_action` checks it
+        default=None,
+        json_schema_extra={"minItems": 6, "maxItems": 6, "items": {"minimum": -1, "maximum": 1}},
+    )
+    target: TargetPose | None = None
+
+    @field_validator("action")
+    @classmethod
+    def _action(cls, value: list[float] | None) -> list[float] | None:
+        if value is None:
+            return None
+        _finite(value, 6, "action")
+        if any(abs(v) > 1.0 for v in value):
+            raise ValueError("action components must be within [-1, 1] (env action space)")
+        return value
+
+    def model_post_init(self, __context: Any) -> None:
+        given = [n for n in ("key", "action", "target") if getattr(self, n) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of key, action or target")
+
+
+# -- demos ------------------------------------------------------------------------------------
+class DemoRecord(BaseModel):
+    id: str
+    mode: str
+    status: str
+    scene_id: str | None
+    fault_id: str | None
+    operator: str
+    input_device: str
+    policy_version: str | None
+    success: bool
+    return_: float = Field(alias="return")
+    n_steps: int
+    duration: float
+    created_at: float
+    stored_at: float
+    size: int
+    reviewer: str | None
+    reviewed_at: float | None
+    review_note: str | None
+    download_url: str
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class Review(Strict):
+    reviewer: str | None = Field(default=None, max_length=128, json_schema_extra=PRINTABLE)
+    note: str | None = Field(default=None, max_length=256, json_schema_extra=PRINTABLE)
+
+    @field_validator("reviewer", "note")
+    @classmethod
+    def _text(cls, value: str | None, info) -> str | None:
+        return None if value is None else printable_text(value, info.field_name)
+
+
+class Replay(Strict):
+    session_id: str | None = Field(default=None, pattern=ID_PATTERN)
+    speed: float = Field(default=1.0, gt=0.0, le=20.0)
+
+
+class Accepted(BaseModel):
+    status: str
+    detail: str
+
+
+# -- scenes -----------------------------------------------------------------------------------
+class SceneInfo(BaseModel):
+    scene_id: str
+    meta: dict[str, Any]
+    created_at: float | None = None
+    thumbnail_url: str
+
+
+# -- faults -----------------------------------------------------------------------------------
+class FaultReport(Strict):
+    scene_id: str = Field(pattern=ID_PATTERN)
+    policy_version: str | None = Field(default=None, max_length=256, json_schema_extra=PRINTABLE)
+    rollout_episode_id: str | None = Field(default=None, pattern=ID_PATTERN)
+    required_demos: DemoCount = 10
+
+    @field_validator("policy_version")
+    @classmethod
+    def _version(cls, value: str | None) -> str | None:
+        return None if value is None else printable_text(value, "policy_version")
+
+
+class FaultModel(BaseModel):
+    id: str
+    status: str
+    created_at: float
+    age_s: float
+    policy_version: str | None
+    scene_id: str | None
+    rollout_episode_id: str | None
+    required_demos: int
+    accepted_demos: int
+    pending_demos: int
+    claimed_by: str | None
+    claim_expires_at: float | None
+    discard_reason: str | None
+    thumbnail_url: str | None
+
+
+class ClaimRequest(Strict):
+    operator: str = Field(min_length=1, max_length=128, json_schema_extra=PRINTABLE)
+
+    @field_validator("operator")
+    @classmethod
+    def _operator(cls, value: str) -> str:
+        return printable_text(value, "operator")
+
+
+class ClaimModel(BaseModel):
+    token: str
+    expires_at: float
+    fault: FaultModel
+
+
+class ReleaseRequest(Strict):
+    token: str = Field(min_length=1, max_length=128)
+
+
+class DiscardRequest(Strict):
+    reason: str = Field(min_length=1, max_length=512, json_schema_extra=PRINTABLE)
+
+    @field_validator("reason")
+    @classmethod
+    def _reason(cls, value: str) -> str:
+        return printable_text(value, "reason")
+
+
+# -- training and policies --------------------------------------------------------------------
+class DemoSelectionModel(Strict):
+    """Which stored demos a job trains on (replaces its config's selection)."""
+
+    mode: Literal["vr", "av", "rollout"]
+    status: Literal["pending", "accepted", "rejected"] = "accepted"
+    fault: bool | None = None
+    limit: Count | None = None
+
+
+class TrainRequest(Strict):
+    method: Literal["rl", "rl_il", "ref"]
+    steps: Count | None = None
+    seed: Seed | None = None
+    overrides: dict[str, Any] = Field(
+        default_factory=dict, description="dotted config keys, e.g. {'env.n_envs': 4}"
+    )
+    demos: list[DemoSelectionModel] | None = Field(
+        default=None, description="replaces the method config's demo selection"
+    )
+
+
+class TrainProgress(BaseModel):
+    step: int | None = 0
+    total: int | None = None
+    mean_reward: float | None = None
+    success: float | None = None
+    eta_s: float | None = None
+    fps: float | None = None
+
+
+class TrainJob(BaseModel):
+    job_id: str
+    status: Literal["submitting", "queued", "running", "done", "failed", "cancelled"]
+    method: str | None = None
+    steps: int | None = None
+    seed: int | None = None
+    overrides: dict[str, Any] = Field(default_factory=dict)
+    demos: list[dict[str, Any]] | None = None
+    created_at: float | None = None
+    updated_at: float | None = None
+    progress: TrainProgress = Field(default_factory=TrainProgress)
+    policy_version: str | None = None
+    error: str | None = None
+    message: str | None = None
+    attempt: int = 0
+    service_unreachable_since: float | None = None  # unix time its trainer service went
+
+
+class PolicyModel(BaseModel):
+    version: str
+    method: str
+    created_at: str
+    metrics: dict[str, Any]
+    active: bool
+
+
+# -- scene geometry ---------------------------------------------------------------------------
+class Box(BaseModel):
+    size: Vec3
+    position: Vec3
+    wxyz: list[float]
+
+
+class Mesh(BaseModel):
+    vertices: list[float]
+    faces: list[int]
+
+
+class PartGeometry(BaseModel):
+    slot: int
+    class_: str = Field(alias="class")
+    target: bool
+    position: Vec3
+    wxyz: list[float]
+    mesh: Mesh
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class GraspArea(BaseModel):
+    position: Vec3
+    wxyz: list[float]
+    half_length: float
+
+
+class Estimate(BaseModel):
+    class_: str = Field(alias="class")
+    confidence: float
+    position: Vec3
+    wxyz: list[float]
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class BinGeometry(BaseModel):
+    boxes: list[Box]
+
+
+class GripperGeometry(BaseModel):
+    mesh: Mesh
+
+
+class SceneGeometry(BaseModel):
+    bin: BinGeometry
+    parts: list[PartGeometry]
+    grasp_area: GraspArea
+    gripper: GripperGeometry
+    tcp: Pose
+    cloud_url: str | None
+    estimates: list[Estimate]
