@@ -1,4 +1,4 @@
-"""Crash-safe blob files: write to a temp file, fsync, rename, fsync the directory.
+"""Crash-safe blob files (written by :func:`demos_store.atomic.write_atomic`) and their recovery.
 
 A blob file is named ``{id}.{tag}{suffix}`` with a tag unique to the write (a random token
 for episodes, the content hash for scenes), so two writers of one id never overwrite each
@@ -9,52 +9,18 @@ live writer's work in progress.
 
 from __future__ import annotations
 
-import contextlib
 import fcntl
 import os
-import secrets
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-TMP_SUFFIX = ".tmp"
+from demos_store.atomic import TMP_SUFFIX
 
 
 def blob_name(item_id: str, tag: str, suffix: str) -> str:
     """Final file name of a blob."""
     return f"{item_id}.{tag}{suffix}"
-
-
-def fsync_dir(directory: Path) -> None:
-    """Make a rename in ``directory`` durable."""
-    fd = os.open(directory, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def write_atomic(directory: Path, name: str, data: bytes, *, durable: bool = True) -> Path:
-    """Write ``data`` to ``directory/name`` so that the name appears only with all the bytes."""
-    tmp = directory / f".{name}.{os.getpid()}.{secrets.token_hex(4)}{TMP_SUFFIX}"
-    final = directory / name
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    try:
-        view = memoryview(data)
-        while view:
-            view = view[os.write(fd, view) :]
-        if durable:
-            os.fsync(fd)
-    except BaseException:
-        os.close(fd)
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    os.close(fd)
-    os.replace(tmp, final)
-    if durable:
-        fsync_dir(directory)
-    return final
 
 
 def read_file(path: Path) -> bytes:

@@ -37,6 +37,8 @@ from pathlib import Path
 from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
+from demos_store.atomic import PRIVATE, replace_durable, write_atomic
+
 USERS = ("studio", "trainer", "robot")
 DICTIONARY_FILE = "zenoh-users.txt"
 PUBLIC_KEY_FILE = "policy-signing.pub"
@@ -82,12 +84,6 @@ def exists(folder: str | Path) -> bool:
     return dictionary_path(folder).is_file()
 
 
-def _write_private(path: Path, text: str) -> None:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
-
-
 def make(folder: str | Path) -> bool:
     """Make a fresh set in `folder` unless one is there; True when made.
 
@@ -110,9 +106,9 @@ def make(folder: str | Path) -> bool:
     staging = Path(tempfile.mkdtemp(prefix=".making-", dir=folder))  # 0700
     try:
         for name, text in _fresh_set().items():
-            _write_private(staging / name, text)
+            write_atomic(staging / name, text, mode=PRIVATE)
         for name in sorted(os.listdir(staging), key=lambda n: n == DICTIONARY_FILE):
-            os.rename(staging / name, folder / name)
+            replace_durable(staging / name, folder / name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return True
@@ -149,11 +145,9 @@ def write_router_config(
 
     folder = Path(folder)
     dictionary = str(Path(router_dir or folder.resolve()) / DICTIONARY_FILE)
-    path, staging = folder / ROUTER_CONFIG_FILE, folder / f".{ROUTER_CONFIG_FILE}.tmp"
-    staging.unlink(missing_ok=True)
-    _write_private(staging, router_config_json5(dictionary, prefix))
-    staging.replace(path)
-    return path
+    path = folder / ROUTER_CONFIG_FILE
+    (folder / f".{ROUTER_CONFIG_FILE}.tmp").unlink(missing_ok=True)  # an older build's staging
+    return write_atomic(path, router_config_json5(dictionary, prefix), mode=PRIVATE)
 
 
 def check_folder(folder: str | Path) -> None:

@@ -12,6 +12,7 @@ import uuid
 from typing import TYPE_CHECKING, Any
 
 from demos_store import blobs
+from demos_store.atomic import write_atomic
 from demos_store.episode import ID_RE
 from demos_store.errors import BlobError, ConflictError, NotFoundError
 
@@ -37,7 +38,7 @@ def put_scene(store: DemoStore, blob: bytes, meta: dict[str, Any], scene_id: str
     if row is not None and row[0] == sha:
         return scene_id
     if row is None:
-        blobs.write_atomic(store.scenes_dir, name, bytes(blob), durable=store.durable)
+        write_atomic(store.scenes_dir / name, bytes(blob), durable=store.durable)
     with store._tx() as conn:
         row = conn.execute("SELECT sha256 FROM scenes WHERE id = ?", (scene_id,)).fetchone()
         if row is not None and row[0] != sha:

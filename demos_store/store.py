@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from demos_store import blobs, faults, outbox, recovery, scenes
+from demos_store.atomic import write_atomic
 from demos_store.db import Database
 from demos_store.episode import STATUSES, Episode, blob_checksum, check_envelope, decode, encode
 from demos_store.errors import BlobError, ConflictError, InvalidTransitionError, NotFoundError
@@ -154,7 +155,7 @@ class DemoStore(Database):
         if self._already_stored(ep, blob):
             return False
         name = blobs.blob_name(ep.id, secrets.token_hex(8), EPISODE_SUFFIX)
-        blobs.write_atomic(self.episodes_dir, name, blob, durable=self.durable)
+        write_atomic(self.episodes_dir / name, blob, durable=self.durable)
         now = self.clock()
         with self._tx() as conn:
             if self._already_stored(ep, blob, conn=conn, ours=name):

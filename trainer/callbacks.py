@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from demos_store.atomic import SHARED, write_atomic
+
 CHECKPOINT_RE = re.compile(r"step_(\d+)\.zip$")
 
 
@@ -168,6 +170,4 @@ class TrainingMetrics(BaseCallback):
 
     def write(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.summary(), indent=1))
-        tmp.replace(self.path)
+        write_atomic(self.path, json.dumps(self.summary(), indent=1), mode=SHARED)

@@ -43,7 +43,6 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 import time
 from collections.abc import Iterator
 from datetime import UTC, datetime
@@ -52,6 +51,7 @@ from typing import Any
 
 import yaml
 
+from demos_store.atomic import SHARED, write_atomic, write_folder
 from trainer import policy_bundle
 from trainer.policy_errors import (
     CONVERT_COMMAND,
@@ -186,7 +186,7 @@ class PolicyRegistry:
         """Make `version` the active one (persisted in `active.json`)."""
         self.verify(version)
         with self._locked():
-            _write_atomic(self.root / "active.json", json.dumps({"version": version}).encode())
+            write_atomic(self.root / "active.json", json.dumps({"version": version}), mode=SHARED)
         return self.get(version)
 
     def is_legacy(self, version: str) -> bool:
@@ -348,16 +348,8 @@ class PolicyRegistry:
         return self.get(version)
 
     def _write_version(self, version: str, files: dict[str, bytes]) -> None:
-        """Write a version's folder atomically (a temp folder renamed into place)."""
-        tmp = Path(tempfile.mkdtemp(prefix=".add-", dir=self.root))
-        try:
-            for name, data in files.items():
-                (tmp / name).write_bytes(data)
-                _fsync(tmp / name)
-            os.rename(tmp, self._dir(version))
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+        """Write a version's folder atomically and durably (`demos_store.atomic`)."""
+        write_folder(self._dir(version), files, mode=SHARED)
 
     def rewrite(self, version: str, files: dict[str, bytes]) -> PolicyInfo:
         """Replace an existing version's files at once, keeping its name (for conversions)."""
@@ -406,17 +398,3 @@ def _check_spec(text: str) -> None:
 
 def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
-
-
-def _fsync(path: Path) -> None:
-    with open(path, "rb") as handle:
-        os.fsync(handle.fileno())
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{time.monotonic_ns()}")
-    with open(tmp, "wb") as handle:
-        handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())
-    tmp.replace(path)

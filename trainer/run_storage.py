@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from demos_store.atomic import SHARED, write_atomic
+
 
 class StorageError(ValueError):
     """A storage URI that cannot be used here."""
@@ -47,9 +49,7 @@ class RunStorage:
         if self._fs is None:
             path = Path(self._path(rel))
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(path.name + ".tmp")
-            tmp.write_bytes(data)
-            tmp.replace(path)
+            write_atomic(path, data, mode=SHARED)
             return
         self._fs.create_dir(self._path(rel).rsplit("/", 1)[0], recursive=True)
         with self._fs.open_output_stream(self._path(rel)) as out:

@@ -6,7 +6,8 @@ import os
 from pathlib import Path
 
 from demos_store import DemoStore, encode
-from demos_store.blobs import blob_name, write_atomic
+from demos_store.atomic import write_atomic
+from demos_store.blobs import blob_name
 from demos_store.synthetic import synthetic_episode
 
 
@@ -44,7 +45,7 @@ def test_blob_renamed_but_never_committed_is_quarantined(tmp_path: Path) -> None
     blob = encode(ep)
     DemoStore(tmp_path).close()
     name = blob_name(ep.id, "0123456789abcdef", ".ep")
-    write_atomic(tmp_path / "episodes", name, blob)  # the crash came before the row commit
+    write_atomic(tmp_path / "episodes" / name, blob)  # the crash came before the row commit
     with DemoStore(tmp_path) as store:
         assert store.recovery.quarantined == [name]
         assert not store.has(ep.id)
