@@ -160,6 +160,9 @@ class FillPool:
         return fill
 
     def _store(self, index: int, fill: Fill) -> None:
+        """Atomic (temp file + rename) but not fsynced, unlike ``demos_store.atomic``: a cache
+        file lost or torn by a power cut is refused by :meth:`_load` and settled again, and
+        twin imports nothing of ours."""
         path = self._path(index)
         if path is None:
             return
