@@ -9,7 +9,7 @@ from trainer.cli import experiment_command, train_command
 from trainer.policy_convert import policies_app
 from trainer.service_cli import trainer_service_command
 from twin.cli import app as twin_app
-from twin.perception.cli import perceive_command
+from twin.perception.cli import perceive_app
 
 app = typer.Typer(
     help="AV Studio: bin-picking twin, demonstrations, training and the operator studio.",
@@ -21,7 +21,7 @@ app.add_typer(demos_app, name="demos")
 app.add_typer(faults_app, name="faults")
 app.command("train")(train_command)
 app.command("experiment")(experiment_command)
-app.command("perceive")(perceive_command)
+app.add_typer(perceive_app, name="perceive")
 app.command("serve")(serve_command)
 app.command("trainer-service")(trainer_service_command)
 app.add_typer(bus_app, name="bus")

@@ -31,6 +31,7 @@ def _parse_model(item: str) -> tuple[str, object]:
 
 
 def perceive_command(
+    ctx: typer.Context,
     cloud: Annotated[
         str | None, typer.Option(help="Point cloud file (PLY/PCD/XYZ), camera frame.")
     ] = None,
@@ -61,7 +62,10 @@ def perceive_command(
 
     Give either --cloud FILE or --depth PNG --depth-scale S --intrinsics fx,fy,cx,cy. The bin
     is found and removed from the scan itself (floor, walls and rims as large planes).
+    `perceive eval --bop DIR` scores the estimator on a BOP-format dataset.
     """
+    if ctx.invoked_subcommand is not None:
+        return
     from twin.perception.estimator import ClassicalEstimator
     from twin.perception.generate import load_observation
     from twin.perception.pipeline import perceive, resolve_models
@@ -106,3 +110,62 @@ def perceive_command(
             " ".join(f"{v:+.4f}" for v in np.asarray(e.translation)),
         )
     console.print(table)
+
+
+def eval_command(
+    bop: Annotated[str, typer.Option(help="BOP dataset folder (or one split folder of it).")],
+    split: Annotated[str | None, typer.Option(help="Split folder (default: test, val...).")] = None,
+    models_dir: Annotated[
+        str | None, typer.Option(help="Models folder (default: DIR/models or ../models).")
+    ] = None,
+    min_visib: Annotated[
+        float, typer.Option(min=0.0, max=1.0, help="Instances at least this visible count.")
+    ] = 0.5,
+    limit: Annotated[int | None, typer.Option(min=1, help="Score the first N images only.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Score the estimator on a BOP dataset: recall and precision of visible instances,
+    rotation-strict recall (MSSD under the model's symmetries), ADD-S/MSSD, time per scene."""
+    from twin.perception.estimator import ClassicalEstimator
+    from twin.perception.evaluate import EvalConfig, evaluate_bop
+
+    try:
+        report = evaluate_bop(
+            bop,
+            ClassicalEstimator(),
+            split=split,
+            models_dir=models_dir,
+            config=EvalConfig(min_visib=min_visib, limit=limit),
+        )
+    except (PerceptionError, OSError) as exc:
+        err_console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    if as_json:
+        typer.echo(json.dumps(report))
+        return
+    table = Table(title=f"{report['images']} images, {report['visible']} visible instances")
+    for col in ("class", "visible", "recall", "rot-strict", "ADD-S mm", "MSSD mm"):
+        table.add_column(col)
+    for cls, b in {**report["per_class"], "all": report}.items():
+        table.add_row(
+            cls,
+            str(b["visible"]),
+            f"{b['recall']}",
+            f"{b['rotation_strict_recall']}",
+            f"{b['add_s_mm_median']}",
+            f"{b['mssd_mm_median']}",
+        )
+    console.print(table)
+    t = report["time_s"]
+    console.print(
+        f"precision {report['precision']} ({report['true_positives']} of {report['estimates']}"
+        f" estimates); time per scene mean {t['mean']} s, median {t['median']} s, max {t['max']} s"
+    )
+
+
+perceive_app = typer.Typer(
+    help="Detect known parts in a scan (and score the estimator on BOP datasets).",
+    add_completion=False,
+)
+perceive_app.callback(invoke_without_command=True)(perceive_command)
+perceive_app.command("eval")(eval_command)

@@ -61,3 +61,33 @@ def pose_errors(model: PartModel, estimate: np.ndarray, truth: np.ndarray) -> tu
     c = model.symmetry.centre
     t_err = float(np.linalg.norm(_apply(estimate, c[None])[0] - _apply(truth, c[None])[0]))
     return t_err, rotation_error(model, estimate[:3, :3], truth[:3, :3])
+
+
+def symmetry_group(model: PartModel, given: np.ndarray | None = None) -> np.ndarray:
+    """(G, 4, 4) symmetry transforms of the model frame: ``given`` (a dataset's models_info)
+    or the model's own group (found on its samples)."""
+    return model.symmetry.group() if given is None or len(given) == 0 else np.asarray(given)
+
+
+def mssd(
+    model: PartModel, estimate: np.ndarray, truth: np.ndarray, group: np.ndarray | None = None
+) -> float:
+    """Maximum symmetry-aware surface distance (BOP's MSSD), in metres.
+
+    The largest distance between the *same* model points, minimised over the symmetries: a
+    box turned 90° about its long axis is caught even when its cross-section is nearly square
+    (ADD-S lets it pass), unless that turn is one of its symmetries.
+    """
+    truth_pts = _apply(truth, model.points)
+    best = np.inf
+    for g in symmetry_group(model, group):
+        est = _apply(estimate @ g, model.points)
+        best = min(best, float(np.linalg.norm(est - truth_pts, axis=1).max()))
+    return best
+
+
+def rotation_error_group(estimate: np.ndarray, truth: np.ndarray, group: np.ndarray) -> float:
+    """Angle (rad) from the estimate's rotation to the nearest symmetric twin of the truth's."""
+    rel = np.einsum("gji,jk->gik", estimate[:3, :3] @ group[:, :3, :3], truth[:3, :3])
+    cos = (np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0
+    return float(np.arccos(np.clip(cos.max(), -1.0, 1.0)))

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 import twin
 from demos_store import DemoStore
 from twin.perception import PerceptionError
-from twin.perception.cli import perceive_command
+from twin.perception.cli import perceive_app
 from twin.perception.generate import snapshot_from_env, snapshot_from_files, store_snapshot
 from twin.perception.io import save_cloud_ply, save_depth_png
 from twin.perception.rebuild import env_from_snapshot
@@ -119,10 +119,8 @@ def test_thumbnail_is_a_png_of_the_requested_width(scene):
     )  # bin, cloud and parts drawn
 
 
-def _cli():
-    app = typer.Typer()
-    app.command()(perceive_command)
-    return app
+def _cli() -> typer.Typer:
+    return perceive_app
 
 
 def test_cli_prints_parts_as_json(camera_cloud):

@@ -6,7 +6,7 @@ import typer
 from typer.testing import CliRunner
 
 from twin.perception import PerceptionError
-from twin.perception.cli import perceive_command
+from twin.perception.cli import perceive_app
 from twin.perception.generate import load_observation
 from twin.perception.io import load_depth, save_cloud_ply, save_depth_png
 from twin.perception.sanity import check_camera_frame, suggest_scales
@@ -22,9 +22,7 @@ def _bin_depth() -> np.ndarray:
 
 
 def _cli() -> typer.Typer:
-    app = typer.Typer()
-    app.command()(perceive_command)
-    return app
+    return perceive_app
 
 
 def test_cli_refuses_a_wrong_depth_scale_and_names_it(tmp_path):
