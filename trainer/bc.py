@@ -33,6 +33,8 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.policies import BasePolicy
 
+from trainer.qfilter import QFilter, QFilterSettings
+
 SampleFn = Callable[[th.Tensor], th.Tensor]
 LogProbFn = Callable[[th.Tensor, th.Tensor], th.Tensor]
 
@@ -49,6 +51,8 @@ class BCSettings:
     :param num_epoch: passes over the demo sample per update
     :param batch_size: demo steps per minibatch
     :param samples_per_update: demo steps drawn per epoch; 0 = every demo step
+    :param q_filter: weigh each demo step by whether it beats the policy's value
+        (`trainer.qfilter`); None = every demo step pulls
     """
 
     strength: float = 1.0
@@ -57,6 +61,7 @@ class BCSettings:
     num_epoch: int = 3
     batch_size: int = 512
     samples_per_update: int = 0
+    q_filter: QFilterSettings | None = None
 
 
 def policy_space_actions(policy: BasePolicy, env_actions: np.ndarray, loss: str) -> np.ndarray:
@@ -105,6 +110,7 @@ class BehavioralCloning:
         self.optimizer = th.optim.Adam(self.parameters, lr=self.learning_rate(0))
         self.generator = th.Generator().manual_seed(int(seed))
         self.n_updates = 0
+        self.q_filter: QFilter | None = None  # set by the algorithm (it owns the critic)
         self._order: th.Tensor | None = None  # the running pass of `update(n_steps=...)`
         self._cursor = 0
 
@@ -141,15 +147,25 @@ class BehavioralCloning:
                 batches += [order[i * batch : (i + 1) * batch] for i in range(per_epoch // batch)]
         else:
             batches = [self._next_batch(batch) for _ in range(n_steps)]
-        losses = []
+        losses, kept = [], []
         for idx in batches:
-            loss = self.loss(self.obs[idx], self.actions[idx], self.weights[idx])
+            weights = self.weights[idx]
+            if self.q_filter is not None:
+                weights = weights * self.q_filter.weights(idx, self.obs[idx])
+                kept.append(self.q_filter.last_kept)
+                if not bool((weights > 0).any()):
+                    losses.append(0.0)  # nothing beats the policy here: no pull, no Adam step
+                    continue
+            loss = self.loss(self.obs[idx], self.actions[idx], weights)
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()
             losses.append(loss.item())
         self.n_updates += 1
-        return {"bc/loss": float(np.mean(losses)), "bc/lr": lr, "bc/n_updates": self.n_updates}
+        stats = {"bc/loss": float(np.mean(losses)), "bc/lr": lr, "bc/n_updates": self.n_updates}
+        if kept:
+            stats["bc/q_kept"] = float(np.mean(kept))
+        return stats
 
     def _next_batch(self, batch: int) -> th.Tensor:
         """The next ``batch`` demo indices of a shuffled pass, reshuffled when it runs out."""

@@ -27,6 +27,7 @@ from trainer.bc import BCSettings
 from trainer.demos import SIRIUS_LABEL_WEIGHTS
 from trainer.errors import TrainerError
 from trainer.gail import GAILSettings
+from trainer.guidance_config import AnchorConfig, JSRLConfig, QFilterConfig, guidance_problems
 from trainer.rlpd_config import RLPDConfig, rlpd_problems
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
@@ -112,6 +113,7 @@ class NetworkSettings(_Model):
     num_layers: PositiveInt = 2
     activation: Literal["tanh", "relu", "swish"] = "tanh"
     log_std_init: float = 0.0
+    log_std_min: float | None = None  # PPO: a floor under log σ (None: no floor)
 
 
 class ExtrinsicSignal(_Model):
@@ -167,6 +169,7 @@ class BehavioralCloningConfig(_Model):
     num_epoch: PositiveInt = 3
     batch_size: PositiveInt = 512
     samples_per_update: Annotated[int, Field(ge=0)] = 0
+    q_filter: QFilterConfig | None = None  # PPO: pull only where the demo beats V(s)
 
     @model_validator(mode="after")
     def _one_schedule(self) -> BehavioralCloningConfig:
@@ -180,8 +183,9 @@ class BehavioralCloningConfig(_Model):
         return self.steps or 0
 
     def settings(self, max_steps: int) -> BCSettings:
-        fields = self.model_dump(exclude={"steps", "steps_fraction"})
-        return BCSettings(steps=self.resolved_steps(max_steps), **fields)
+        fields = self.model_dump(exclude={"steps", "steps_fraction", "q_filter"})
+        q_filter = self.q_filter.settings() if self.q_filter is not None else None
+        return BCSettings(steps=self.resolved_steps(max_steps), q_filter=q_filter, **fields)
 
 
 class DenseRewardSchedule(_Model):
@@ -260,6 +264,8 @@ class TrainerConfig(_Model):
     checkpoint_interval: PositiveInt = 100_000
     keep_checkpoints: PositiveInt = 5
     validation: ValidationConfig = Field(default_factory=ValidationConfig)
+    demo_anchor: AnchorConfig | None = None  # PPO: decaying DAPG / Kickstarting term
+    jsrl: JSRLConfig | None = None  # PPO: BC-guide roll-ins on a shrinking curriculum
 
     @model_validator(mode="before")
     @classmethod
@@ -285,7 +291,7 @@ class TrainerConfig(_Model):
             return True
         bc = self.behavioral_cloning is not None and self.behavioral_cloning.strength > 0
         gail = self.reward_signals.gail is not None and self.reward_signals.gail.strength > 0
-        return bc or gail
+        return bc or gail or self.demo_anchor is not None or self.jsrl is not None
 
     def bc_settings(self) -> BCSettings | None:
         return self.behavioral_cloning.settings(self.max_steps) if self.behavioral_cloning else None
@@ -360,7 +366,8 @@ def schedule_problems(config: TrainerConfig) -> list[tuple[str, str]]:
             "demos are selected but neither behavioral_cloning nor reward_signals.gail is on",
         ),
     ]
-    return [(key, message) for failed, key, message in checks if failed]
+    problems = [(key, message) for failed, key, message in checks if failed]
+    return problems + guidance_problems(config)
 
 
 def _key(loc: tuple[Any, ...]) -> str:
@@ -427,4 +434,15 @@ def dump_config(config: TrainerConfig, path: str | Path) -> None:
     data["hyperparameters"] = config.hyperparameters.model_dump(mode="json")
     if data.get("rlpd") is None:  # off: the text of configs from before the key existed
         data.pop("rlpd", None)
+    _drop_unset_guidance(data)
     Path(path).write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+def _drop_unset_guidance(data: dict[str, Any]) -> None:
+    """Leave the optional guidance keys out when off, so a config from before they existed
+    dumps to the same text (the experiment reuses a run by comparing its config.yaml)."""
+    for section, key in ((data, "demo_anchor"), (data, "jsrl"),
+                         (data.get("network_settings") or {}, "log_std_min"),
+                         (data.get("behavioral_cloning") or {}, "q_filter")):  # fmt: skip
+        if key in section and section[key] is None:
+            del section[key]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -11,9 +12,14 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.policies import ActorCriticPolicy
 
+from trainer.anchor import AnchorSettings, DemoAnchor, LogStdFloor
 from trainer.bc import BCSettings
+from trainer.demos import sample_weights
 from trainer.gail import GAILSettings
+from trainer.guide import pretrain_bc_policy
 from trainer.hybrid import HybridMixin, count_minibatches
+from trainer.jsrl import JSRLSettings
+from trainer.qfilter import SHAPING_POTENTIALS, QFilter, demo_returns, shaping_offset
 
 
 class HybridRolloutBuffer(RolloutBuffer):
@@ -88,6 +94,10 @@ class HybridPPO(HybridMixin, PPO):
     :param gail: GAIL settings, None or strength 0 = off
     :param label_weights: IL weight per provenance label (e.g. `demos.SIRIUS_LABEL_WEIGHTS`);
         None (default) weighs every demo step equally
+    :param demo_anchor: a decaying DAPG / Kickstarting term in PPO's step (`trainer.anchor`)
+    :param jsrl: JSRL roll-ins; the model builds the guide (`guide`), `trainer.train` wraps
+        the envs (`trainer.jsrl`)
+    :param log_std_min: a floor under log σ, held after every PPO step; None = no floor
     """
 
     def __init__(
@@ -99,10 +109,16 @@ class HybridPPO(HybridMixin, PPO):
         behavioral_cloning: BCSettings | None = None,
         gail: GAILSettings | None = None,
         label_weights: Mapping[int, float] | None = None,
+        demo_anchor: AnchorSettings | None = None,
+        jsrl: JSRLSettings | None = None,
+        log_std_min: float | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
         self._init_imitation(demos, behavioral_cloning, gail, label_weights)
+        self.demo_anchor_settings = demo_anchor if demo_anchor and demo_anchor.weight > 0 else None
+        self.jsrl_settings = jsrl
+        self.log_std_min = log_std_min
         kwargs.setdefault("rollout_buffer_class", HybridRolloutBuffer)
         super().__init__(policy, env, _init_setup_model=False, **kwargs)
         if _init_setup_model:
@@ -122,6 +138,96 @@ class HybridPPO(HybridMixin, PPO):
             self.rollout_buffer.reward_hook = (
                 self._add_gail_reward if self.gail is not None else None
             )
+        self._setup_guidance()
+
+    @property
+    def uses_demos(self) -> bool:
+        return (
+            super().uses_demos or self.demo_anchor_settings is not None or bool(self.jsrl_settings)
+        )
+
+    def _setup_guidance(self) -> None:
+        """Q-filter on BC, the demo anchor, the JSRL guide and the σ floor (issue 14 (a)-(c))."""
+        self.anchor: DemoAnchor | None = None
+        self.guide = self.teacher = None
+        if self.log_std_min is not None and isinstance(
+            getattr(self.policy, "log_std", None), th.nn.Parameter
+        ):
+            floor = LogStdFloor(self.policy.log_std, self.log_std_min)
+            self.policy.optimizer.register_step_post_hook(floor.post_step)
+        if self.demos is None:
+            return
+        obs, actions, weights = self._demo_tensors()
+        seed = int(self.seed or 0)
+        if self.bc is not None and self.bc_settings.q_filter is not None:
+            offset = None
+            env_id = self._env_id()
+            if env_id in SHAPING_POTENTIALS:
+                cfg = self.env.get_attr("config", [0])[0]
+                offset = shaping_offset(
+                    env_id,
+                    float(cfg.dense_scale),
+                    float(cfg.dense_angle_weight),
+                    lambda: bool(self.env.get_attr("dense_reward", [0])[0]),
+                )
+            returns = th.as_tensor(demo_returns(self.demos, float(self.gamma)), device=self.device)
+            self.bc.q_filter = QFilter(
+                self.bc_settings.q_filter, returns, self.policy.predict_values, offset
+            )
+        settings = self.demo_anchor_settings
+        pretrain = {"lr": self.lr_schedule(1.0), "batch_size": 256, "seed": seed + 3}
+        if settings is not None and settings.kind == "kl":
+            self.teacher = pretrain_bc_policy(
+                self.policy, obs, actions, weights, steps=settings.pretrain_steps, **pretrain
+            )
+        if self.jsrl_settings is not None:
+            self.guide = pretrain_bc_policy(
+                self.policy, obs, actions, weights,
+                steps=self.jsrl_settings.pretrain_steps, **pretrain,
+            )  # fmt: skip
+        if settings is not None:
+            generator = th.Generator().manual_seed(seed + 4)
+            self.anchor = DemoAnchor(
+                settings, self.policy, actor_parameters(self.policy),
+                partial(self._anchor_batch, obs, actions, weights, generator),
+                lambda: self.num_timesteps, float(self.max_grad_norm),
+            )  # fmt: skip
+            self.policy.optimizer.register_step_pre_hook(self.anchor.pre_step)
+
+    def _demo_returns_with_gail(self) -> th.Tensor:
+        """The demos' return-to-go with the current discriminator's reward added (the critic's
+        reward is extrinsic + GAIL, so the Q-filter compares like with like)."""
+        assert self.gail is not None
+        obs, actions, _ = self._demo_tensors()
+        with th.no_grad():
+            extra = self.gail.reward(obs, actions).cpu().numpy().reshape(-1)
+        extra = extra + np.asarray(self.demos.dones, dtype=bool) * self.gail.terminal_bonus()
+        returns = demo_returns(self.demos, float(self.gamma), extra)
+        return th.as_tensor(returns, device=self.device)
+
+    def _demo_tensors(self) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        obs = th.as_tensor(np.asarray(self.demos.obs, dtype=np.float32), device=self.device)
+        actions = th.as_tensor(np.asarray(self.demos.actions, dtype=np.float32), device=self.device)
+        weights = th.as_tensor(sample_weights(self.demos, self.label_weights), device=self.device)
+        return obs, actions, weights
+
+    def _anchor_batch(
+        self, obs: th.Tensor, actions: th.Tensor, weights: th.Tensor, generator: th.Generator
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor] | None:
+        """dapg: a demo minibatch; kl: rollout states with the teacher's mean actions."""
+        assert self.anchor is not None
+        size = self.anchor.settings.batch_size
+        if self.teacher is None:
+            idx = th.randint(len(obs), (size,), generator=generator).to(self.device)
+            return obs[idx], actions[idx], weights[idx]
+        if not self.rollout_buffer.full:
+            return None
+        states = th.as_tensor(self.rollout_buffer.observations, device=self.device)
+        states = states.reshape(-1, *self.observation_space.shape)
+        idx = th.randint(len(states), (size,), generator=generator).to(self.device)
+        with th.no_grad():
+            target = self.teacher.get_distribution(states[idx]).get_actions(deterministic=True)
+        return states[idx], target, th.ones(size, device=self.device)
 
     def _bc_sample(self, obs: th.Tensor) -> th.Tensor:
         """The mean action (BC's "mse" fits the mean, not a noisy sample)."""
@@ -169,4 +275,14 @@ class HybridPPO(HybridMixin, PPO):
             )
             self._gail_batch = None
         if self.bc is not None:
+            if self.bc.q_filter is not None and self.gail is not None:
+                self.bc.q_filter.returns = self._demo_returns_with_gail()
             self._record(self.bc.update(self.num_timesteps))
+        if self.anchor is not None:
+            self.logger.record("anchor/weight", self.anchor.weight)
+            self.logger.record("anchor/loss", self.anchor.last_loss)
+        if self.log_std_min is not None and hasattr(self.policy, "log_std"):
+            self.logger.record("train/log_std_min", float(self.policy.log_std.min()))
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "anchor", "guide", "teacher"]

@@ -45,7 +45,9 @@ from trainer.callbacks import (
 )
 from trainer.config import PPOHyperparameters, TrainerConfig, dump_config, load_config
 from trainer.demos import load_npz
+from trainer.guide import numpy_actor
 from trainer.hybrid import HybridMixin
+from trainer.jsrl import JSRLCurriculum, JSRLRollIn
 from trainer.policy_model import save_policy
 from trainer.ppo import HybridPPO
 from trainer.rlpd import RLPDSAC, RLPDPolicy
@@ -76,12 +78,24 @@ def ensure_registered(env_id: str) -> None:
 
 
 def build_vec_env(
-    env: EnvSpec, n_envs: int, seed: int, vec_env: str = "dummy", env_kwargs: dict | None = None
+    env: EnvSpec,
+    n_envs: int,
+    seed: int,
+    vec_env: str = "dummy",
+    env_kwargs: dict | None = None,
+    inner_wrapper: Callable[[gym.Env], gym.Env] | None = None,
 ) -> VecEnv:
-    """`n_envs` Monitor-wrapped copies, seeded `seed, seed + 1, ...`."""
+    """`n_envs` Monitor-wrapped copies, seeded `seed, seed + 1, ...`; `inner_wrapper` goes
+    between the env and Monitor (JSRL's roll-in: Monitor then sees the learner's steps)."""
     factory = partial(make_env, env, env_kwargs or {}) if isinstance(env, str) else env
+    if inner_wrapper is not None:
+        factory = partial(_wrapped, factory, inner_wrapper)
     vec_cls = SubprocVecEnv if vec_env == "subproc" else DummyVecEnv
     return make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=vec_cls)
+
+
+def _wrapped(factory: Callable[[], gym.Env], wrapper: Callable[[gym.Env], gym.Env]) -> gym.Env:
+    return wrapper(factory())
 
 
 def make_env(env_id: str, kwargs: dict[str, Any]) -> gym.Env:
@@ -159,6 +173,14 @@ def build_model(
 ) -> HybridMixin:
     """A HybridPPO / HybridSAC exactly as the config describes it."""
     cls, kwargs = algorithm_kwargs(config)
+    if cls is HybridPPO:
+        kwargs |= {
+            "demo_anchor": config.demo_anchor.settings(config.max_steps)
+            if config.demo_anchor is not None
+            else None,
+            "jsrl": config.jsrl.settings() if config.jsrl is not None else None,
+            "log_std_min": config.network_settings.log_std_min,
+        }
     return cls(
         "MlpPolicy",
         venv,
@@ -237,6 +259,7 @@ def train(
         config.seed,
         config.env.vec_env,
         config.env.kwargs,
+        inner_wrapper=JSRLRollIn if config.jsrl is not None else None,
     )
     tb = str(out / "tb")
     checkpoints = list_checkpoints(ckpt_dir) if resume else []
@@ -279,6 +302,11 @@ def train(
         RotatingCheckpoint(ckpt_dir, config.checkpoint_interval, config.keep_checkpoints),
         metrics,
     ]
+    curriculum = None
+    if config.jsrl is not None:  # the BC guide plays the first h steps of each episode
+        venv.env_method("set_guide", numpy_actor(model.guide), config.jsrl.horizon)
+        curriculum = JSRLCurriculum(config.jsrl.settings())
+        cbs.append(curriculum)
     validation = None
     # one candidate only (no checkpoint before the end): nothing to choose, the final deploys
     if config.validation.enabled and config.max_steps > config.validation.checkpoint_every:
@@ -327,6 +355,8 @@ def train(
         "validation": validation.points if validation is not None else [],
         "deployed": deploy(out, best, model.num_timesteps, settings),
     }
+    if curriculum is not None:
+        metrics.meta["jsrl"] = curriculum.history
     metrics.write()
     dump_config(config, out / "config.yaml")  # last: policy.zip + config.yaml = a finished run
     venv.close()
