@@ -20,7 +20,7 @@ def test_horizon_steps_down_to_zero():
 def test_rollin_plays_the_guide_first_and_episodes_record_who_acted():
     env = JSRLRollIn(ReachEnv(max_steps=40))
     env.set_guide(ReachExpert(noise=0.0).act, 1)
-    obs, info = env.reset(seed=0)
+    _, info = env.reset(seed=0)
     assert info["jsrl_guide_steps"] == 1 and env.unwrapped._t == 1
     done, steps = False, 0
     while not done:
