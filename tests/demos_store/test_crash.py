@@ -22,9 +22,13 @@ def test_kill_9_writer_never_tears_an_episode(tmp_path: Path, workers) -> None:
     for trial in range(TRIALS):
         writer = workers("writer", str(data), str(trial))
         assert writer.read()["ready"]
-        time.sleep(rng.uniform(0.0, 0.15))  # a random kill moment: what is varied, not a wait
+        # The kill moment: after a random number of acknowledged events (progress, not time,
+        # so a busy machine still exercises real work), then a random jitter to land mid-write.
+        early = [writer.read() for _ in range(rng.randint(4, 9))]  # >= 2 episodes
+        time.sleep(rng.uniform(0.0, 0.02))  # a random kill moment inside the next write: not a wait
         writer.kill()
-        for line in writer.proc.stdout:  # everything printed before the kill was acknowledged
+        lines = [json.dumps(e) for e in early] + list(writer.proc.stdout)
+        for line in lines:  # everything printed before the kill was acknowledged
             event = json.loads(line)
             if "committed" in event:
                 acked.setdefault(event["committed"], "committed")
