@@ -23,8 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from demos_store.rollouts import report_fault
 from trainer.evaluate import policy_episodes, seeds
-from trainer.recording import demo_episode, put_snapshot, rollout_episode
+from trainer.recording import demo_episode, put_snapshot
 
 AUTO_REVIEWER = "auto:demonstrator-success"  # an automatic check, not a person
 Tick = Callable[[int], None]
@@ -140,24 +141,18 @@ def search_faults(
         if rollout.success:
             successes += 1
             continue
-        scene = put_snapshot(store, snapshot, scene_id=f"scene-{seed}", seed=seed, fault=True)
-        episode = rollout_episode(
+        report_fault(
+            store,
             rollout,
+            snapshot,
             policy_version=policy_version,
-            scene_id=scene,
             fault_id=fault_id,
+            scene_id=f"scene-{seed}",
             episode_id=f"rollout-{seed}",
-            extra={"seed": seed},
-        )
-        if not store.has(episode.id):
-            store.put(episode)
-        store.faults.report(
-            fault_id=fault_id,
-            scene_id=scene,
-            policy_version=policy_version,
-            rollout_episode_id=episode.id,
             required_demos=demos_per_fault,
-            meta={"seed": seed, "collision": rollout.collision, "length": rollout.length},
+            scene_extra={"seed": seed},
+            episode_extra={"seed": seed},
+            fault_meta={"seed": seed},
         )
         faults.append(fault_id)
         tick(1)
