@@ -209,7 +209,10 @@ def demos_check(data: DataDir = Path("data"), as_json: AsJson = False) -> None:
     """Re-check every blob's checksum; exit 1 if anything is missing or corrupt."""
     with _open(data, as_json, read_only=None) as store:
         report = store.verify()
-        value = {"recovery_on_open": store.recovery.as_dict(), "verify": report.as_dict()}
+        value: dict[str, object] = {
+            "recovery_on_open": store.recovery.as_dict(),
+            "verify": report.as_dict(),
+        }
         value["read_only"] = store.read_only
     _emit(value, as_json, lambda v: _console.print(v))
     if report.missing or report.corrupt:

@@ -175,6 +175,8 @@ def _check_arrays(ep: Episode) -> None:
     total = float(np.sum(ep.rewards, dtype=np.float64))
     if not math.isfinite(total):
         fail("rewards contains NaN or infinity")
+    if ep.return_ is None:
+        fail("metadata 'return' is missing")
     error = abs(float(ep.return_) - total)
     if error > 1e-4 and error > 1e-4 * float(np.sum(np.abs(ep.rewards), dtype=np.float64)):
         fail(f"metadata 'return'={ep.return_} does not match the sum of rewards {total}")

@@ -122,7 +122,7 @@ def select_ids(store: DemoStore, parts: Iterable[Part], *, strict: bool = True) 
     for number, part in enumerate(parts, start=1):
         if part.limit is not None and part.limit < 0:
             raise SelectionError(f"part {number}: limit must be >= 0")
-        got = []
+        got: list[str] = []
         for record in store.list(part.filter):
             if part.limit is not None and len(got) >= part.limit:
                 break

@@ -97,7 +97,8 @@ class Delivery:
     @property
     def matching(self) -> bool:
         """Whether any subscriber of ``{p}/demos/**`` is reachable now."""
-        return bool(self._probe.matching_status.matching)
+        # zenoh 1.10's stub says `bool`; the runtime value is a MatchingStatus
+        return bool(self._probe.matching_status.matching)  # type: ignore[attr-defined]
 
     def flush(self) -> int:
         """Put every queued episode while a subscriber matches; returns how many went out.

@@ -11,6 +11,7 @@ so Zenoh callback threads and several processes can share one directory.
 
 from __future__ import annotations
 
+import builtins  # `DemoStore.list` shadows `list` in the class body's annotations
 import contextlib
 import os
 import secrets
@@ -154,6 +155,7 @@ class DemoStore(Database):
         self.check_writable()  # before the blob file: a read-only store gets nothing
         if self._already_stored(ep, blob):
             return False
+        assert ep.return_ is not None  # Episode.__post_init__ fills it from the rewards
         name = blobs.blob_name(ep.id, secrets.token_hex(8), EPISODE_SUFFIX)
         write_atomic(self.episodes_dir / name, blob, durable=self.durable)
         now = self.clock()
@@ -345,7 +347,7 @@ class DemoStore(Database):
             (self.episodes_dir / row[0]).unlink()
 
     # -- sync support (stream.py) ------------------------------------------------------------
-    def changes_after(self, seq: int, limit: int = 500) -> list[dict[str, Any]]:
+    def changes_after(self, seq: int, limit: int = 500) -> builtins.list[dict[str, Any]]:
         """Episodes put or reviewed after ``seq``, oldest change first: the catch-up index."""
         rows = self._conn().execute(
             "SELECT seq, id, mode, status, reviewer, checksum, size FROM episodes "
@@ -378,7 +380,7 @@ class DemoStore(Database):
         """The scene bytes (checksum verified) and its metadata."""
         return scenes.get_scene(self, scene_id)
 
-    def list_scenes(self) -> list[dict[str, Any]]:
+    def list_scenes(self) -> builtins.list[dict[str, Any]]:
         """Scene rows (id, created_at, size, sha256, health, meta), oldest first."""
         return scenes.list_scenes(self)
 

@@ -293,11 +293,12 @@ class EpisodeSubscriber:
         ):  # fmt: skip
             self.stats.reviews += 1
 
-    def _query(self, selector: str) -> list[zenoh.Reply]:
+    def _query(self, selector: str) -> list[zenoh.Sample]:
+        """The samples of the answers that are not errors."""
         replies = self.session.get(
             selector, consolidation=zenoh.ConsolidationMode.NONE, timeout=self.query_timeout_s
         )
-        return [r for r in replies if r.ok is not None]
+        return [r.ok for r in replies if r.ok is not None]
 
     def _sync_source(self, source: str) -> int:
         """Walk ``source``'s change index from our cursor; fetch and ingest what we lack."""
@@ -307,7 +308,7 @@ class EpisodeSubscriber:
             replies = self._query(f"{base}/index?after={cursor};limit={self.page}")
             if not replies:
                 break
-            entries = json.loads(replies[0].ok.payload.to_bytes())
+            entries = json.loads(replies[0].payload.to_bytes())
             entries = [e for e in entries if isinstance(e, dict) and ID_RE.match(str(e.get("id")))]
             missing = [e["id"] for e in entries if not self.store.has(e["id"])]
             blobs = self._fetch(base, missing)
@@ -331,10 +332,10 @@ class EpisodeSubscriber:
         found: dict[str, bytes] = {}
         for start in range(0, len(ids), self.batch):
             chunk = ids[start : start + self.batch]
-            for reply in self._query(f"{base}/episodes?ids={','.join(chunk)}"):
-                episode_id = _json(reply.ok.attachment).get("id")
+            for sample in self._query(f"{base}/episodes?ids={','.join(chunk)}"):
+                episode_id = _json(sample.attachment).get("id")
                 if episode_id in chunk:
-                    found[episode_id] = reply.ok.payload.to_bytes()
+                    found[episode_id] = sample.payload.to_bytes()
         return found
 
     def _sync_all(self) -> int:
