@@ -282,7 +282,7 @@ class HybridPPO(HybridMixin, PPO):
             self.logger.record("anchor/weight", self.anchor.weight)
             self.logger.record("anchor/loss", self.anchor.last_loss)
         if self.log_std_min is not None and hasattr(self.policy, "log_std"):
-            self.logger.record("train/log_std_min", float(self.policy.log_std.min()))
+            self.logger.record("train/log_std_min", float(self.policy.log_std.detach().min()))
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "anchor", "guide", "teacher"]
