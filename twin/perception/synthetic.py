@@ -96,3 +96,44 @@ def write_twin_set(
         frame, rgb = captured if isinstance(captured, tuple) else (captured, None)
         write_frame(out / "test" / f"{i:06d}", 0, frame, ids, rgb)
     return out
+
+
+def write_packed_set(out: str | Path, n_scenes: int, *, seed: int = 0) -> Path:
+    """The "packed boxes in a foreign tote" set: structured-light depth + colour, BOP format.
+
+    Part colours vary per scene (each box gets its own shade), so colour separates touching
+    boxes of one size as it does on real products; the tote's dark floor returns no depth.
+    """
+    from twin.perception.packed import PackedScene
+    from twin.perception.structured_light import StructuredLight, StructuredLightSensor
+
+    out = Path(out)
+    packed = PackedScene.build()
+    models = scene_models(packed.scene)
+    ids = write_models(out, models)
+    _write_tote(out, packed.scene.config.carrier)
+    for i in range(n_scenes):
+        rng = np.random.default_rng(10_000 + seed + i)
+        packed.pack(seed + i)
+        colours = {}
+        for slot, spec in enumerate(packed.scene.specs):
+            base = np.array(spec.rgba[:3]) * 255
+            colours[slot] = tuple(int(c) for c in np.clip(base + rng.normal(0, 35, 3), 0, 255))
+        glossy = tuple(int(s) for s in rng.choice(len(packed.scene.specs), 3, replace=False))
+        sl = StructuredLight(part_colours=colours, specular_labels=glossy)
+        sensor = StructuredLightSensor(packed.scene, sl=sl)
+        frame, rgb = sensor.capture(packed.data, seed=seed + i)
+        write_frame(out / "test" / f"{i:06d}", 0, frame, ids, rgb)
+    return out
+
+
+def _write_tote(out: Path, tote) -> None:
+    """The tote as a mesh in the bin frame (mm), for ``--bin-model``."""
+    import trimesh
+
+    meshes = []
+    for _, half, centre in tote.boxes():
+        box = trimesh.creation.box(extents=2000 * np.asarray(half))
+        box.apply_translation(1000 * np.asarray(centre))
+        meshes.append(box)
+    trimesh.util.concatenate(meshes).export(out / "tote.stl")

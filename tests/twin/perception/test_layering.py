@@ -9,7 +9,8 @@ import twin.perception
 
 PACKAGE = Path(twin.perception.__file__).parent
 # the adapters (and the CLI) may import the twin's scene, sensor, snapshots and MuJoCo
-ADAPTERS = {"frames", "generate", "rebuild", "thumbnail", "cli", "synthetic", "bop_cli"}
+ADAPTERS = {"frames", "generate", "rebuild", "thumbnail", "cli", "synthetic", "packed"}
+ADAPTERS |= {"structured_light"}
 FORBIDDEN_IN_CORE = ("twin.env", "twin.scene", "twin.sensor", "twin.snapshot", "twin.fill")
 FORBIDDEN_IN_CORE += ("twin.rotations", "mujoco")
 
