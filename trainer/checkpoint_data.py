@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
+from safetensors import SafetensorError
 from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 
@@ -83,11 +84,14 @@ def read_checkpoint(files: dict[str, bytes]) -> tuple[dict[str, Any], dict[str, 
     """(parameters for `set_parameters`, state) of a checkpoint's data files."""
     try:
         state = json.loads(files[STATE])
-        tensors = load_tensors(bytes(files[WEIGHTS]))
     except (KeyError, ValueError, TypeError) as exc:
         raise CheckpointDataError(f"unreadable checkpoint: {exc}") from None
     if not isinstance(state, dict) or state.get("kind") != KIND or state.get("version") != 1:
         raise CheckpointDataError("not an avstudio checkpoint (kind/version)")
+    try:
+        tensors = load_tensors(bytes(files[WEIGHTS]))
+    except (KeyError, ValueError, TypeError, SafetensorError) as exc:
+        raise CheckpointDataError(f"unreadable checkpoint tensors: {exc}") from None
     params = _unflatten(state["tree"], tensors)
     if not isinstance(params, dict):
         raise CheckpointDataError("checkpoint.json: the tree is not a dict")

@@ -42,6 +42,7 @@ class RunBoard:
         self.attempts: dict[str, int] = {}
         self.latest: dict[str, dict[str, bytes]] = {}
         self.fresh: list[str] = []
+        self.events: dict[str, list[dict[str, Any]]] = {}
 
     def seed(self, key: str, files: dict[str, bytes]) -> None:
         """A checkpoint the driver found in storage (resume after a driver failure)."""
@@ -58,6 +59,17 @@ class RunBoard:
     def checkpoint(self, key: str, files: dict[str, bytes]) -> None:
         self.latest[key] = files
         self.fresh.append(key)
+
+    def post(self, key: str, event: dict[str, Any]) -> None:
+        """A trainer-service progress report (`trainer.ray_service`)."""
+        self.events.setdefault(key, []).append(event)
+
+    def take_events(self) -> tuple[dict[str, list[dict[str, Any]]], dict[str, dict[str, bytes]]]:
+        """(reports per job, checkpoints not taken yet): the trainer service's drain."""
+        events, self.events = self.events, {}
+        fresh = {key: self.latest[key] for key in dict.fromkeys(self.fresh)}
+        self.fresh = []
+        return events, fresh
 
     def drain(self) -> tuple[dict[str, int], dict[str, dict[str, bytes]], dict[str, int]]:
         """(env steps per run, checkpoints not drained yet, attempts per run)."""
@@ -122,14 +134,14 @@ def _unpack(files: dict[str, bytes], config: Any, demos: Any, run_dir: Path) -> 
 
 def run_on_node(job: dict[str, Any], demos: dict[str, Any] | None, board: Any) -> dict[str, Any]:
     """One training run (and its test scoring) on this node; returns summary + data files."""
+    key = job["key"]
+    latest = ray.get(board.start.remote(key))  # first: every attempt is counted
     import torch as th
 
     from trainer.config import load_config
     from trainer.runs import train_job
 
     th.set_num_threads(1)
-    key = job["key"]
-    latest = ray.get(board.start.remote(key))
     arrays = SimpleNamespace(**demos) if demos is not None else None
     with tempfile.TemporaryDirectory(prefix="avstudio-run-") as tmp:
         config_path = Path(tmp) / "config.yaml"

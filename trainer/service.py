@@ -90,6 +90,8 @@ class TrainerService:
         torch_threads: int = 1,
         tick_s: float = 0.2,
         signing_key: bytes | None = None,
+        backend: str = "local",
+        ray_address: str | None = None,
     ) -> None:
         self.session, self.prefix = session, check_prefix(prefix)
         self.data = Path(data_dir)
@@ -112,6 +114,13 @@ class TrainerService:
         self._lock = threading.RLock()  # the scheduler's tick and cancels, one at a time
         self._inbox = ThreadPoolExecutor(max_workers=1, thread_name_prefix="train-jobs")
         self.stray_workers = end_stray_workers(self.data / "jobs")  # before any job resumes
+        self._ray = None
+        if backend == "ray":  # imported here: without --backend ray, Ray is never imported
+            from trainer.ray_service import RayJobs
+
+            self._ray = RayJobs(ray_address, workers)
+        elif backend != "local" or ray_address:
+            raise ValueError(f"backend {backend!r} (ray address {ray_address!r}): local or ray")
         self.recovered = self._recover()
         self.demos = EpisodeSubscriber(session, self.store, prefix=prefix, resync_s=resync_s)
         p = self.prefix
@@ -267,7 +276,9 @@ class TrainerService:
         for row in self.jobs.list("running"):
             job_id, run_dir = row["id"], self._run_dir(row["id"])
             touched.append(job_id)
-            if (run_dir / "policy.zip").exists() and (run_dir / "config.yaml").exists():
+            # policy.zip locally, policy.safetensors when the run came back from Ray
+            finished = any((run_dir / f).exists() for f in ("policy.zip", "policy.safetensors"))
+            if finished and (run_dir / "config.yaml").exists():
                 self._finish(job_id, note="registered after a restart")
             elif row["attempts"] >= self.max_attempts:
                 self.jobs.update(
@@ -304,7 +315,8 @@ class TrainerService:
             job_id, status="running", attempts=row["attempts"] + 1,
             progress=_attempt_progress(row, run_dir),
         )  # fmt: skip
-        process = Worker(job, run_dir)  # from this thread: it lives as long as the service
+        # from this thread: it lives as long as the service (or a Ray task: trainer.ray_service)
+        process = Worker(job, run_dir) if self._ray is None else self._ray.start(job, run_dir)
         self._running[job_id] = _Running(process=process, started=time.monotonic())
         self._publish_status(updated)
 
@@ -402,6 +414,8 @@ class TrainerService:
         for running in self._running.values():
             running.process.stop()
         self._running.clear()
+        if self._ray is not None:
+            self._ray.close()
         self.jobs.close()
         self.store.close()
 

@@ -103,12 +103,31 @@ def trainer_service_command(
         ),
     ] = 1,
     log_level: Annotated[str, typer.Option("--log-level", help="Python log level.")] = "INFO",
+    backend: Annotated[
+        str,
+        typer.Option(
+            "--backend",
+            help="local: each job in a worker process here; ray: each job a Ray task "
+            "(docs/scale-out.md).",
+        ),
+    ] = "local",
+    ray_address: Annotated[
+        str | None,
+        typer.Option(
+            "--ray-address",
+            help="With --backend ray: the cluster to join (auto, or HOST:PORT of the head). "
+            "Default: a local Ray instance of --workers CPUs.",
+        ),
+    ] = None,
 ) -> None:
     """Ingest demos from Zenoh, run training jobs in worker processes, publish policies.
 
     Prints one JSON line {"ready": true, ...} on stdout once it listens.
     """
     from trainer.service import DEFAULT_CONFIGS, TrainerService
+
+    if backend not in ("local", "ray") or (backend == "local" and ray_address):
+        fail(f"--backend {backend!r}: give local or ray (--ray-address needs --backend ray)")
 
     logging.basicConfig(level=log_level.upper(), format="%(asctime)s %(name)s %(message)s")
     trainer = None
@@ -149,6 +168,8 @@ def trainer_service_command(
         resync_s=resync_s,
         torch_threads=torch_threads,
         signing_key=trainer.signing_key if trainer is not None else None,
+        backend=backend,
+        ray_address=ray_address,
     )
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

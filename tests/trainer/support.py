@@ -61,12 +61,15 @@ class DenseLog(BaseCallback):
 class Service:
     """`python -m trainer.service_cli` in its own process; its ready line is `self.ready`."""
 
-    def __init__(self, data: Path, endpoint: str, log: Path, **env: str) -> None:
+    def __init__(
+        self, data: Path, endpoint: str, log: Path, extra_args: tuple[str, ...] = (), **env: str
+    ) -> None:
         self.log = open(log, "a")  # noqa: SIM115 (closed in stop/kill)
         self.proc = subprocess.Popen(
             [
                 sys.executable, "-m", "trainer.service_cli", "--data-dir", str(data),
                 "--zenoh-connect", endpoint, "--resync-s", "0.5", "--log-level", "WARNING",
+                *extra_args,
             ],
             stdout=subprocess.PIPE, stderr=self.log, text=True, cwd=REPO,
             env=dict(os.environ, PYTHONPATH=str(REPO), **env),
