@@ -3,8 +3,9 @@
 # plus 250 accepted AV fault-clearance demos sit in the replay buffer's demo half for the whole
 # run; label weights (sample_weights) are the demo rows' sampling probabilities. No BC, no GAIL.
 # Update-to-data is gradient_steps (one env, train_freq 1); the actor and the temperature take
-# one step per env step after the critics' (rlpd.actor_every_step: false). Dense (potential-
-# based) shaping stays on for the whole run: the demos' stored rewards were recorded with it.
+# one step per env step after the critics' (rlpd.actor_every_step: false). Sparse reward only
+# (dense shaping off): the demos' stored rewards are the sparse outcome (the experiment records
+# with shaping off), and online rows must be on the same scale as the demo rows they sit beside.
 # See docs/trainer.md "RLPD" for the evidence.
 method: rlpd
 description: SAC in the RLPD recipe (symmetric demo sampling, LayerNorm critic ensemble, UTD 2) on VR + AV fault-clearance demos
@@ -34,7 +35,7 @@ reward_signals:
     strength: 1.0
     gamma: 0.99
 dense_reward:
-  enabled: true
+  enabled: false          # sparse, like the stored demo rewards
 sample_weights:
   enabled: true           # Sirius: interventions 2.0, pre-intervention robot steps 0.1
 demos:
