@@ -20,6 +20,7 @@ run: install
 test: install
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 	$(WEBUI_TEST)
 	$(BIN)/python -m pytest
 
@@ -56,6 +57,7 @@ system-deps:
 lint:
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 
 format:
 	$(BIN)/ruff format .
@@ -69,4 +71,4 @@ fuzz: install
 	$(BIN)/python bench/fuzz_api.py --examples $(or $(EXAMPLES),50)
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache
