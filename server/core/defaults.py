@@ -20,9 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from demos_store import ConflictError, NotFoundError
-from server.core.recorder import record_policy_episode
+from demos_store import LABELS, NotFoundError
+from demos_store.atomic import write_atomic
+from demos_store.rollouts import report_fault
 from twin.perception.generate import snapshot_from_env
+from twin.rollout import Rollout, record
 
 DEFAULT_SCENE_ID = "default-vr"
 EXAMPLE_POLICY = "example-naive-descent"
@@ -45,12 +47,17 @@ def naive_descent(env, obs: np.ndarray) -> np.ndarray:
     return action
 
 
-def failed_grasp(env, seeds=range(40)):
-    """(start snapshot, recorder) of the first naive rollout that ends in a collision."""
+def failed_grasp(env, seeds=range(40)) -> tuple[object, Rollout] | None:
+    """(start snapshot, rollout) of the first naive rollout that ends in a collision."""
     for seed in seeds:
-        start, recorder = record_policy_episode(env, lambda obs: naive_descent(env, obs), seed=seed)
-        if recorder.collision is not None:
-            return start, recorder
+        start: list = []
+        rollout = record(
+            env, lambda obs: naive_descent(env, obs), seed=seed,
+            on_reset=lambda held=start: held.append(env.unwrapped.snapshot()),
+            label=LABELS["robot"], source="policy",
+        )  # fmt: skip
+        if rollout.collision is not None:
+            return start[0], rollout
     return None
 
 
@@ -82,9 +89,7 @@ def seed_defaults(studio) -> dict[str, str]:
 
 
 def _write_marker(path: Path, value: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(value) + "\n")
-    tmp.replace(path)
+    write_atomic(path, json.dumps(value) + "\n")
 
 
 def _default_scene(store, env) -> str:
@@ -110,41 +115,26 @@ def _example_fault(store, env) -> dict[str, str]:
     found = failed_grasp(env)
     if found is None:
         return {}
-    start, recorder = found
+    start, rollout = found
     start.restore(env)  # the scene the rollout failed in, now seen by the twin's camera
     start = snapshot_from_env(env)
-    meta = {
-        "source": "twin",
-        "name": "example fault: naive descent collided",
-        "target": int(start.target),
-        "fill_seed": int(start.fill_seed),
-        "n_points": len(start.arrays["cloud"]),
-        "n_estimates": len(start.meta["perception"]["estimates"]),
-    }
-    try:
-        scene_id = store.put_scene(start.to_bytes(), meta, scene_id=EXAMPLE_SCENE_ID)
-    except ConflictError:  # a killed seeding's own scene, not quite these bytes: keep both
-        scene_id = store.put_scene(start.to_bytes(), meta)
     if store.has(EXAMPLE_ROLLOUT_ID):  # a killed seeding's rollout, no fault's yet
         store.delete(EXAMPLE_ROLLOUT_ID)
-    recorder.id = EXAMPLE_ROLLOUT_ID
-    episode = recorder.episode(
-        mode="rollout",
-        operator="policy",
-        input_device="policy",
-        scene_id=scene_id,
-        fault_id=None,
-        control_dt=env.control_dt,
+    fault = report_fault(
+        store,
+        rollout,
+        start,
         policy_version=EXAMPLE_POLICY,
-        extra={"example": True},
-    )
-    store.put(episode)
-    fault = store.faults.report(
         fault_id=EXAMPLE_FAULT_ID,
-        scene_id=scene_id,
-        policy_version=EXAMPLE_POLICY,
-        rollout_episode_id=episode.id,
-        required_demos=10,
-        meta={"example": True, "collision": recorder.collision, "steps": recorder.steps},
+        scene_id=EXAMPLE_SCENE_ID,
+        episode_id=EXAMPLE_ROLLOUT_ID,
+        scene_extra={"name": "example fault: naive descent collided"},
+        episode_extra={"example": True},
+        fault_meta={"example": True},
+        on_scene_conflict="new_id",  # a killed seeding's own scene, not quite these bytes
     )
-    return {"fault_id": fault.id, "fault_scene_id": scene_id, "rollout_episode_id": episode.id}
+    return {
+        "fault_id": fault.id,
+        "fault_scene_id": fault.scene_id or "",
+        "rollout_episode_id": fault.rollout_episode_id or "",
+    }

@@ -41,9 +41,12 @@ from typing import Any
 
 import numpy as np
 
+from demos_store import LABELS
+from demos_store.rollouts import report_fault
 from server.core.errors import Conflict, NotFound
 from server.core.inference_stats import InferenceStats, wilson
-from server.core.recorder import Recorder, record_policy_episode
+from twin.rollout import Rollout
+from twin.rollout import record as record_rollout
 
 log = logging.getLogger("avstudio.inference")
 MAX_RUNS_KEPT = 200
@@ -313,81 +316,53 @@ class InferenceRunner:
             policy = self._policy(run.policy_version)
         env = self._env_for(policy)
         seed = self._seed(run)
-        recorded = record_policy_episode(
-            env, policy.act, seed=seed, options={"fresh_fill": True}, stop=lambda: self._closed
-        )
-        if recorded is None:  # shutting down: an unfinished episode is neither fault nor stat
+        start: list = []
+        rollout = record_rollout(
+            env, policy.act, seed=seed, options={"fresh_fill": True},
+            on_reset=lambda: start.append(env.unwrapped.snapshot()), stop=lambda: self._closed,
+            label=LABELS["robot"], source="policy",
+        )  # fmt: skip
+        if rollout.stopped:  # shutting down: an unfinished episode is neither fault nor stat
             return
-        start, recorder = recorded
-        returns = recorder.returns
-        success = recorder.success
+        success = rollout.success
         result = {
             "success": success,
-            "length": recorder.steps,
-            "return": returns,
-            "collision": recorder.collision,
+            "length": rollout.length,
+            "return": rollout.episode_return,
+            "collision": rollout.collision,
         }
         if not success:
-            result["fault_id"] = self._report(run, policy.version, seed, env, start, recorder)
+            result["fault_id"] = self._report(run, policy.version, seed, env, start[0], rollout)
         self.stats.add(run.id, policy.version, seed, result)
         with self._cv:
             run.done += 1
             run.successes += success
-            run.steps += recorder.steps
+            run.steps += rollout.length
             run.versions[policy.version] = run.versions.get(policy.version, 0) + 1
             if not success:
                 run.faults.append(result["fault_id"])
             self.stats.save_run(run.record())
 
-    def _report(self, run, version: str, seed: int, env, start, recorder: Recorder) -> str:
+    def _report(self, run, version: str, seed: int, env, start, rollout: Rollout) -> str:
         """Scene + rollout episode + fault for one failed grasp, and the fault on the bus."""
-        store, base = self.studio.store, env.unwrapped
-        key = f"{run.id}-{run.done:04d}"
+        base, key = env.unwrapped, f"{run.id}-{run.done:04d}"
         snapshot = start
         if run.perception:
-            from twin.perception.generate import snapshot_from_env
+            from twin.perception.generate import snapshot_from_env  # heavy: only for failures
 
             start.restore(base)
             snapshot = snapshot_from_env(base, seed=seed)
-        meta = {
-            "source": "twin",
-            "inference_run": run.id,
-            "policy_version": version,
-            "seed": int(seed),
-            "target": int(snapshot.target),
-            "fill_seed": int(snapshot.fill_seed),
-            "fault": True,
-        }
-        if run.perception:
-            meta |= {
-                "n_points": len(snapshot.arrays["cloud"]),
-                "n_estimates": len(snapshot.meta["perception"]["estimates"]),
-            }
-        scene_id = store.put_scene(snapshot.to_bytes(), meta, scene_id=f"scene-{key}")
-        episode = recorder.episode(
-            mode="rollout",
-            operator="policy",
-            input_device="policy",
-            scene_id=scene_id,
-            fault_id=None,
-            control_dt=base.control_dt,
+        fault = report_fault(
+            self.studio.store,
+            rollout,
+            snapshot,
             policy_version=version,
-            extra={"inference_run": run.id, "seed": int(seed)},
-        )
-        store.put(episode)
-        fault = store.faults.report(
             fault_id=f"fault-{key}",
-            scene_id=scene_id,
-            policy_version=version,
-            rollout_episode_id=episode.id,
+            scene_id=f"scene-{key}",
             required_demos=run.required_demos,
-            meta={
-                "source": "inference",
-                "inference_run": run.id,
-                "seed": int(seed),
-                "collision": recorder.collision,
-                "length": recorder.steps,
-            },
+            scene_extra={"inference_run": run.id, "policy_version": version, "seed": int(seed)},
+            episode_extra={"inference_run": run.id, "seed": int(seed)},
+            fault_meta={"source": "inference", "inference_run": run.id, "seed": int(seed)},
         )
         publish_fault(self.studio, fault)
         return fault.id

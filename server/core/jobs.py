@@ -27,9 +27,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import os
 import queue
-import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -37,6 +35,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from demos_store.atomic import write_atomic
 from server.core.errors import Conflict, Invalid, NotFound, StudioError
 
 log = logging.getLogger("avstudio.jobs")
@@ -107,6 +106,8 @@ class JobStore:
         Raises `Invalid` (422) when the service refuses the job, `Unavailable` (503) when no
         service answers; either way the record stays, marked failed with the reason.
         """
+        # here, not at the top: the trainer's modules pull in torch (seconds to import), and
+        # only a submit needs them
         from trainer.jobs import new_job_id
         from trainer.service_client import JobRejectedError, TrainerUnavailableError
 
@@ -133,7 +134,7 @@ class JobStore:
         """Ask the trainer service to cancel a queued or running job; returns the record, now
         ``cancelled``. `NotFound` (404) for an unknown job, `Conflict` (409) for one that has
         ended, `Unavailable` (503) when no service answers."""
-        from trainer.service_client import (
+        from trainer.service_client import (  # here: it pulls in torch (see submit)
             JobEndedError,
             JobNotFoundError,
             TrainerUnavailableError,
@@ -235,10 +236,7 @@ class JobStore:
         return job
 
     def _write(self, job: dict[str, Any]) -> None:
-        fd, tmp = tempfile.mkstemp(dir=self.root, prefix=".job-", suffix=".tmp")
-        with os.fdopen(fd, "w") as handle:
-            json.dump(job, handle)
-        os.replace(tmp, self._path(job["job_id"]))
+        write_atomic(self._path(job["job_id"]), json.dumps(job))
 
     # -- live updates ---------------------------------------------------------------------
     def add_listener(self, listener: Listener) -> Callable[[], None]:

@@ -1,11 +1,8 @@
 """Policy preview: where the active policy would move the TCP from the current state.
 
-`proposed_tcp_pose(env, action)` applies `twin.env.BinPickingEnv.step`'s action scaling to the
-TCP pose without stepping the env: single-axis selection (the paper's mode), each component
-clipped to [-1, 1] and scaled by ``max_translation`` / ``max_rotation``, the translation's
-length capped at ``max_translation``, the position clamped to the bin's inner footprint and
-z ∈ [-0.02, 0.35] m, and a rotation refused when it would tilt the approach axis more than
-75° from straight down. So the ghost is exactly the pose the next `step(action)` reaches.
+`proposed_tcp_pose(env, action)` is `twin.kinematics.apply_action` from the env's TCP pose,
+the very function `env.step` moves the TCP with, without stepping the env: so the ghost is
+exactly the pose the next `step(action)` reaches.
 
 `PolicyPreview` runs the policy off the control thread: `request(session)` (called from a
 session listener, i.e. on the control thread) only copies the observation and the TCP pose
@@ -19,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -27,14 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from twin.rotations import quat_axes, quat_mul, rotvec_quat
+from twin.kinematics import apply_action
 
 log = logging.getLogger("avstudio.preview")
 PoseCallback = Callable[[np.ndarray | None, np.ndarray | None, str | None], None]
-
-
-def _unit(v: float) -> float:
-    return 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
 
 
 def tcp_state(env) -> tuple[list[float], list[float]]:
@@ -44,27 +36,8 @@ def tcp_state(env) -> tuple[list[float], list[float]]:
 
 def step_pose(env, position, wxyz, action) -> tuple[np.ndarray, np.ndarray]:
     """The TCP pose (position, wxyz) after ``env.step(action)`` from (position, wxyz)."""
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
-    if a.shape != (6,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"a preview needs a finite action of shape (6,), got {a.shape}")
-    if env.config.action_mode == "single_axis":
-        k = int(np.argmax(np.abs(a)))
-        a = np.where(np.arange(6) == k, a, 0.0)
-    mt, mr = env.config.max_translation, env.config.max_rotation
-    d = np.array([_unit(v) * mt for v in a[:3]])
-    length = float(np.linalg.norm(d))
-    if length > mt:
-        d *= mt / length
-    hx, hy = env.config.scene.carrier.half_inner
-    p = np.asarray(position, dtype=float) + d
-    p = np.array([min(max(p[0], -hx), hx), min(max(p[1], -hy), hy), min(max(p[2], -0.02), 0.35)])
-    q = list(map(float, wxyz))
-    rx, ry, rz = (float(v) for v in a[3:])
-    if rx or ry or rz:
-        turned = quat_mul(rotvec_quat(_unit(rx) * mr, _unit(ry) * mr, _unit(rz) * mr), q)
-        if -quat_axes(turned)[2][2] >= math.cos(math.radians(75.0)):
-            q = turned
-    return p, np.asarray(q)
+    move = apply_action(env.unwrapped.action_limits, position, wxyz, np.asarray(action).reshape(-1))
+    return np.asarray(move.position), np.asarray(move.wxyz)
 
 
 def proposed_tcp_pose(env, action) -> tuple[np.ndarray, np.ndarray]:

@@ -1,24 +1,28 @@
 """The session's recorder: env steps in, one `demos_store.Episode` out.
 
-Row t of ``observations`` is the observation action t was taken in; the last row is the one
-after the final step (the pairing rule of the store and the trainer). ``mj_state[t]`` is the
-replay state (TCP position + quaternion) before action t. Each step also keeps who gave the
-action (``source``: keyboard, mouse, webxr, api, policy...) and its provenance ``label`` (demo
--1, robot 0, intervention 1, pre-intervention -10), so a policy run with a human takeover
-records as one episode with per-step labels.
+The steps are kept by `twin.rollout.RolloutBuilder` (the step → record logic every recorder
+shares: row t of ``observations`` and ``mj_state[t]`` are what action t was taken in, the last
+row the observation after the final step) and become an episode through
+`demos_store.rollouts.episode_from_rollout` (the one Rollout → Episode path). What the session
+adds is its own: a stable episode id for retried stores, who gave each action (``source``:
+keyboard, mouse, webxr, api, policy...) with its provenance ``label`` (demo -1, robot 0,
+intervention 1, pre-intervention -10), and takeovers that relabel the robot steps before a
+person took over, so a policy run with a human takeover records as one episode.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import uuid
 from collections import Counter
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from demos_store import LABELS, Episode
+from demos_store import Episode
+from demos_store.rollouts import episode_from_rollout
+from twin.rollout import RolloutBuilder
 
 
 class Recorder:
@@ -27,27 +31,24 @@ class Recorder:
     def __init__(self, first_observation: np.ndarray, replay_state: np.ndarray) -> None:
         self.id = uuid.uuid4().hex
         self.started_at = time.time()
-        self._obs = [np.asarray(first_observation, dtype=np.float32).copy()]
-        self._state = np.asarray(replay_state, dtype=np.float64).copy()
-        self._actions: list[np.ndarray] = []
-        self._rewards: list[float] = []
-        self._states: list[np.ndarray] = []
-        self._walls: list[float] = []
-        self._latency: list[float] = []
-        self._labels: list[int] = []
-        self._sources: list[str] = []
+        self._steps = RolloutBuilder(first_observation, replay_state)
         self._takeovers: list[dict[str, int]] = []
-        self._terminated = self._truncated = False
-        self.success = False
-        self.collision: str | None = None
 
     @property
     def steps(self) -> int:
-        return len(self._actions)
+        return self._steps.steps
 
     @property
     def returns(self) -> float:
-        return float(sum(self._rewards))
+        return self._steps.returns
+
+    @property
+    def success(self) -> bool:
+        return self._steps.success
+
+    @property
+    def collision(self) -> str | None:
+        return self._steps.collision
 
     def add(
         self,
@@ -64,29 +65,22 @@ class Recorder:
         source: str,
     ) -> None:
         """One env step: the action taken in the previous observation and what followed."""
-        self._states.append(self._state)
-        self._state = np.asarray(replay_state, dtype=np.float64).copy()
-        self._actions.append(np.asarray(action, dtype=np.float32).copy())
-        self._obs.append(np.asarray(observation, dtype=np.float32).copy())
-        self._rewards.append(float(reward))
-        self._walls.append(time.time())
-        self._latency.append(max(0.0, float(latency)))
-        self._labels.append(int(label))
-        self._sources.append(source)
-        self._terminated, self._truncated = bool(terminated), bool(truncated)
-        self.success = bool(info.get("is_success", False))
-        self.collision = info.get("collision")
+        self._steps.add(
+            action, observation, reward, terminated, truncated, info, replay_state,
+            latency=latency, label=label, source=source,
+        )  # fmt: skip
 
     def relabel_tail(self, n: int, old: int, new: int) -> int:
         """A takeover: the last ≤ `n` steps labelled `old` (contiguous, newest first) become
         `new`; returns how many. Stops at the first step with another label."""
+        labels = self._steps.labels
         count = 0
-        for i in range(len(self._labels) - 1, max(-1, len(self._labels) - 1 - n), -1):
-            if self._labels[i] != old:
+        for i in range(len(labels) - 1, max(-1, len(labels) - 1 - n), -1):
+            if labels[i] != old:
                 break
-            self._labels[i] = new
+            labels[i] = new
             count += 1
-        self._takeovers.append({"step": len(self._labels), "relabelled": count})
+        self._takeovers.append({"step": len(labels), "relabelled": count})
         return count
 
     def takeover_extra(self) -> dict[str, Any]:
@@ -94,7 +88,7 @@ class Recorder:
         return {"takeovers": list(self._takeovers)} if self._takeovers else {}
 
     def sources(self) -> Counter:
-        return Counter(self._sources)
+        return self._steps.sources()
 
     def episode(
         self,
@@ -108,62 +102,22 @@ class Recorder:
         policy_version: str | None = None,
         extra: dict[str, Any] | None = None,
     ) -> Episode:
-        """The recording as a pending episode (needs at least one step)."""
-        n = self.steps
-        terms = np.zeros(n, dtype=bool)
-        truncs = np.zeros(n, dtype=bool)
-        terms[-1], truncs[-1] = self._terminated, self._truncated
-        info = {
-            "collision": self.collision,
-            "control_dt": float(control_dt),
-            "input_sources": dict(self.sources()),
-            "step_sources": list(self._sources),
-        }
-        return Episode(
-            id=self.id,
-            observations=np.asarray(self._obs, dtype=np.float32),
-            actions=np.asarray(self._actions, dtype=np.float32),
-            rewards=np.asarray(self._rewards, dtype=np.float32),
-            terminations=terms,
-            truncations=truncs,
-            labels=np.asarray(self._labels, dtype=np.int8),
-            wall_time=np.asarray(self._walls, dtype=np.float64),
-            input_latency=np.asarray(self._latency, dtype=np.float32),
-            mj_state=np.asarray(self._states, dtype=np.float64),
+        """The recording as a pending episode (needs at least one step).
+
+        Its end flags are its last step's: a recording kept across an episode's end (a store
+        that refused it, then a reset) is still one episode that ends where it stops.
+        """
+        rollout = self._steps.rollout(control_dt)
+        ends = np.zeros((2, rollout.length), dtype=bool)
+        ends[:, -1] = rollout.terminations[-1], rollout.truncations[-1]
+        return episode_from_rollout(
+            dataclasses.replace(rollout, terminations=ends[0], truncations=ends[1]),
             mode=mode,
             operator=operator,
             input_device=input_device,
             scene_id=scene_id,
             fault_id=fault_id,
             policy_version=policy_version,
-            success=self.success,
-            status="pending",
-            extra={**info, **(extra or {})},
+            episode_id=self.id,
+            extra=extra,
         )
-
-
-def record_policy_episode(
-    env, act: Callable[[np.ndarray], np.ndarray], *, seed: int, options=None, stop=None
-) -> tuple[Any, Recorder] | None:
-    """Reset `env` with `seed`, let `act` drive until the episode ends, record robot steps.
-
-    Returns the start-of-episode snapshot (what a fault keeps) and the recorder, or None when
-    `stop()` turned true first (an unfinished episode is neither a fault nor a statistic).
-    """
-    base = env.unwrapped
-    obs, _ = env.reset(seed=int(seed), options=options)
-    start = base.snapshot()
-    recorder = Recorder(obs, base.replay_state())
-    while True:
-        t0 = time.perf_counter()
-        action = act(obs)
-        latency = time.perf_counter() - t0
-        obs, reward, terminated, truncated, info = env.step(action)
-        recorder.add(
-            action, obs, reward, terminated, truncated, info, base.replay_state(),
-            latency=latency, label=LABELS["robot"], source="policy",
-        )  # fmt: skip
-        if terminated or truncated:
-            return start, recorder
-        if stop is not None and stop():
-            return None
