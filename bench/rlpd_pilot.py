@@ -48,11 +48,17 @@ class StopAt(BaseCallback):
         return self.deadline is None or dt.datetime.now(dt.UTC) < self.deadline
 
 
-def pilot_config(method: str, seed: int, steps: int, every: int, episodes: int):
+def pilot_config(method: str, seed: int, steps: int, every: int, episodes: int, **rlpd: int):
+    """configs/rlpd.yaml on v2 with the pilot's budget; `rlpd`: utd / critics overrides."""
     data = yaml.safe_load(CONFIG.read_text())
+    if rlpd.get("utd"):
+        data["hyperparameters"]["gradient_steps"] = rlpd["utd"]
+    if rlpd.get("critics"):
+        data["rlpd"]["n_critics"] = rlpd["critics"]
     data |= {"max_steps": steps, "seed": seed, "env": {**data["env"], "id": ENV_ID}}
     data["validation"] = {"checkpoint_every": every, "episodes": episodes}
-    data["demos"] = [d for d in data["demos"] if not d.get("fault")]  # no RL faults to clear
+    # no RL faults to clear here: the random-scene part, as many demos as the store holds
+    data["demos"] = [d | {"limit": None} for d in data["demos"] if not d.get("fault")]
     if method == "sac":
         data |= {"method": "sac", "description": "plain SAC (RLPD off, no demos)", "demos": []}
         data.pop("rlpd")
@@ -78,13 +84,14 @@ def cmd_train(args: argparse.Namespace) -> None:
     from trainer.train import train
 
     config = pilot_config(args.method, args.seed, args.steps, args.checkpoint_every,
-                          args.val_episodes)  # fmt: skip
+                          args.val_episodes, utd=args.utd, critics=args.critics)  # fmt: skip
     demos = from_store(args.out / "store", config.demos) if config.uses_demos else None
     deadline = None
     if args.deadline:
         hour, minute = map(int, args.deadline.split(":"))
         deadline = dt.datetime.now(dt.UTC).replace(hour=hour, minute=minute, second=0)
-    result = train(config, out_dir=args.out / f"{args.method}-s{args.seed}", demos=demos,
+    name = f"{args.method}-s{args.seed}" + (f"-utd{args.utd}" if args.utd else "")
+    result = train(config, out_dir=args.out / name, demos=demos,
                    progress_bar=False, torch_threads=1, callbacks=[StopAt(deadline)])  # fmt: skip
     keys = ("method", "seed", "wall_time_s", "fps", "deployed")
     print(json.dumps({k: result.metrics.get(k) for k in keys} | {
@@ -122,6 +129,8 @@ def main() -> None:
     parser.add_argument("--method", choices=("rlpd", "sac"), default="rlpd")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--utd", type=int, default=None, help="gradient_steps (rlpd)")
+    parser.add_argument("--critics", type=int, default=None, help="rlpd.n_critics")
     parser.add_argument("--deadline", default=None, help="UTC HH:MM: stop learning then")
     parser.add_argument("--checkpoint-every", type=int, default=2_500)
     parser.add_argument("--val-episodes", type=int, default=50)
