@@ -301,18 +301,12 @@ class BinPickingEnvV2(BinPickingEnv):
                 best = name
         return best, True
 
-    def _info(
-        self,
-        collision: str | None,
-        success: bool,
-        terms: dict[str, float] | None = None,
-        *,
-        error: tuple[float, float] | None = None,
-        grasp_error: tuple[float, float, float, float] | None = None,
-        grasp: bool = False,
-        lift: LiftResult | None = None,
-    ) -> dict[str, Any]:
-        """v1's info plus the grasp keys; at reset (no terms, no grasp) none of them set yet."""
+    def _info(self, collision, success, terms=None, *, grasp_error=None, grasp=False, lift=None):
+        """v1's info plus the grasp keys; at reset (no terms, no grasp) none of them set yet.
+
+        ``grasp_error``: :meth:`_grasp_error` when the step has it already; ``lift``: the
+        :class:`LiftResult` of the step's lift check, if one ran.
+        """
         dist, depth, _, angle = grasp_error if grasp_error is not None else self._grasp_error()
         info = super()._info(collision, success, terms, error=(dist, angle))
         info["grasp_pose"] = grasp

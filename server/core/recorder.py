@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import time
 import uuid
-from collections import Counter
 from typing import Any
 
 import numpy as np
@@ -25,55 +24,23 @@ from demos_store.rollouts import episode_from_rollout
 from twin.rollout import RolloutBuilder
 
 
-class Recorder:
-    """One recording; `id` is its episode's id, the same however often storing it is tried."""
+class Recorder(RolloutBuilder):
+    """One recording; `id` is its episode's id, the same however often storing it is tried.
+
+    The steps (`add`, `steps`, `returns`, `success`, `collision`, `sources`) are
+    `RolloutBuilder`'s; each step is given its `label` and `source`.
+    """
 
     def __init__(self, first_observation: np.ndarray, replay_state: np.ndarray) -> None:
+        super().__init__(first_observation, replay_state)
         self.id = uuid.uuid4().hex
         self.started_at = time.time()
-        self._steps = RolloutBuilder(first_observation, replay_state)
         self._takeovers: list[dict[str, int]] = []
-
-    @property
-    def steps(self) -> int:
-        return self._steps.steps
-
-    @property
-    def returns(self) -> float:
-        return self._steps.returns
-
-    @property
-    def success(self) -> bool:
-        return self._steps.success
-
-    @property
-    def collision(self) -> str | None:
-        return self._steps.collision
-
-    def add(
-        self,
-        action: np.ndarray,
-        observation: np.ndarray,
-        reward: float,
-        terminated: bool,
-        truncated: bool,
-        info: dict[str, Any],
-        replay_state: np.ndarray,
-        *,
-        latency: float,
-        label: int,
-        source: str,
-    ) -> None:
-        """One env step: the action taken in the previous observation and what followed."""
-        self._steps.add(
-            action, observation, reward, terminated, truncated, info, replay_state,
-            latency=latency, label=label, source=source,
-        )  # fmt: skip
 
     def relabel_tail(self, n: int, old: int, new: int) -> int:
         """A takeover: the last ≤ `n` steps labelled `old` (contiguous, newest first) become
         `new`; returns how many. Stops at the first step with another label."""
-        labels = self._steps.labels
+        labels = self.labels
         count = 0
         for i in range(len(labels) - 1, max(-1, len(labels) - 1 - n), -1):
             if labels[i] != old:
@@ -87,37 +54,15 @@ class Recorder:
         """What a recording with takeovers adds to its episode's `extra`."""
         return {"takeovers": list(self._takeovers)} if self._takeovers else {}
 
-    def sources(self) -> Counter:
-        return self._steps.sources()
-
-    def episode(
-        self,
-        *,
-        mode: str,
-        operator: str,
-        input_device: str,
-        scene_id: str | None,
-        fault_id: str | None,
-        control_dt: float,
-        policy_version: str | None = None,
-        extra: dict[str, Any] | None = None,
-    ) -> Episode:
-        """The recording as a pending episode (needs at least one step).
+    def episode(self, *, control_dt: float, **meta: Any) -> Episode:
+        """The recording as a pending episode (needs at least one step); `meta` is
+        `episode_from_rollout`'s (mode, operator, input_device, scene_id, fault_id, ...).
 
         Its end flags are its last step's: a recording kept across an episode's end (a store
         that refused it, then a reset) is still one episode that ends where it stops.
         """
-        rollout = self._steps.rollout(control_dt)
+        rollout = self.rollout(control_dt)
         ends = np.zeros((2, rollout.length), dtype=bool)
         ends[:, -1] = rollout.terminations[-1], rollout.truncations[-1]
-        return episode_from_rollout(
-            dataclasses.replace(rollout, terminations=ends[0], truncations=ends[1]),
-            mode=mode,
-            operator=operator,
-            input_device=input_device,
-            scene_id=scene_id,
-            fault_id=fault_id,
-            policy_version=policy_version,
-            episode_id=self.id,
-            extra=extra,
-        )
+        rollout = dataclasses.replace(rollout, terminations=ends[0], truncations=ends[1])
+        return episode_from_rollout(rollout, episode_id=self.id, **meta)
