@@ -1,13 +1,18 @@
-"""The studio's own typed errors, each with the HTTP status it stands for.
+"""The studio's one error root, `StudioError`, and its kinds, each with the HTTP status it
+stands for.
 
-Core raises them without knowing about HTTP; `server.web.errors` turns them into answers.
-Each carries a message a person can act on.
+Core raises them without knowing about HTTP; `server.web.errors` turns them (and the roots of
+demos_store, twin and trainer) into answers. Each carries a message a person can act on.
+Subclasses elsewhere in core: `StorageUnavailable` (server.core.storage), `Unavailable`
+(server.core.jobs), `TeleopError` (server.core.teleop), `HandoffError` (server.core.handoff).
 """
 
 from __future__ import annotations
 
 
 class StudioError(Exception):
+    """Base class of every error the studio raises on purpose (400 unless a kind says else)."""
+
     status_code = 400
 
 

@@ -29,6 +29,8 @@ import numpy as np
 import zenoh
 from rosbags.typesys import Stores, get_typestore
 
+from server.core.errors import Invalid
+
 DEFAULT_KEY = "avstudio/robot/tcp_target"
 MESSAGE_TYPE = "geometry_msgs/msg/PoseStamped"
 SOURCES = ("policy", "operator")
@@ -41,7 +43,7 @@ _Pose = _TYPES.types["geometry_msgs/msg/Pose"]
 _PoseStamped = _TYPES.types[MESSAGE_TYPE]
 
 
-class HandoffError(ValueError):
+class HandoffError(Invalid, ValueError):
     """A pose that must not reach a robot (NaN, inf, zero quaternion, wrong shape)."""
 
 

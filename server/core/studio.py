@@ -22,11 +22,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from demos_store import ClaimError, DemoStore, EpisodeFilter, NotFoundError
+from demos_store import ClaimError, DemoStore, EpisodeFilter
 from server.core.errors import Conflict, Invalid, NotFound
 from server.core.jobs import JobStore
 from server.core.scenes import env_for_snapshot, load_snapshot
 from server.core.session import Session
+from trainer.policies import PolicyRegistry
 from twin.env import BinPickingEnv
 
 log = logging.getLogger("avstudio.studio")
@@ -171,12 +172,8 @@ class Studio:
     # -- policies ------------------------------------------------------------------------
     @property
     def policies(self):
-        """The `trainer.policies.PolicyRegistry` under ``<data>/policies`` (None without it)."""
+        """The `trainer.policies.PolicyRegistry` under ``<data>/policies`` (made on first use)."""
         if self._policies is None:
-            try:
-                from trainer.policies import PolicyRegistry
-            except ImportError:
-                return None
             self._policies = PolicyRegistry(self.data_dir / "policies")
         return self._policies
 
@@ -343,10 +340,14 @@ class Studio:
         return session
 
     def close_session(self, session_id: str) -> None:
+        """End one session; `NotFound` when there is none of that id (closed already)."""
         with self._lock:
             session = self.sessions.pop(session_id, None)
         if session is None:
             raise NotFound(f"no session {session_id!r}")
+        self._end_session(session)
+
+    def _end_session(self, session: Session) -> None:
         if self.viser is not None:
             self.viser.session_closed(session)
         session.close()
@@ -358,9 +359,11 @@ class Studio:
         }
 
     def close(self) -> None:
-        for session_id in list(self.sessions):
-            with contextlib.suppress(NotFoundError):
-                self.close_session(session_id)
+        with self._lock:  # every session still open, taken at once: none is missed or twice
+            sessions = list(self.sessions.values())
+            self.sessions.clear()
+        for session in sessions:
+            self._end_session(session)
         if self.viser is not None:
             self.viser.stop()
             self.viser = None

@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from server.core.errors import Invalid
 from twin.rotations import mat_to_quat, mat_to_rotvec, quat_to_mat
 
 KEYMAP: dict[str, tuple[int, float, str]] = {
@@ -48,7 +49,7 @@ REACHED_ANGLE = math.radians(0.5)
 XR_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
-class TeleopError(ValueError):
+class TeleopError(Invalid, ValueError):
     """An input cannot be turned into an action (unknown key, bad pose)."""
 
 

@@ -1,9 +1,12 @@
-"""How every typed error of ours becomes an HTTP answer (the classes: `server.core.errors`).
+"""How every typed error of ours becomes an HTTP answer: by package root, in this one place.
 
-Each error carries a message a person can act on; the handlers turn them into
-``{"detail": ...}`` with 404 (unknown id), 409 (wrong state), 413 (too large) or 422 (bad
-input), so no typed error of the store, the twin, perception or the policy registry surfaces
-as a 500.
+Each package raises its own root and the kinds below it, with a message a person can act on:
+`server.core.errors.StudioError` (its `status_code`), `demos_store.StoreError`,
+`twin.errors.TwinError` (bad input: 422) and `trainer.errors.TrainerError`. The handlers turn
+them into ``{"detail": ...}`` with 404 (unknown id), 409 (wrong state), 413 (too large), 422
+(bad input) or 503. Anything else is a bug: `CatchAll` answers it with a 500 "internal error"
+and logs it; a bare ``ValueError`` is not taken for bad input. Request validation (pydantic,
+FastAPI's own) stays a 422 by FastAPI's handler.
 """
 
 from __future__ import annotations
@@ -22,51 +25,45 @@ from demos_store import (
     InvalidTransitionError,
     NotFoundError,
     SelectionError,
+    StoreError,
 )
+from demos_store.errors import ReadOnlyStoreError
 from server.core.errors import StudioError
-from twin.env_config import EnvConfigError
-from twin.parts import PartError
-from twin.snapshot import SnapshotError
+from trainer.errors import TrainerError
+from trainer.policy_errors import PolicyError, PolicyNotFoundError
+from twin.errors import TwinError
 
 log = logging.getLogger("avstudio.server")
 REPO = Path(__file__).resolve().parents[2]
 
+# The package roots: a handler is registered for each (Starlette finds it by the MRO).
+ROOTS: tuple[type[Exception], ...] = (StudioError, StoreError, TwinError, TrainerError)
 
-def _policy_errors() -> list[tuple[type[Exception], int]]:
-    try:
-        from trainer.policies import PolicyError, PolicyNotFoundError
-    except ImportError:  # the trainer is optional for a bare studio
-        return []
-    return [(PolicyNotFoundError, 404), (PolicyError, 409)]
-
-
-def _perception_errors() -> list[tuple[type[Exception], int]]:
-    try:
-        from twin.perception import PerceptionError
-    except ImportError:
-        return []
-    return [(PerceptionError, 422)]
-
-
-# Order matters: the first matching class wins (subclasses before their bases).
+# Order matters: the first matching class wins (kinds before their roots). 0: the error's own
+# `status_code`.
 ERROR_STATUS: list[tuple[type[Exception], int]] = [
     (StudioError, 0),
+    # demos_store
     (NotFoundError, 404),
-    *_policy_errors(),
     (ClaimError, 409),
     (InvalidTransitionError, 409),
     (ConflictError, 409),
     (BlobError, 409),
     (EpisodeFormatError, 422),
     (SelectionError, 422),
-    (SnapshotError, 422),
-    (EnvConfigError, 422),
-    (PartError, 422),
-    *_perception_errors(),
+    (ReadOnlyStoreError, 503),
+    (StoreError, 409),
+    # twin: every kind is a refusal of input
+    (TwinError, 422),
+    # trainer (the service client's errors become studio errors in server.core.jobs)
+    (PolicyNotFoundError, 404),
+    (PolicyError, 409),
+    (TrainerError, 422),
 ]
 
 
 def status_for(exc: Exception) -> int | None:
+    """The HTTP status of one of our typed errors; None for anything else (a bug: 500)."""
     for cls, status in ERROR_STATUS:
         if isinstance(exc, cls):
             return status or getattr(exc, "status_code", 400)
@@ -74,22 +71,19 @@ def status_for(exc: Exception) -> int | None:
 
 
 def install(app: FastAPI) -> None:
-    """Register the handlers on an app."""
+    """Register the handlers on an app: one per package root."""
 
     async def typed(request: Request, exc: Exception) -> JSONResponse:
-        status = status_for(exc) or 422
+        status = status_for(exc)
+        if status is None:  # a root's handler only sees its own kinds
+            raise exc
         detail = public_detail(request, str(exc))
         if isinstance(exc, BlobError):
             detail += " (the data directory is damaged: run `avstudio demos check`)"
         return JSONResponse({"detail": detail}, status_code=status)
 
-    for cls, _ in ERROR_STATUS:
-        app.add_exception_handler(cls, typed)
-
-    async def value_error(request: Request, exc: Exception) -> JSONResponse:
-        return JSONResponse({"detail": public_detail(request, str(exc))}, status_code=422)
-
-    app.add_exception_handler(ValueError, value_error)
+    for root in ROOTS:
+        app.add_exception_handler(root, typed)
 
     # No ``add_exception_handler(Exception, ...)``: Starlette re-raises after such a handler
     # answers, and uvicorn then drops the keep-alive connection (the client's next request on

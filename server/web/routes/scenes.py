@@ -10,7 +10,7 @@ from fastapi import APIRouter, Depends, File, Form, Query, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
 
 from demos_store.episode import ID_RE
-from server.core.errors import Conflict, Invalid, NotFound
+from server.core.errors import Invalid, NotFound
 from server.core.scenes import (
     check_scene,
     load_models,
@@ -24,6 +24,7 @@ from server.web.auth import require_token
 from server.web.models import SceneInfo
 from server.web.openapi_docs import STORED, WRITE, errors
 from server.web.routes import Id, StudioDep
+from twin.perception.generate import snapshot_from_files, store_snapshot
 from twin.snapshot_check import check_snapshot
 
 router = APIRouter(prefix="/scenes", tags=["scenes"])
@@ -45,12 +46,6 @@ def _intrinsics(text: str | None) -> tuple[float, float, float, float] | None:
 
 def _perceive(data: bytes, filename: str, depth_scale, intrinsics, models, models_dir, store):
     """Run the perception pipeline on an uploaded cloud / depth image; the new scene id."""
-    try:
-        from twin.perception.generate import snapshot_from_files, store_snapshot
-    except ImportError:
-        raise Conflict(
-            "the perception pipeline is not in this build: upload a twin snapshot (.npz)"
-        ) from None
     kwargs: dict = {"filename": filename}
     if filename.lower().endswith(".png"):
         kwargs.update(depth_bytes=data, depth_scale=depth_scale, intrinsics=intrinsics)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import ssl
 import threading
 
+import pytest
 import zenoh
 from fastapi.testclient import TestClient
 
@@ -162,3 +163,18 @@ def test_serve_is_on_the_cli():
     assert result.exit_code == 0
     for flag in ("--api-port", "--viser-port", "--data-dir", "--token", "--tls", "--cert"):
         assert flag in result.output
+
+
+def test_closing_a_session_twice_is_not_found_and_studio_close_ends_every_session(tmp_path):
+    """One behaviour: `close_session` of an unknown id is NotFound; `close()` ends them all."""
+    from server.core.errors import NotFound
+
+    studio = make_studio(tmp_path / "data")
+    first = studio.create_session(mode="vr", operator="ann", seed=1)
+    second = studio.create_session(mode="vr", operator="bob", seed=2)
+    studio.close_session(first.id)
+    with pytest.raises(NotFound, match=first.id):
+        studio.close_session(first.id)
+    studio.close()
+    assert studio.sessions == {}
+    assert second.id not in studio.sessions
