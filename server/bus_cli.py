@@ -25,6 +25,7 @@ import zenoh
 
 from demos_store import credentials as bus_credentials
 from demos_store.bus import DEFAULT_PREFIX, BusConfig, check_prefix, split_endpoints
+from demos_store.cli_exit import RUNTIME, fail
 
 bus_app = typer.Typer(
     help="The Zenoh bus: a local router for studio, trainer service and robot bridge.",
@@ -112,24 +113,20 @@ def router_command(
         try:
             bus_credentials.check_folder(credentials)
         except bus_credentials.CredentialsError as exc:
-            typer.echo(f"error: --credentials: {exc}", err=True)
-            raise typer.Exit(2) from None
+            fail(f"--credentials: {exc}")
         dictionary = str(bus_credentials.dictionary_path(credentials).resolve())
     elif not no_auth:
-        typer.echo(
-            "error: give --credentials DIR (a studio's <data>/credentials, or make one with "
-            "`avstudio bus credentials --out DIR`); --no-auth admits anyone who reaches it",
-            err=True,
+        fail(
+            "give --credentials DIR (a studio's <data>/credentials, or make one with "
+            "`avstudio bus credentials --out DIR`); --no-auth admits anyone who reaches it"
         )
-        raise typer.Exit(2)
     else:
         typer.echo("warning: --no-auth: this router admits anyone who reaches it", err=True)
     try:
         config = router_config(endpoints, multicast, dictionary_file=dictionary, prefix=prefix)
         session = zenoh.open(config)
     except zenoh.ZError as exc:
-        typer.echo(f"cannot start the router on {endpoints}: {exc}", err=True)
-        raise typer.Exit(1) from None
+        fail(f"cannot start the router on {endpoints}: {exc}", RUNTIME)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -169,9 +166,10 @@ def credentials_command(
     try:
         made = bus_credentials.make(out)
         router = bus_credentials.write_router_config(out, prefix=prefix, router_dir=router_dir)
-    except (bus_credentials.CredentialsError, OSError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+    except bus_credentials.CredentialsError as exc:
+        fail(exc)
+    except OSError as exc:
+        fail(exc, RUNTIME)
     state = "made" if made else "kept (already there)"
     typer.echo(f"bus credentials {state} in {out}; zenohd config {router}")
     if made:

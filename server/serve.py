@@ -17,6 +17,7 @@ from typing import Annotated
 import typer
 
 from demos_store.bus import CONNECT_WAIT_S
+from demos_store.cli_exit import RUNTIME, fail
 from server.core.studio import StudioConfig
 
 log = logging.getLogger("avstudio.serve")
@@ -111,7 +112,7 @@ def serve_command(
     os.umask(0o077)  # everything the studio writes in its data dir is the owner's alone
     bus = bus_config(zenoh_listen, zenoh_connect, zenoh_mode)
     if (cert is None) != (key is None):
-        raise typer.BadParameter("give --cert and --key together (or neither for self-signed)")
+        fail("give --cert and --key together (or neither for self-signed)")
     if cert is not None and not tls:
         tls = True
     config = StudioConfig(
@@ -126,18 +127,15 @@ def serve_command(
         max_upload_mb=max_upload_mb,
     )
     if (why := unwritable_reason(data_dir)) is not None:  # one line, not a traceback
-        typer.echo(
-            f"error: the data directory {data_dir} is not writable ({why}): give --data-dir a "
+        fail(
+            f"the data directory {data_dir} is not writable ({why}): give --data-dir a "
             f"writable folder (a read-only copy can be read with `avstudio demos list --data "
-            f"{data_dir}`)",
-            err=True,
+            f"{data_dir}`)"
         )
-        raise typer.Exit(2)
     try:
         studio = Studio(config)
     except (OSError, sqlite3.OperationalError) as exc:
-        typer.echo(f"error: cannot open the data directory {data_dir}: {exc}", err=True)
-        raise typer.Exit(2) from None
+        fail(f"cannot open the data directory {data_dir}: {exc}", RUNTIME)
     ssl = {}
     if tls:
         if cert is None:
@@ -184,7 +182,7 @@ def bus_config(listen: list[str] | None, connect: list[str] | None, mode: str | 
             listen=listen, connect=connect, mode=mode, default_listen=(DEFAULT_ENDPOINT,)
         )
     except ValueError as exc:
-        raise typer.BadParameter(str(exc)) from None
+        fail(exc)
 
 
 def _credentials(folder: Path) -> Path:
@@ -193,9 +191,10 @@ def _credentials(folder: Path) -> Path:
 
     try:
         made = credentials.make(folder)
-    except (credentials.CredentialsError, OSError) as exc:
-        typer.echo(f"error: bus credentials: {exc}", err=True)
-        raise typer.Exit(2) from None
+    except credentials.CredentialsError as exc:
+        fail(f"bus credentials: {exc}")
+    except OSError as exc:
+        fail(f"bus credentials: {exc}", RUNTIME)
     if made:
         trainer = folder / "trainer.json"
         typer.echo(
@@ -215,7 +214,7 @@ def _attach_handoff(studio, key: str, frame_id: str) -> None:
     try:
         studio.handoff = TcpTargetPublisher(studio.bus, key, frame_id=frame_id)
     except Exception as exc:  # zenoh refuses a malformed key
-        raise typer.BadParameter(f"--handoff-key {key!r}: {exc}") from None
+        fail(f"--handoff-key {key!r}: {exc}")
     typer.echo(f"robot hand-off: session TCP poses on {key} (PoseStamped, frame {frame_id})")
     if not key.startswith(f"{studio.prefix}/robot/"):
         typer.echo(
@@ -236,8 +235,7 @@ def _attach_bus(studio, bus, wait_s: float, credentials_dir: Path) -> None:
     try:
         login = credentials.load_login(credentials.login_file(credentials_dir, "studio"), "studio")
     except credentials.CredentialsError as exc:
-        typer.echo(f"error: bus credentials: {exc}", err=True)
-        raise typer.Exit(2) from None
+        fail(f"bus credentials: {exc}")
     dictionary = str(credentials.dictionary_path(credentials_dir).resolve())
     bus = replace(bus, login=login, dictionary_file=dictionary)
     hint = (
@@ -249,8 +247,7 @@ def _attach_bus(studio, bus, wait_s: float, credentials_dir: Path) -> None:
             bus, wait_s=wait_s, on_wait=lambda m: typer.echo(m, err=True), refused_hint=hint
         )
     except BusUnavailableError as exc:  # asked for a router: running without it would mislead
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+        fail(exc, RUNTIME)
     except Exception as exc:  # a busy port must not keep the studio from starting
         typer.echo(
             f"warning: no Zenoh bus ({exc}); demos are stored but not streamed. "

@@ -13,7 +13,7 @@ import typer
 
 from demos_store import credentials as bus_credentials
 from demos_store.bus import CONNECT_WAIT_S, BusUnavailableError, open_session, resolve_bus
-from demos_store.cli_exit import fail
+from demos_store.cli_exit import RUNTIME, fail
 
 REFUSED_HINT = (
     "give the studio's trainer credentials: --credentials <studio data>/credentials/trainer.json"
@@ -157,7 +157,7 @@ def trainer_service_command(
             refused_hint=REFUSED_HINT,
         )
     except BusUnavailableError as exc:
-        fail(exc)
+        fail(exc, RUNTIME)
     service = TrainerService(
         session,
         data_dir,

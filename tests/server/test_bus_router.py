@@ -98,7 +98,7 @@ def test_the_clis_say_which_router_is_missing(tmp_path, command):
     if command == "serve":
         args += ["--api-port", "0", "--no-defaults"]
     done = subprocess.run(args, capture_output=True, text=True, cwd=REPO, timeout=scaled(120))
-    assert done.returncode == 2, done.stderr
+    assert done.returncode == 1, done.stderr  # the input was fine, the router is not there
     assert f"error: no Zenoh router or studio answered at {endpoint}" in done.stderr
     assert "Traceback" not in done.stderr
 
