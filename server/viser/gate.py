@@ -15,8 +15,10 @@ page itself (`session_asked`).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import secrets
+from typing import Any, NamedTuple
 
 import viser
 from viser import _messages as viser_messages
@@ -31,15 +33,35 @@ def new_relay_secret() -> str:
     return secrets.token_urlsafe(32)
 
 
+class _Internals(NamedTuple):
+    websock: Any  # viser.infra.WebsockServer (its handler registry is public)
+    connections: dict[int, Any]  # client id -> its WebsockClientConnection (``.request``)
+    loop: asyncio.AbstractEventLoop | None  # the loop the connections live on
+
+
+def _internals(server: viser.ViserServer) -> _Internals:
+    """viser's WebSocket server behind `server`: the one place this studio reaches into viser.
+
+    viser (1.1) has no public API for what the gate needs: the upgrade request's headers of a
+    client's connection, closing a client with a code, or removing the share-tunnel handlers
+    (`ViserServer.request_share_url` is public, switching it off for clients is not). So the
+    gate uses viser's private ``_websock_server`` here, and only here; a viser upgrade that
+    renames it fails the viser tests (tests/server/viser, tests/security/test_viser_auth.py).
+    """
+    websock = server._websock_server
+    return _Internals(websock, websock._live_connections, websock._background_event_loop)
+
+
 def disable_share_tunnel(server: viser.ViserServer) -> None:
     """No ``ShareUrlRequest`` handler: a client cannot open a public tunnel to this port."""
-    handlers = server._websock_server._incoming_handlers
+    websock = _internals(server).websock
     for message in (viser_messages.ShareUrlRequest, viser_messages.ShareUrlDisconnect):
-        handlers.pop(message, None)
+        with contextlib.suppress(AssertionError, KeyError):  # not registered: nothing to do
+            websock.unregister_handler(message)
 
 
 def _connection(server: viser.ViserServer, client: viser.ClientHandle):
-    return server._websock_server._live_connections.get(client.client_id)
+    return _internals(server).connections.get(client.client_id)
 
 
 def from_relay(server: viser.ViserServer, client: viser.ClientHandle, secret: str) -> bool:
@@ -62,7 +84,7 @@ def session_asked(server: viser.ViserServer, client: viser.ClientHandle) -> str 
 def refuse(server: viser.ViserServer, client: viser.ClientHandle) -> None:
     """Close a client that did not come through the relay (from a viser callback thread)."""
     connection = _connection(server, client)
-    loop = server._websock_server._background_event_loop
+    loop = _internals(server).loop
     log.warning(
         "refused a viser client that bypassed the studio's relay (client %s)", client.client_id
     )

@@ -1,47 +1,55 @@
-"""The viser tab's "Policy drives" checkbox and "Hand back" button (`server.core.takeover`)."""
+"""The viser tab's "Policy" folder: a "Policy drives" checkbox and a "Hand back" button.
+
+What they drive is `server.core.takeover` (the autopilot and the takeover labels); this file is
+only its GUI, kept in step with the session through its ``autopilot`` events.
+"""
 
 from __future__ import annotations
 
 import contextlib
-from typing import Any
 
 from server.core.errors import StudioError
+from server.core.session_events import SessionEvent
 from server.core.takeover import OFF, engage
 
 
-def add_viser_controls(view) -> None:
-    """The viser tab's "Policy drives" checkbox and "Hand back" button (server.viser.app)."""
-    gui, session, studio = view.client.gui, view.session, view.frontend.studio
-    with gui.add_folder("Policy"):
-        checkbox = gui.add_checkbox("Policy drives", initial_value=session.autopilot is not None)
-        hand_back = gui.add_button("Hand back", disabled=True)
+class PolicyControls:
+    """One tab's policy folder; `close()` unsubscribes it from the session."""
 
-    def on_toggle(_) -> None:
+    def __init__(self, view) -> None:
+        self.view = view
+        self.session, self.studio = view.session, view.frontend.studio
+        gui = view.client.gui
+        with gui.add_folder("Policy"):
+            self._checkbox = gui.add_checkbox(
+                "Policy drives", initial_value=self.session.autopilot is not None
+            )
+            self._hand_back = gui.add_button("Hand back", disabled=True)
+        self._checkbox.on_update(self._on_toggle)
+        self._hand_back.on_click(lambda _: view.guard(self.session.hand_back))
+        self._remove_listener = self.session.add_listener(self._on_event)
+
+    def _on_toggle(self, _) -> None:
         try:
-            if checkbox.value:
-                engage(studio, session)
+            if self._checkbox.value:
+                engage(self.studio, self.session)
             else:
-                session.disengage_autopilot()
+                self.session.disengage_autopilot()
         except (StudioError, ValueError) as exc:
-            view.notify("Policy", str(exc), "yellow")
+            self.view.notify("Policy", str(exc), "yellow")
             with contextlib.suppress(Exception):
-                checkbox.value = session.autopilot is not None
+                self._checkbox.value = self.session.autopilot is not None
 
-    def on_hand_back(_) -> None:
-        view._guard(session.hand_back)
-
-    checkbox.on_update(on_toggle)
-    hand_back.on_click(on_hand_back)
-
-    def on_event(event: dict[str, Any]) -> None:
-        if event["kind"] != "autopilot":
+    def _on_event(self, event: SessionEvent) -> None:
+        if event.kind != "autopilot":
             return
-        state = event.get("autopilot") or OFF
+        state = event.autopilot or OFF
         with contextlib.suppress(Exception):
-            if checkbox.value != state["on"]:
-                checkbox.value = state["on"]
-            hand_back.disabled = not (state["on"] and state["driver"] == "operator")
-        if event.get("detail"):
-            view.notify("Policy", event["detail"], "blue")
+            if self._checkbox.value != state["on"]:
+                self._checkbox.value = state["on"]
+            self._hand_back.disabled = not (state["on"] and state["driver"] == "operator")
+        if event.detail:
+            self.view.notify("Policy", event.detail, "blue")
 
-    view._remove_autopilot_listener = session.add_listener(on_event)
+    def close(self) -> None:
+        self._remove_listener()

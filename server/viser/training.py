@@ -17,11 +17,11 @@ import logging
 import threading
 from typing import Any
 
-import numpy as np
-
 from server.core import geometry
 from server.core.errors import StudioError
 from server.core.preview import PolicyPreview
+from server.core.session_events import SessionEvent
+from server.viser.scene import draw_gripper
 
 log = logging.getLogger("avstudio.viser")
 GHOST_COLOUR = (90, 150, 255)
@@ -82,19 +82,12 @@ class TrainingPanel:
             self._toggle = gui.add_checkbox("Policy preview", True, hint="ghost TCP of the policy")
         self._train.on_click(lambda _: self._start_training())
         self._toggle.on_update(lambda _: self._on_toggle())
-        with session._lock:
-            grip = geometry.gripper_mesh(session.env.config.scene.gripper)
+        grip = geometry.gripper_mesh(session.gripper)
         scene = view.client.scene
         self._ghost = scene.add_frame(
             "/scene/ghost", axes_length=0.02, axes_radius=0.001, visible=False
         )
-        scene.add_mesh_simple(
-            "/scene/ghost/gripper",
-            np.asarray(grip.vertices, dtype=np.float32),
-            np.asarray(grip.faces, dtype=np.uint32),
-            color=GHOST_COLOUR,
-            opacity=0.35,
-        )
+        draw_gripper(scene, grip, "/scene/ghost/gripper", GHOST_COLOUR, opacity=0.35)
         self.preview = PolicyPreview(view.frontend.policy_cache, session.env, self._show_ghost)
         self._removers = [
             self.studio.jobs.add_listener(self._on_job),
@@ -150,15 +143,14 @@ class TrainingPanel:
         else:
             self._ghost.visible = False
 
-    def _on_session(self, event: dict[str, Any]) -> None:
-        if event["kind"] in ("step", "reset", "recording"):
+    def _on_session(self, event: SessionEvent) -> None:
+        if event.kind in ("step", "reset", "recording"):
             self.refresh()
 
     def refresh(self) -> None:
         """Ask for a preview from the session's current state (cheap; any thread)."""
         session = self.view.session
-        with session._lock:
-            obs, state = session.observation, session.env.replay_state()
+        obs, state = session.observation_and_replay_state()
         self.preview.request(obs, state[:3], state[3:7])
 
     def _show_ghost(self, position, wxyz, version) -> None:

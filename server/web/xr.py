@@ -20,6 +20,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 
 from server.core.errors import StudioError
+from server.core.session_events import SessionEvent
 from server.core.teleop import TeleopError, XrClutch
 from server.web.auth import token_ok, websocket_origin_ok
 from server.web.errors import public_detail
@@ -89,15 +90,15 @@ async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = N
     loop = asyncio.get_running_loop()
     outbox: asyncio.Queue = asyncio.Queue()
 
-    def on_event(event: dict[str, Any]) -> None:
-        if event["kind"] == "closed":
+    def on_event(event: SessionEvent) -> None:
+        if event.kind == "closed":
             loop.call_soon_threadsafe(outbox.put_nowait, None)
             return
-        message = {"type": "state", "session": session.id, "state": event["state"]}
-        if event.get("t") is not None:
-            message["t"] = event["t"]
-        if event.get("detail"):
-            message["detail"] = event["detail"]
+        message = {"type": "state", "session": session.id, "state": event.state}
+        if event.t is not None:
+            message["t"] = event.t
+        if event.detail:
+            message["detail"] = event.detail
         loop.call_soon_threadsafe(outbox.put_nowait, message)
 
     remove = session.add_listener(on_event)
@@ -128,8 +129,7 @@ async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = N
                 if trigger and not trigger_was:
                     await run_in_threadpool(session.toggle_recording, "webxr")
                 trigger_was = trigger
-                with session._lock:
-                    tcp_p, tcp_r = session.env.tcp_pose()
+                tcp_p, tcp_r = session.tcp_pose()
                 was_engaged = clutch.engaged
                 target = clutch.update(
                     msg["position"], msg["xyzw"], bool(msg.get("squeeze")), tcp_p, tcp_r

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import asyncio
+
 from fastapi import APIRouter, Depends, Response
 from fastapi.concurrency import run_in_threadpool
 
 from server.core.errors import Conflict, Invalid, NotFound
-from server.core.geometry import cloud_points, scene_geometry
+from server.core.geometry import cloud_points, quat_matrix
 from server.core.teleop import RECORD_KEY, TeleopError
 from server.core.views import session_view
 from server.web.auth import require_token, require_token_to_read
-from server.web.models import (
+from server.web.openapi_docs import GATED, WRITE, errors
+from server.web.routes import Id, StudioDep
+from server.web.session_models import (
     RecordingCommand,
     SceneGeometry,
     SessionCreate,
@@ -18,8 +22,6 @@ from server.web.models import (
     SessionReset,
     Teleop,
 )
-from server.web.openapi_docs import GATED, WRITE, errors
-from server.web.routes import Id, StudioDep
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 auth = [Depends(require_token)]
@@ -96,10 +98,6 @@ def recording(studio: StudioDep, session_id: Id, body: RecordingCommand):
 )
 async def teleop(studio: StudioDep, session_id: Id, body: Teleop):
     """One input; answers with the state after the control tick that applied it."""
-    import asyncio
-
-    from server.core.geometry import quat_matrix
-
     session = studio.get_session(session_id)
     source = session.input_device
     try:
@@ -131,8 +129,7 @@ async def teleop(studio: StudioDep, session_id: Id, body: Teleop):
 def scene(studio: StudioDep, session_id: Id):
     session = studio.get_session(session_id)
     cloud_url = f"/api/sessions/{session_id}/cloud"
-    with session._lock:
-        return scene_geometry(session.env, session.scene_snapshot, cloud_url)
+    return session.scene_geometry(cloud_url)
 
 
 @router.get(

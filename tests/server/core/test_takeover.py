@@ -38,8 +38,8 @@ class Steps:
     def _on(self, event) -> None:
         with self.cv:
             self.events.append(event)
-            if event["kind"] == "step":
-                self.by_source[event["source"]] = self.by_source.get(event["source"], 0) + 1
+            if event.kind == "step":
+                self.by_source[event.source] = self.by_source.get(event.source, 0) + 1
             self.cv.notify_all()
 
     def count(self, source: str) -> int:

@@ -247,7 +247,7 @@ def test_gizmo_drag_servos_the_tcp(studio, frontend):
         )
         _wait(lambda: session.state()["step"] == 3)  # 25 mm at 10 mm a step
         assert session.state()["tcp"]["position"][1] == pytest.approx(goal[1], abs=1e-4)
-        _wait(lambda: session._target is None)  # reached: the loop drops the target...
+        _wait(lambda: not session.has_target)  # reached: the loop drops the target...
         assert session.state()["step"] == 3  # ...without another step
     finally:
         client.close()

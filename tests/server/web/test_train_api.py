@@ -166,8 +166,7 @@ def test_the_ghost_is_the_pose_the_policy_action_steps_to(studio, tmp_path):
     try:
         for _ in range(5):  # a few steps along the policy's own actions
             ready.clear()
-            with session._lock:
-                obs, state = session.observation.copy(), session.env.replay_state()
+            obs, state = session.observation_and_replay_state()
             preview.request(obs, state[:3], state[3:7])
             assert ready.wait(scaled(30))
             position, wxyz, version = got[-1]
@@ -176,8 +175,7 @@ def test_the_ghost_is_the_pose_the_policy_action_steps_to(studio, tmp_path):
             assert np.allclose(proposed_tcp_pose(session.env, action)[0], position)
             after = session.submit_action(action, "policy").result(scaled(5))
             assert after["step"] >= 1
-            with session._lock:
-                stepped = session.env.replay_state()
+            _, stepped = session.observation_and_replay_state()
             np.testing.assert_allclose(stepped[:3], position, atol=1e-12)
             np.testing.assert_allclose(stepped[3:7], wxyz, atol=1e-12)
         assert preview.last_act_ms is not None  # its speed is not a behaviour to assert
