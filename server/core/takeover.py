@@ -25,6 +25,7 @@ from typing import Any
 
 from demos_store import LABELS
 from server.core.errors import Conflict
+from server.core.inference import NO_POLICY
 
 log = logging.getLogger("avstudio.takeover")
 ROBOT, INTERVENTION = LABELS["robot"], LABELS["intervention"]
@@ -74,7 +75,5 @@ def engage(studio, session) -> dict[str, Any]:
         return session.hand_back()
     registry = studio.policies
     if registry is None or registry.active() is None:
-        from server.core.inference import NO_POLICY
-
         raise Conflict(NO_POLICY)
     return session.engage_autopilot(registry.load())

@@ -1,18 +1,19 @@
 """One APIRouter per resource, mounted under /api by `server.web.app.create_app`."""
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import Depends, Path, Request
 
+from server.core.studio import Studio
 from server.web.models import ID_PATTERN, VERSION_PATTERN
 
 
-def studio(request: Request):
+def studio(request: Request) -> Studio:
     """The `server.core.studio.Studio` behind the app (a dependency of every route)."""
     return request.app.state.studio
 
 
-StudioDep = Annotated[Any, Depends(studio)]
+StudioDep = Annotated[Studio, Depends(studio)]
 
 # Path ids: a pattern (and so a length) on every one, so a malformed id is a 422 that says
 # what an id looks like, never a file-name error (OSError) or a 500.

@@ -6,6 +6,8 @@ from typing import Literal
 
 from fastapi import APIRouter, Depends
 
+from server.core.errors import Conflict
+from server.core.inference import publish_fault
 from server.core.views import fault_view
 from server.web.auth import require_token
 from server.web.models import (
@@ -31,8 +33,6 @@ auth = [Depends(require_token)]
     responses=errors(*WRITE, 404, 409),
 )
 def report(studio: StudioDep, body: FaultReport):
-    from server.core.inference import publish_fault
-
     fault = studio.store.faults.report(**body.model_dump())
     publish_fault(studio, fault)  # the same JSON record as the inference runner's faults
     return fault_view(studio.store, fault)
@@ -76,8 +76,6 @@ def claim(studio: StudioDep, fault_id: Id, body: ClaimRequest):
     responses=errors(*WRITE, 404, 409),
 )
 def release(studio: StudioDep, fault_id: Id, body: ReleaseRequest):
-    from server.core.errors import Conflict
-
     studio.store.faults.get(fault_id)  # 404 first
     fault = studio.store.faults.get(fault_id)
     if fault.status != "claimed":

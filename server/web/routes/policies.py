@@ -9,6 +9,7 @@ from server.web.auth import require_token
 from server.web.models import PolicyModel
 from server.web.openapi_docs import GATED, errors
 from server.web.routes import StudioDep, Version
+from trainer.policy_errors import PolicyDamagedError, PolicyLegacyError
 
 router = APIRouter(prefix="/policies", tags=["policies"])
 
@@ -39,8 +40,6 @@ def activate(studio: StudioDep, version: Version):
     registry = studio.policies
     if registry is None:
         raise NotFound("this studio has no policy registry (trainer not installed)")
-    from trainer.policy_errors import PolicyDamagedError, PolicyLegacyError
-
     try:
         info = registry.activate(version)
     except (PolicyLegacyError, PolicyDamagedError) as exc:  # its files: the message says why
