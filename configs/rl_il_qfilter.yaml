@@ -46,7 +46,7 @@ reward_signals:
     absorbing: true       # DAC: terminal steps (not time-outs) lead to an absorbing state
     time_feature: false   # D never sees t / max_steps (obs 31): no reward for the demos' pace
 behavioral_cloning:
-  strength: 0.2
+  strength: 1.0             # the full PPO rate: the Q-filter, not a schedule, bounds the pull
   steps_fraction: 0         # constant rate: never switched off, the Q-filter fades it instead
   loss: mse
   num_epoch: 3
