@@ -27,7 +27,7 @@ from websockets.sync.client import connect
 
 from server.viser.protocol import ViserProtocolClient
 from tests.e2e.studio import free_port, start_studio, stop_studio
-from tests.polling import wait_for
+from tests.polling import scaled, wait_for
 from tests.security.conftest import assert_healthy
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -234,7 +234,9 @@ def test_chromium_tab_with_the_cookie_binds_and_a_foreign_page_cannot(studio, vi
                 executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
             )
             context = browser.new_context()
-            context.set_default_timeout(60_000)
+            timeout_ms = int(scaled(60) * 1000)  # AVSTUDIO_TEST_TIMEOUT_SCALE
+            context.set_default_timeout(timeout_ms)
+            expect.set_options(timeout=timeout_ms)  # expect()'s own default is 5 s
             page = context.new_page()
             # the sign-in page trades #token= for the cookie, then viser loads and binds
             page.goto(f"{studio.base_url}/viser/?session={own['id']}#token={studio.token}")
