@@ -17,7 +17,7 @@ ENV_ID = "avstudio/BinPicking-v1"
 ENV_ID_V2 = "avstudio/BinPicking-v2"
 # The fingerprint of each registered version's reward, observation and action defaults
 # (twin.versions): a changed default fails tests/twin/test_versions.py until it is a new id.
-ENV_FINGERPRINTS = {ENV_ID: "aee4b33f347fc306", ENV_ID_V2: "3f5d2ac299498e43"}
+ENV_FINGERPRINTS = {ENV_ID: "9d5895f477a90870", ENV_ID_V2: "272a227d9316cf75"}
 
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(id=ENV_ID, entry_point="twin.env:BinPickingEnv")

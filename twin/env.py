@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -15,8 +14,9 @@ from twin.env_config import EnvConfig
 from twin.fill import Fill, FillPool, default_cache_dir, settle_fill
 from twin.grasping import PREGRASP_DISTANCE, GraspTarget, grasp_frame
 from twin.kinematics import ActionLimits, apply_action
-from twin.rotations import quat_axes, quat_to_mat, rot_about, small_random_rotation
+from twin.rotations import quat_axes, quat_to_mat
 from twin.scene import CATEGORY_NAMES, GRIPPER, PART, Scene, SceneConfig, parse_parts
+from twin.start_state import draw_estimate_noise, draw_target, draw_tcp_start
 
 N_NEIGHBOURS = 4
 APPROACH_AT = 32 + 7 * N_NEIGHBOURS  # where the approach block starts
@@ -114,7 +114,7 @@ class BinPickingEnv(gym.Env):
     all parts with a collision-free grasp; no such part: among all parts in the bin). The
     pose estimate is disturbed once (see above). The TCP starts uniformly in x ∈ [-0.08,
     0.08], y ∈ [-0.06, 0.06], z ∈ [0.20, 0.25] m (bin frame), pointing straight down, its
-    closing axis at a yaw uniform in [-π, π]. ``t`` = 0.
+    closing axis at a yaw uniform in [-π, π]. ``t`` = 0. Drawn by :mod:`twin.start_state`.
 
     ## Episode End
     Terminated on success or collision; truncated after ``max_steps`` (200) steps. One step is
@@ -268,34 +268,13 @@ class BinPickingEnv(gym.Env):
             elif not (isinstance(index, int | np.integer) and 0 <= index < self.pool.size):
                 raise ValueError(f"fill_index {index!r} is outside the pool of {self.pool.size}")
             fill = self.pool.get(int(index))
-        if self.config.target_selection == "accessible" and fill.graspable.any():
-            candidates = np.flatnonzero(fill.clearance == fill.clearance.max())
-        elif fill.graspable.any():
-            candidates = np.flatnonzero(fill.graspable)
-        else:
-            candidates = np.flatnonzero(fill.in_bin)
-        target = options.get("target")
-        if target is None:
-            target = int(rng.choice(candidates))
-        elif not (
-            isinstance(target, int | np.integer)
-            and 0 <= target < self.scene.n_parts
-            and fill.in_bin[target]
-        ):
-            raise ValueError(
-                f"target {target!r} is not a part slot in the bin "
-                f"(in-bin slots: {np.flatnonzero(fill.in_bin).tolist()})"
-            )
-        est_pos = self.config.pose_noise_position * rng.normal(size=3)
-        est_rot = small_random_rotation(rng, self.config.pose_noise_angle)
-        start = np.array(
-            [rng.uniform(-0.08, 0.08), rng.uniform(-0.06, 0.06), rng.uniform(0.20, 0.25)]
+        cfg = self.config
+        target = draw_target(
+            rng, fill, cfg.target_selection, self.scene.n_parts, options.get("target")
         )
-        yaw = rng.uniform(-math.pi, math.pi)
-        start_rot = rot_about(np.array([0.0, 0.0, 1.0]), yaw) @ np.diag([1.0, -1.0, -1.0])
-        start_quat = np.empty(4)
-        mujoco.mju_mat2Quat(start_quat, np.ascontiguousarray(start_rot).ravel())
-        self._start_episode(fill, int(target), est_pos, est_rot, start, start_quat, 0)
+        est_pos, est_rot = draw_estimate_noise(rng, cfg.pose_noise_position, cfg.pose_noise_angle)
+        start, start_quat = draw_tcp_start(rng)
+        self._start_episode(fill, target, est_pos, est_rot, start, start_quat, 0)
         return self._observe(), self._info(None, False)
 
     def step(self, action):

@@ -4,7 +4,8 @@ Reports, stored demos and trained policies name the env id they were made in, so
 means must never drift. :func:`env_defaults` collects every default that shapes what an env
 version rewards, observes or does with an action (the :class:`twin.env_config.EnvConfig`
 defaults, the observation layout, the grasp planner's and the kinematics' constants, the
-version's own constructor defaults and, for v2, the lift check's settings);
+starting state's box, the version's own constructor defaults and, for v2, the lift check's
+settings);
 :func:`fingerprint` hashes them. ``twin.ENV_FINGERPRINTS`` stores the fingerprint beside each
 registered id and ``tests/twin/test_versions.py`` fails when one no longer matches.
 
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from twin import env as env_v1
-from twin import env_v2, grasping, kinematics
+from twin import env_v2, grasping, kinematics, start_state
 from twin.env_config import EnvConfig
 from twin.lift_check import CONTACT_SEEN, FINGER_MASS, LIFT_HEIGHT, MAX_SLIP, LiftSettings
 from twin.parts import PartSpec
@@ -69,6 +70,7 @@ def env_defaults(env_class: type) -> dict[str, Any]:
             "clearances": list(grasping.CLEARANCES),
         },
         "action": {"z_range": list(kinematics.Z_RANGE), "max_tilt_deg": kinematics.MAX_TILT_DEG},
+        "start": {"tcp_box": start_state.START_BOX, "tcp_down": start_state.START_DOWN},
     }
     if issubclass(env_class, env_v2.BinPickingEnvV2):
         out["lift"] = {
