@@ -14,6 +14,7 @@ already holds anything; a seeding killed half way is completed on the next start
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import time
 from pathlib import Path
@@ -25,6 +26,7 @@ from demos_store.atomic import write_atomic
 from demos_store.rollouts import report_fault
 from twin.perception.generate import snapshot_from_env
 from twin.rollout import Rollout, record
+from twin.snapshot import Snapshot
 
 DEFAULT_SCENE_ID = "default-vr"
 EXAMPLE_POLICY = "example-naive-descent"
@@ -47,13 +49,18 @@ def naive_descent(env, obs: np.ndarray) -> np.ndarray:
     return action
 
 
-def failed_grasp(env, seeds=range(40)) -> tuple[object, Rollout] | None:
+def _keep_snapshot(env, into: list[Snapshot]) -> None:
+    """The env's scene at reset, kept for a fault (the rollout's on_reset)."""
+    into.append(env.unwrapped.snapshot())
+
+
+def failed_grasp(env, seeds=range(40)) -> tuple[Snapshot, Rollout] | None:
     """(start snapshot, rollout) of the first naive rollout that ends in a collision."""
     for seed in seeds:
-        start: list = []
+        start: list[Snapshot] = []
         rollout = record(
             env, lambda obs: naive_descent(env, obs), seed=seed,
-            on_reset=lambda held=start: held.append(env.unwrapped.snapshot()),
+            on_reset=functools.partial(_keep_snapshot, env, start),
             label=LABELS["robot"], source="policy",
         )  # fmt: skip
         if rollout.collision is not None:

@@ -44,7 +44,9 @@ def gripper_mesh(gripper) -> trimesh.Trimesh:
     wrist = trimesh.creation.cylinder(radius=radius, height=2 * half_len, sections=24)
     wrist.apply_translation((0.0, 0.0, z))
     pieces.append(wrist)
-    return trimesh.util.concatenate(pieces)
+    mesh = trimesh.util.concatenate(pieces)
+    assert isinstance(mesh, trimesh.Trimesh)  # meshes in, one mesh out
+    return mesh
 
 
 def part_mesh(spec) -> trimesh.Trimesh:
@@ -139,7 +141,7 @@ def estimates(snapshot) -> list[dict[str, Any]]:
         out.append(
             {
                 "class": str(item.get("class", item.get("class_name", "part"))),
-                "confidence": float(item.get("confidence", item.get("score", 0.0))),
+                "confidence": float(item.get("confidence", item.get("score")) or 0.0),
                 "position": position,
                 "wxyz": wxyz,
             }

@@ -147,7 +147,7 @@ class TcpTargetPublisher:
             self._rotation = _unit_quat(base_from_world[1])
         self.published = 0
 
-    def to_base(self, position: Sequence[float], wxyz: Sequence[float]) -> tuple:
+    def to_base(self, position: Sequence[float], wxyz: Sequence[float] | np.ndarray) -> tuple:
         """A world-frame pose in the robot base frame (unchanged without `base_from_world`)."""
         p, q = _vector(position, 3, "position"), _unit_quat(wxyz)
         if self._rotation is None:
@@ -155,7 +155,7 @@ class TcpTargetPublisher:
         return _rotate(self._rotation, p) + self._offset, _quat_mul(self._rotation, q)
 
     def publish(
-        self, position: Sequence[float], wxyz: Sequence[float], source: str = "policy"
+        self, position: Sequence[float], wxyz: Sequence[float] | np.ndarray, source: str = "policy"
     ) -> bytes:
         """Put one target; returns the CDR bytes sent."""
         if source not in SOURCES:

@@ -160,7 +160,7 @@ class InferenceRunner:
         policy = self._active_policy()  # Conflict / PolicyError now, not later on the thread
         run = InferenceRun(
             id="inf-" + uuid.uuid4().hex[:10],
-            episodes=None if continuous else int(episodes),
+            episodes=None if continuous else episodes,
             seed=seed,
             perception=perception,
             required_demos=required_demos,
@@ -264,7 +264,8 @@ class InferenceRunner:
     def _next(self) -> InferenceRun | None:
         pending = [r for r in self.list() if not r.finished]
         on_demand = [r for r in pending if not r.continuous]
-        return (on_demand or pending or [None])[0]
+        candidates = on_demand or pending
+        return candidates[0] if candidates else None
 
     def _work(self) -> None:
         while True:
@@ -275,7 +276,9 @@ class InferenceRunner:
                         if not run.finished:
                             self._finish(run, "stopped")
                     return
-                run = self._next()
+                found = self._next()
+                assert found is not None  # wait_for just saw one, under the same lock
+                run = found
                 if run.stop_requested:
                     self._finish(run, "stopped")
                     continue
@@ -293,7 +296,7 @@ class InferenceRunner:
             with self._cv:
                 if run.stop_requested:
                     self._finish(run, "stopped")
-                elif not run.continuous and run.done >= run.episodes:
+                elif run.episodes is not None and run.done >= run.episodes:  # on demand
                     self._finish(run, "done")
                 self._cv.notify_all()
 
@@ -313,6 +316,7 @@ class InferenceRunner:
             policy = self._active_policy()
             run.policy_version = policy.version
         else:
+            assert run.policy_version is not None  # start() fixes an on-demand run's version
             policy = self._policy(run.policy_version)
         env = self._env_for(policy)
         seed = self._seed(run)
@@ -331,16 +335,18 @@ class InferenceRunner:
             "return": rollout.episode_return,
             "collision": rollout.collision,
         }
+        fault_id = None
         if not success:
-            result["fault_id"] = self._report(run, policy.version, seed, env, start[0], rollout)
+            fault_id = self._report(run, policy.version, seed, env, start[0], rollout)
+            result["fault_id"] = fault_id
         self.stats.add(run.id, policy.version, seed, result)
         with self._cv:
             run.done += 1
             run.successes += success
             run.steps += rollout.length
             run.versions[policy.version] = run.versions.get(policy.version, 0) + 1
-            if not success:
-                run.faults.append(result["fault_id"])
+            if fault_id is not None:
+                run.faults.append(fault_id)
             self.stats.save_run(run.record())
 
     def _report(self, run, version: str, seed: int, env, start, rollout: Rollout) -> str:

@@ -106,10 +106,10 @@ class PolicyPreview:
             with self._cv:
                 while self._pending is None and not self._closed:
                     self._cv.wait()
-                if self._closed:
+                pending, self._pending = self._pending, None
+                if self._closed or pending is None:  # None only when closed
                     return
-                obs, position, wxyz = self._pending
-                self._pending = None
+            obs, position, wxyz = pending
             try:
                 self._preview(obs, position, wxyz)
             except Exception:

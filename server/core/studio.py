@@ -20,7 +20,7 @@ import threading
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from demos_store import ClaimError, DemoStore, EpisodeFilter
 from server.core.errors import Conflict, Invalid, NotFound
@@ -29,6 +29,10 @@ from server.core.scenes import env_for_snapshot, load_snapshot
 from server.core.session import Session
 from trainer.policies import PolicyRegistry
 from twin.env import BinPickingEnv
+
+if TYPE_CHECKING:  # for annotations only: the client pulls in torch (seconds)
+    from demos_store.stream import EpisodePublisher
+    from trainer.service_client import TrainingClient
 
 log = logging.getLogger("avstudio.studio")
 VERSION = "0.1.0"
@@ -83,14 +87,14 @@ class Studio:
         self._lock = threading.Lock()
         self._reserved = 0  # session slots taken by creates still building their env
         self.bus = None  # zenoh.Session, set by attach_bus
-        self.publisher = None
+        self.publisher: EpisodePublisher | None = None
         self.prefix = "avstudio"
         self.viser = None  # server.viser.app.ViserFrontend, set by its constructor
         self.viser_port: int | None = config.viser_port
         self._policies = None
         self.handoff = None  # server.core.handoff.TcpTargetPublisher: every session step to a robot
         self._inference = None
-        self.training = None  # trainer.service_client.TrainingClient, set by attach_bus
+        self.training: TrainingClient | None = None  # set by attach_bus
         self._policy_listeners: list = []
 
     # -- URLs ----------------------------------------------------------------------------
@@ -130,11 +134,12 @@ class Studio:
 
         self.bus, self.prefix = session, prefix
         self.publisher = EpisodePublisher(session, self.store, prefix=prefix)
-        self.training = TrainingClient(session, prefix, timeout_s=self.config.train_timeout_s)
-        self.jobs.follow(self.training)
-        if self.policies is not None:  # hot reload: add + activate newer ones, if trainer-signed
-            self.training.follow_into(self.policies, public_key=self._policy_public_key())
-            self.training.on_policy(lambda _bundle, _meta: self.policy_changed())
+        training = TrainingClient(session, prefix, timeout_s=self.config.train_timeout_s)
+        self.training = training
+        self.jobs.follow(training)
+        # hot reload: add + activate newer ones, if trainer-signed
+        training.follow_into(self.policies, public_key=self._policy_public_key())
+        training.on_policy(lambda _bundle, _meta: self.policy_changed())
 
     def _policy_public_key(self) -> bytes | None:
         """The trainer's policy signing key (``credentials/policy-signing.pub``), or None:
@@ -327,7 +332,7 @@ class Studio:
                 handoff=self.handoff,
             )
         except BaseException:
-            if claimed_here:
+            if claimed_here and claim_token is not None:
                 with contextlib.suppress(ClaimError):
                     self.store.faults.release(claim_token)
             raise
