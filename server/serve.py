@@ -16,7 +16,13 @@ from typing import Annotated
 
 import typer
 
-from demos_store.bus import CONNECT_WAIT_S
+from demos_store.bus_options import (
+    DEFAULT_WAIT_S,
+    ZenohConnect,
+    ZenohWait,
+    listen_option,
+    mode_option,
+)
 from demos_store.cli_exit import RUNTIME, fail
 from server.core.studio import StudioConfig
 
@@ -54,35 +60,11 @@ def serve_command(
     key: Annotated[Path | None, typer.Option(help="PEM private key for --cert.")] = None,
     max_upload_mb: Annotated[float, typer.Option(help="Largest scene upload.")] = 200.0,
     zenoh_listen: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--zenoh-listen",
-            help="Zenoh endpoint(s) to listen on (repeat or comma-separate); 'off' for no bus "
-            "(default: AVSTUDIO_ZENOH_LISTEN, else tcp/127.0.0.1:7447 in peer mode).",
-        ),
+        list[str] | None, listen_option("tcp/127.0.0.1:7447 in peer mode; 'off': no bus")
     ] = None,
-    zenoh_connect: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--zenoh-connect",
-            help="Zenoh endpoint(s) to connect to, e.g. a router's tcp/zenoh:7447 (repeat or "
-            "comma-separate; default: AVSTUDIO_ZENOH_CONNECT).",
-        ),
-    ] = None,
-    zenoh_mode: Annotated[
-        str | None,
-        typer.Option(
-            "--zenoh-mode",
-            help="peer or client (behind a router); default: AVSTUDIO_ZENOH_MODE, else client "
-            "when only --zenoh-connect is given, else peer.",
-        ),
-    ] = None,
-    zenoh_wait: Annotated[
-        float,
-        typer.Option(
-            "--zenoh-wait", min=0, help="Seconds a client session waits for its Zenoh router."
-        ),
-    ] = CONNECT_WAIT_S,
+    zenoh_connect: ZenohConnect = None,
+    zenoh_mode: Annotated[str | None, mode_option("peer or client (behind a router)")] = None,
+    zenoh_wait: ZenohWait = DEFAULT_WAIT_S,
     defaults: Annotated[
         bool, typer.Option("--defaults/--no-defaults", help="Seed a fresh data dir.")
     ] = True,

@@ -12,7 +12,14 @@ from typing import Annotated
 import typer
 
 from demos_store import credentials as bus_credentials
-from demos_store.bus import CONNECT_WAIT_S, BusUnavailableError, open_session, resolve_bus
+from demos_store.bus import BusUnavailableError, open_session, resolve_bus
+from demos_store.bus_options import (
+    DEFAULT_WAIT_S,
+    ZenohConnect,
+    ZenohWait,
+    listen_option,
+    mode_option,
+)
 from demos_store.cli_exit import RUNTIME, fail
 
 REFUSED_HINT = (
@@ -30,35 +37,12 @@ def trainer_service_command(
             help="The service's own folder: demo store, jobs.sqlite, runs, policies.",
         ),
     ] = Path("data/trainer"),
-    zenoh_connect: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--zenoh-connect",
-            help="Zenoh endpoint(s) to connect to, e.g. tcp/zenoh:7447 (repeat or comma-separate;"
-            " default: AVSTUDIO_ZENOH_CONNECT).",
-        ),
-    ] = None,
+    zenoh_connect: ZenohConnect = None,
     zenoh_listen: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--zenoh-listen",
-            help="Zenoh endpoint(s) to listen on (default: AVSTUDIO_ZENOH_LISTEN).",
-        ),
+        list[str] | None, listen_option("a free loopback port in peer mode")
     ] = None,
-    zenoh_mode: Annotated[
-        str | None,
-        typer.Option(
-            "--zenoh-mode",
-            help="peer, client or router (default: AVSTUDIO_ZENOH_MODE, else client when only "
-            "--zenoh-connect is given, else peer).",
-        ),
-    ] = None,
-    zenoh_wait: Annotated[
-        float,
-        typer.Option(
-            "--zenoh-wait", min=0, help="Seconds a client session waits for its Zenoh router."
-        ),
-    ] = CONNECT_WAIT_S,
+    zenoh_mode: Annotated[str | None, mode_option("peer, client or router")] = None,
+    zenoh_wait: ZenohWait = DEFAULT_WAIT_S,
     prefix: Annotated[
         str | None,
         typer.Option(
