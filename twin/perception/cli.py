@@ -30,6 +30,25 @@ def _parse_model(item: str) -> tuple[str, object]:
     return name, rest
 
 
+def make_estimator(bin_mode: str, bin_model: str | None, *, color: bool = False, **kwargs):
+    """The estimator the CLI options ask for (the RGB-D one when colour is given)."""
+    from twin.perception.container import ContainerModel
+    from twin.perception.estimator import ClassicalEstimator
+
+    if bin_mode not in ("auto", "planes", "none"):
+        raise PerceptionError(f"--bin takes auto, planes or none, not {bin_mode!r}")
+    container = None
+    if bin_model:
+        path, _, unit = bin_model.rpartition(":")
+        path, unit = (path, unit) if unit in ("m", "cm", "mm", "in") else (bin_model, "m")
+        container = ContainerModel.from_file(path, unit)
+    if color:
+        from twin.perception.rgbd import RgbdEstimator
+
+        return RgbdEstimator(bin=bin_mode, container=container, **kwargs)
+    return ClassicalEstimator(bin=bin_mode, container=container, **kwargs)
+
+
 def perceive_command(
     ctx: typer.Context,
     cloud: Annotated[
@@ -56,6 +75,25 @@ def perceive_command(
     min_confidence: Annotated[
         float, typer.Option(min=0.0, max=1.0, help="Report parts at least this confident.")
     ] = 0.35,
+    bin_mode: Annotated[
+        str,
+        typer.Option(
+            "--bin",
+            help="Unknown container: auto (found from its walls), planes (remove large planes: "
+            "the old path), none.",
+        ),
+    ] = "auto",
+    bin_model: Annotated[
+        str | None,
+        typer.Option(help="Container mesh FILE[:unit] (frame: inner floor centre, z up)."),
+    ] = None,
+    roi: Annotated[
+        str | None,
+        typer.Option(help="Crop: pixels u0,v0,u1,v1 or a camera-frame box x0,y0,z0,x1,y1,z1 (m)."),
+    ] = None,
+    color: Annotated[
+        str | None, typer.Option(help="Colour PNG aligned with --depth (splits touching parts).")
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Detect known parts and print class, confidence and pose (model → camera frame).
@@ -66,7 +104,6 @@ def perceive_command(
     """
     if ctx.invoked_subcommand is not None:
         return
-    from twin.perception.estimator import ClassicalEstimator
     from twin.perception.generate import load_observation
     from twin.perception.pipeline import perceive, resolve_models
 
@@ -79,11 +116,17 @@ def perceive_command(
             intrinsics=intrinsics,
             units=units,
             drop_invalid=drop_invalid,
+            roi=roi,
+            color=color,
         )
         part_models = resolve_models(models, default=("shifting_rod", "flange_disc", "l_bracket"))
-        result = perceive(
-            observation, part_models, ClassicalEstimator(min_confidence=min_confidence)
+        estimator = make_estimator(
+            bin_mode,
+            bin_model,
+            color=observation.color is not None,
+            min_confidence=min_confidence,
         )
+        result = perceive(observation, part_models, estimator)
     except (PerceptionError, OSError) as exc:
         err_console.print(f"[red]error:[/red] {exc}", highlight=False)
         raise typer.Exit(2) from None
@@ -122,17 +165,22 @@ def eval_command(
         float, typer.Option(min=0.0, max=1.0, help="Instances at least this visible count.")
     ] = 0.5,
     limit: Annotated[int | None, typer.Option(min=1, help="Score the first N images only.")] = None,
+    bin_mode: Annotated[str, typer.Option("--bin", help="auto, planes or none.")] = "auto",
+    bin_model: Annotated[str | None, typer.Option(help="Container mesh FILE[:unit].")] = None,
+    use_color: Annotated[
+        bool, typer.Option("--color/--no-color", help="Use the rgb/ images when present.")
+    ] = True,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Score the estimator on a BOP dataset: recall and precision of visible instances,
     rotation-strict recall (MSSD under the model's symmetries), ADD-S/MSSD, time per scene."""
-    from twin.perception.estimator import ClassicalEstimator
     from twin.perception.evaluate import EvalConfig, evaluate_bop
 
     try:
         report = evaluate_bop(
             bop,
-            ClassicalEstimator(),
+            make_estimator(bin_mode, bin_model),
+            color_estimator=make_estimator(bin_mode, bin_model, color=True) if use_color else None,
             split=split,
             models_dir=models_dir,
             config=EvalConfig(min_visib=min_visib, limit=limit),

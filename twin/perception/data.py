@@ -37,7 +37,8 @@ class Observation:
     ``intrinsics`` and ``image_size`` (width, height): of the depth image the points came
     from, if any (scoring then uses the sensor's own pixel grid). ``extrinsics``: camera →
     world (identity: world = camera). ``bin``: the bin's dimensions and pose in the world, or
-    None when the pipeline must find and remove bin floor and walls itself.
+    None when the pipeline must find and remove bin floor and walls itself. ``color`` and
+    ``pixels``: the colour image aligned with the depth image and each point's pixel.
     """
 
     points: np.ndarray
@@ -45,6 +46,8 @@ class Observation:
     image_size: tuple[int, int] | None = None
     extrinsics: np.ndarray = field(default_factory=lambda: np.eye(4))
     bin: BinPrior | None = None
+    color: np.ndarray | None = None  # (H, W, 3) uint8 aligned with the depth image
+    pixels: np.ndarray | None = None  # (N,) flat pixel index of each point in that image
 
     def __post_init__(self) -> None:
         pts = np.asarray(self.points, dtype=np.float64)

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.perception.container import ContainerModel, find_container
 from twin.perception.data import BinPrior, Estimate, Observation, PerceptionResult
 from twin.perception.icp import icp_batch
 from twin.perception.linalg import apply, to_local
@@ -62,15 +63,41 @@ class PoseEstimator(ABC):
         """One :class:`Estimate` per detected part (pose model → camera)."""
 
 
-def _part_points(observation: Observation, models: list[PartModel]) -> np.ndarray:
+def _part_points(
+    observation: Observation,
+    models: list[PartModel],
+    mode: str = "planes",
+    container: ContainerModel | None = None,
+) -> np.ndarray:
+    return observation.points[part_mask(observation, models, mode, container)]
+
+
+def part_mask(
+    observation: Observation,
+    models: list[PartModel],
+    mode: str = "planes",
+    container: ContainerModel | None = None,
+) -> np.ndarray:
+    """Which points may be parts: the known bin's interior, or the container found.
+
+    ``mode``: ``planes`` removes every planar patch larger than the largest part (the old
+    unknown-bin path: it also removes the level tops of packed parts), ``auto`` finds the
+    container from its walls (:mod:`twin.perception.container`), ``none`` keeps everything.
+    """
+    points = observation.points
     if observation.bin is not None:
         # the bin in the camera frame: one transform of the cloud instead of two
         in_camera = np.linalg.inv(observation.extrinsics) @ observation.bin.pose
-        mask = crop_to_bin(observation.points, BinPrior(observation.bin.carrier, in_camera))
-    else:
-        largest = max(m.diameter for m in models)
-        mask = remove_support_planes(observation.points, 1.2 * largest)
-    return observation.points[mask]
+        return crop_to_bin(points, BinPrior(observation.bin.carrier, in_camera))
+    if container is not None:
+        pose = container.register(points, find_container(points))
+        return container.content(points, pose)
+    if mode == "auto":
+        return find_container(points).content(points)
+    if mode == "none":
+        return np.ones(len(points), bool)
+    largest = max(m.diameter for m in models)
+    return remove_support_planes(points, 1.2 * largest)
 
 
 @dataclass
@@ -90,12 +117,14 @@ class ClassicalEstimator(PoseEstimator):
     max_splits: int = 4
     max_neighbours: int = 2  # adjacent instances also tried together with an instance
     seed: int = 0
+    bin: str = "planes"  # unknown bin: planes | auto | none (see _part_points)
+    container: ContainerModel | None = None  # a known container mesh (--bin-model)
     name: str = "classical"
 
     def estimate(self, observation: Observation, models: list[PartModel]) -> PerceptionResult:
         timings: dict[str, float] = {}
         t = time.perf_counter()
-        part_pts = _part_points(observation, models)
+        part_pts = _part_points(observation, models, self.bin, self.container)
         timings["roi"] = time.perf_counter() - (t0 := t)
         t = time.perf_counter()
         down = downsample(part_pts, self.voxel)
@@ -258,17 +287,25 @@ class ClassicalEstimator(PoseEstimator):
         ]
 
     def _select(self, found: list[tuple[Estimate, PartModel]]) -> list[Estimate]:
-        kept: list[tuple[Estimate, PartModel, float]] = []
-        for est, model in sorted(found, key=lambda f: -f[0].score):
-            if est.confidence < self.min_confidence or est.score < self.min_score:
-                continue
-            pts = apply(est.pose, model.points)
-            box = pts.min(axis=0), pts.max(axis=0)
-            if any(_overlap(pts, box, other, om, reach) > 0.3 for other, om, reach in kept):
-                continue
-            reach = np.linalg.norm(model.points - model.centre, axis=1).max() + 0.003
-            kept.append((est, model, reach))
-        return [e for e, _, _ in kept]
+        return select(found, self.min_confidence, self.min_score)
+
+
+def select(
+    found: list[tuple[Estimate, PartModel]], min_confidence: float, min_score: float
+) -> list[Estimate]:
+    """Non-maximum suppression: best score first; estimates under the thresholds go, and so
+    does one with > 30 % of its surface inside a better one (one part, one estimate)."""
+    kept: list[tuple[Estimate, PartModel, float]] = []
+    for est, model in sorted(found, key=lambda f: -f[0].score):
+        if est.confidence < min_confidence or est.score < min_score:
+            continue
+        pts = apply(est.pose, model.points)
+        box = pts.min(axis=0), pts.max(axis=0)
+        if any(_overlap(pts, box, other, om, reach) > 0.3 for other, om, reach in kept):
+            continue
+        reach = np.linalg.norm(model.points - model.centre, axis=1).max() + 0.003
+        kept.append((est, model, reach))
+    return [e for e, _, _ in kept]
 
 
 def _distinct(poses: np.ndarray, move: float = 0.002, turn_deg: float = 4.0) -> np.ndarray:

@@ -24,7 +24,7 @@ import numpy as np
 from twin.perception.bop import BopImage, iter_images, read_models, split_dir
 from twin.perception.data import Observation
 from twin.perception.estimator import PoseEstimator
-from twin.perception.io import Intrinsics, depth_to_cloud, load_depth
+from twin.perception.io import Intrinsics, depth_to_cloud, load_color, load_depth
 from twin.perception.metrics import add_s, mssd, rotation_error_group, symmetry_group
 from twin.perception.models import PartModel, get_model
 
@@ -109,11 +109,13 @@ def evaluate_bop(
     models_dir: str | Path | None = None,
     config: EvalConfig = EvalConfig(),
     observe=None,
+    color_estimator: PoseEstimator | None = None,
 ) -> dict:
     """The scores of ``estimator`` on the BOP set at ``root`` (see the module docstring).
 
     ``observe(image, depth, intrinsics) -> Observation`` may replace the default
-    (depth → camera-frame cloud, unknown bin).
+    (depth → camera-frame cloud, unknown bin). ``color_estimator`` runs instead of
+    ``estimator`` on images with a colour image (given to it aligned with the depth).
     """
     root = Path(root)
     folder = split_dir(root, split)
@@ -131,13 +133,23 @@ def evaluate_bop(
         scenes.add(image.scene_id)
         intr = Intrinsics(image.K[0, 0], image.K[1, 1], image.K[0, 2], image.K[1, 2])
         depth, intr = load_depth(image.depth_path, depth_scale=image.depth_scale_m, intrinsics=intr)
+        use = estimator
         if observe is not None:
             obs = observe(image, depth, intr)
         else:
-            points, _ = depth_to_cloud(depth, intr)
-            obs = Observation(points, intrinsics=intr, image_size=(depth.shape[1], depth.shape[0]))
+            points, pixels = depth_to_cloud(depth, intr)
+            color = None
+            if color_estimator is not None and image.rgb_path is not None:
+                color, use = load_color(image.rgb_path, depth.shape), color_estimator
+            obs = Observation(
+                points,
+                intrinsics=intr,
+                image_size=(depth.shape[1], depth.shape[0]),
+                color=color,
+                pixels=pixels,
+            )
         started = time.perf_counter()
-        result = estimator.estimate(obs, models)
+        result = use.estimate(obs, models)
         times.append(time.perf_counter() - started)
         estimates = result.estimates
         match = _match(estimates, image, models_by_id, config)

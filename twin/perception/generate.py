@@ -25,10 +25,11 @@ from typing import Any
 import numpy as np
 
 from twin.klt import KLT_4147, Klt
+from twin.perception.container import crop_roi
 from twin.perception.data import BinPrior, Observation, PerceptionResult
 from twin.perception.errors import PerceptionError
 from twin.perception.frames import observation_from_frame, scene_models
-from twin.perception.io import Intrinsics, depth_to_cloud, load_cloud, load_depth
+from twin.perception.io import Intrinsics, depth_to_cloud, load_cloud, load_color, load_depth
 from twin.perception.models import PartModel
 from twin.perception.pipeline import perceive, resolve_models
 from twin.perception.sanity import check_camera_frame, check_cloud_range
@@ -88,8 +89,14 @@ def load_observation(
     drop_invalid: bool = False,
     bin_pose: Any = None,
     carrier: Klt = KLT_4147,
+    roi: Any = None,
+    color: PathLike | None = None,
 ) -> Observation:
-    """An Observation from a cloud file/bytes or a depth PNG file/bytes (exactly one)."""
+    """An Observation from a cloud file/bytes or a depth PNG file/bytes (exactly one).
+
+    ``roi``: crop (see :func:`twin.perception.container.crop_roi`); ``color``: a colour PNG
+    aligned with the depth image (depth input only).
+    """
     given = [x is not None for x in (cloud, depth, cloud_bytes, depth_bytes)]
     if sum(given) != 1:
         raise PerceptionError(
@@ -106,6 +113,10 @@ def load_observation(
             drop_invalid=drop_invalid,
         )
         intr = Intrinsics.parse(intrinsics) if intrinsics is not None else None
+        if color is not None:
+            raise PerceptionError("--color needs a depth image (--depth) it is aligned with")
+        if roi is not None:
+            points = points[crop_roi(points, roi, intr)]
         check_cloud_range(points, units)
         check_camera_frame(points)
         return Observation(points, intrinsics=intr, extrinsics=ext, bin=prior)
@@ -117,13 +128,20 @@ def load_observation(
         intrinsics=intrinsics,
         filename=filename,
     )
-    points, _ = depth_to_cloud(image, intr)
+    points, pixels = depth_to_cloud(image, intr)
+    if roi is not None:
+        keep = crop_roi(points, roi, intr)
+        points, pixels = points[keep], pixels[keep]
+        if len(points) == 0:
+            raise PerceptionError(f"--roi {roi} keeps no point of the depth image")
     return Observation(
         points,
         intrinsics=intr,
         image_size=(image.shape[1], image.shape[0]),
         extrinsics=ext,
         bin=prior,
+        color=None if color is None else load_color(color, image.shape),
+        pixels=pixels,
     )
 
 

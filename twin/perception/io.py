@@ -292,3 +292,24 @@ def save_cloud_ply(points: np.ndarray) -> bytes:
         "end_header\n"
     )
     return header.encode() + pts.tobytes()
+
+
+def load_color(source: str | os.PathLike, shape: tuple[int, ...]) -> np.ndarray:
+    """An 8-bit RGB PNG/JPEG aligned with a depth image of ``shape`` (H, W), as (H, W, 3)."""
+    from PIL import Image
+
+    path = Path(source)
+    if not path.is_file():
+        raise PerceptionError(f"colour image file not found: {path}")
+    Image.MAX_IMAGE_PIXELS = MAX_DEPTH_PIXELS
+    try:
+        with Image.open(path) as img:
+            rgb = np.asarray(img.convert("RGB"))
+    except Exception as exc:  # PIL raises many types for malformed files
+        raise PerceptionError(f"{path} is not a readable image: {exc}") from None
+    if rgb.shape[:2] != tuple(shape[:2]):
+        raise PerceptionError(
+            f"colour image {path} is {rgb.shape[1]}×{rgb.shape[0]}, the depth image "
+            f"{shape[1]}×{shape[0]}: it must be aligned with (registered to) the depth image"
+        )
+    return rgb

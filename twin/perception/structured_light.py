@@ -148,13 +148,21 @@ class StructuredLightSensor:
 
 
 def _normals(depth: np.ndarray, cam: DepthCamera) -> np.ndarray:
-    """Per-pixel unit normals (camera frame, facing the camera) from a depth image."""
+    """Per-pixel unit normals (camera frame, facing the camera) from a depth image.
+
+    One-sided differences, the smoother side per axis: a central difference across a depth
+    edge would tilt (and darken) the last pixel row of every top."""
     h, w = depth.shape
     u, v = np.meshgrid(np.arange(w), np.arange(h))
     pts = np.stack([(u - cam.cx) / cam.fx * depth, (v - cam.cy) / cam.fy * depth, depth], -1)
-    du = np.gradient(pts, axis=1)
-    dv = np.gradient(pts, axis=0)
-    n = np.cross(du, dv)
+
+    def one_sided(axis: int) -> np.ndarray:
+        fwd = np.diff(pts, axis=axis, append=np.take(pts, [-1], axis=axis))
+        bwd = np.diff(pts, axis=axis, prepend=np.take(pts, [0], axis=axis))
+        use_fwd = np.abs(fwd[..., 2]) <= np.abs(bwd[..., 2])
+        return np.where(use_fwd[..., None], fwd, bwd)
+
+    n = np.cross(one_sided(1), one_sided(0))
     n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
     n[n[..., 2] > 0] *= -1
     return n

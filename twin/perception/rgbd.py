@@ -1,0 +1,309 @@
+"""RGB-D segmentation and face-driven pose hypotheses for packed parts.
+
+Touching parts of one height form one flat surface in depth; what separates them is the
+image: a colour or brightness edge, a depth step, a turn of the normal, or the shadow line a
+1-4 mm gap leaves. :class:`RgbdEstimator` segments the aligned colour + depth image on all
+of these at once (pixel neighbours link only when depth, colour and normal agree), so each
+packed top becomes its own segment. Each segment is then explained *by the models*: its
+plane and its 2D extent are matched to every large flat face of every model (a 110 × 42 mm
+top is a long box's top, a 42 × 40 mm patch its end), which fixes the rotation up to the
+face's own symmetry and the translation from the face centre; the principal-axis hypotheses
+of :mod:`.register` are added for parts without large faces. One batched ICP per segment and
+model, the visibility score of :mod:`.register`, and non-maximum suppression over the whole
+scene (an estimate with > 30 % of its surface inside a better one goes), so a part split
+into two segments gets one estimate.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from twin.perception.container import ContainerModel
+from twin.perception.data import Estimate, Observation, PerceptionResult
+from twin.perception.estimator import ClassicalEstimator, PoseEstimator, part_mask, select
+from twin.perception.icp import icp_batch
+from twin.perception.models import PartModel
+from twin.perception.register import DepthGrid, hypotheses, render, score
+
+
+def face_dims(model: PartModel) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float, float]]:
+    """Per large face: (normal, main axis, centre, length, width), model frame (cached)."""
+
+    def build():
+        out = []
+        for normal, offset, axis in model.faces:
+            on = (np.abs(model.points @ normal - offset) < 0.0015) & (model.normals @ normal > 0.95)
+            pts = model.points[on]
+            other = np.cross(normal, axis)
+            a, b = pts @ axis, pts @ other
+            centre = (
+                (a.min() + a.max()) / 2 * axis + (b.min() + b.max()) / 2 * other + offset * normal
+            )
+            out.append((normal, axis, centre, float(np.ptp(a)), float(np.ptp(b))))
+        return out
+
+    return model.memo("face_dims", build)
+
+
+def _frame(n: np.ndarray, u: np.ndarray) -> np.ndarray:
+    return np.column_stack([u, np.cross(n, u), n])
+
+
+def face_hypotheses(points: np.ndarray, normal: np.ndarray, model: PartModel, slack: float):
+    """Poses that put one of the model's faces on the segment's plane patch."""
+    centroid = points.mean(axis=0)
+    flat = points - centroid
+    flat -= np.outer(flat @ normal, normal)
+    _, _, vt = np.linalg.svd(flat[:: max(1, len(flat) // 2000)], full_matrices=False)
+    u = vt[0] - (vt[0] @ normal) * normal
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    a, b = flat @ u, flat @ v
+    lo_a, hi_a = np.percentile(a, (1, 99))
+    lo_b, hi_b = np.percentile(b, (1, 99))
+    length, width = hi_a - lo_a, hi_b - lo_b
+    centre = centroid + (lo_a + hi_a) / 2 * u + (lo_b + hi_b) / 2 * v
+    poses = []
+    for fn, fu, fc, fl, fw in face_dims(model):
+        for swap in (False, True):
+            ml, mw = (fw, fl) if swap else (fl, fw)
+            if length > ml + slack or width > mw + slack:
+                continue  # larger than this face
+            if length < 0.5 * ml and width < 0.5 * mw:
+                continue  # a scrap: other faces explain it better
+            axis = np.cross(fn, fu) if swap else fu
+            for sign in (1.0, -1.0):
+                rot = _frame(normal, sign * u) @ _frame(fn, axis).T
+                pose = np.eye(4)
+                pose[:3, :3] = rot
+                pose[:3, 3] = centre - rot @ fc
+                poses.append(pose)
+    return poses
+
+
+def segment_image(
+    points_img: np.ndarray,
+    valid: np.ndarray,
+    color: np.ndarray,
+    *,
+    max_step: float = 0.0025,
+    max_color: float = 28.0,
+    max_turn_deg: float = 30.0,
+    min_pixels: int = 80,
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Flat pixel indices of each segment (largest first) and the per-pixel normals."""
+    h, w = valid.shape
+    normals = _image_normals(points_img, valid)
+    z = points_img[..., 2]
+    col = color.astype(np.float32)
+    cos = np.cos(np.deg2rad(max_turn_deg))
+    rows, cols = [], []
+    idx = np.arange(h * w).reshape(h, w)
+    for da, db in ((0, 1), (1, 0)):
+        a = (slice(0, h - da), slice(0, w - db))
+        b = (slice(da, h), slice(db, w))
+        ok = valid[a] & valid[b]
+        ok &= np.abs(z[a] - z[b]) < max_step + 0.002 * z[a]
+        ok &= np.abs(col[a] - col[b]).max(axis=-1) < max_color
+        ok &= np.sum(normals[a] * normals[b], axis=-1) > cos
+        rows.append(idx[a][ok])
+        cols.append(idx[b][ok])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(r), np.int8), (r, c)), shape=(h * w, h * w))
+    _, labels = connected_components(graph, directed=False)
+    labels = np.where(valid.ravel(), labels, -1)
+    counts = np.bincount(labels[labels >= 0])
+    order = np.argsort(-counts)
+    keep = order[counts[order] >= min_pixels]
+    flat = labels
+    sorter = np.argsort(flat, kind="stable")
+    starts = np.searchsorted(flat[sorter], keep)
+    return [sorter[s : s + counts[k]] for s, k in zip(starts, keep, strict=True)], normals
+
+
+def _image_normals(p: np.ndarray, valid: np.ndarray, step: int = 3) -> np.ndarray:
+    """Unit normals from central differences ``step`` pixels apart, facing the camera.
+
+    The points are first averaged over 5×5 valid neighbours: depth noise of ~1 mm over a
+    few pixels' baseline would turn the normals by 15-20°."""
+    from scipy.ndimage import uniform_filter
+
+    wv = valid.astype(np.float64)
+    norm = uniform_filter(wv, 5) + 1e-12
+    p = np.stack([uniform_filter(p[..., k] * wv, 5) / norm for k in range(3)], -1)
+    du = np.zeros_like(p)
+    dv = np.zeros_like(p)
+    du[:, step:-step] = p[:, 2 * step :] - p[:, : -2 * step]
+    dv[step:-step] = p[2 * step :] - p[: -2 * step]
+    n = np.cross(du, dv)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
+    flip = np.sum(n * p, axis=-1) > 0
+    n[flip] *= -1
+    return n
+
+
+FOREIGN_WEIGHT = 2.0  # per confirmed cell that another segment shows
+UNSEEN_WEIGHT = 0.5  # per claimed cell with no depth
+
+
+def _foreign_cells(
+    grid: DepthGrid, model: PartModel, pose, owner: np.ndarray, own: int
+) -> tuple[int, int]:
+    """(cells of another segment, unseen cells) the hypothesis claims.
+
+    Another segment's confirmed cells: a long box laid over a short one and half its
+    neighbour (same height, so depth confirms both) collects them; the colour edge between
+    the two says they are two parts. Unseen cells (no depth): a larger box over a short one
+    and a dark gap; they weigh less (dark and glossy surfaces return nothing either)."""
+    cells, pred = render(grid, model, pose, coarse=True)
+    if len(cells) == 0:
+        return 0, 0
+    obs = grid.z.ravel()[cells]
+    confirmed = (obs > 0) & (np.abs(obs - pred) < 0.004)
+    lab = owner[cells[confirmed]]
+    return int(((lab >= 0) & (lab != own)).sum()), int((obs == 0).sum())
+
+
+def _colour_region(seg: np.ndarray, color: np.ndarray, tol: float = 25.0, pad: int = 6):
+    """(v0, u0, mask) of the pixels around a segment that share its colour and connect to it
+    (with or without depth: the colour camera sees dark and glossy tops too)."""
+    from scipy.ndimage import label
+
+    h, w = color.shape[:2]
+    v, u = np.divmod(seg, w)
+    v0, v1 = max(v.min() - pad, 0), min(v.max() + pad + 1, h)
+    u0, u1 = max(u.min() - pad, 0), min(u.max() + pad + 1, w)
+    patch = color[v0:v1, u0:u1].astype(np.float32)
+    ref = np.median(color.reshape(-1, 3)[seg], axis=0)
+    similar = np.abs(patch - ref).max(axis=-1) < tol
+    comps, _ = label(similar)
+    hits = comps[v - v0, u - u0]
+    ids, counts = np.unique(hits[hits > 0], return_counts=True)
+    if len(ids) == 0:
+        return None
+    keep = ids[counts >= 0.2 * len(seg)]
+    return v0, u0, np.isin(comps, keep)
+
+
+def _top_iou(model: PartModel, pose: np.ndarray, intr, region) -> float:
+    """Image IoU of the model face that faces the camera with the segment's colour region:
+    a 110 × 40 mm side passed off as the 110 × 42 mm top is 2 mm (1.6 px) too narrow."""
+    v0, u0, mask = region
+    best, corners = -1.0, None
+    for fn, fu, fc, fl, fw in face_dims(model):
+        n_cam = pose[:3, :3] @ fn
+        centre = pose[:3, :3] @ fc + pose[:3, 3]
+        facing = -float(n_cam @ centre) / np.linalg.norm(centre)
+        if facing > best:
+            fv = np.cross(fn, fu)
+            local = [
+                fc + a * fl / 2 * fu + b * fw / 2 * fv
+                for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+            ]
+            best, corners = facing, np.array(local) @ pose[:3, :3].T + pose[:3, 3]
+    if corners is None or best <= 0:
+        return 0.0
+    pu = corners[:, 0] / corners[:, 2] * intr.fx + intr.cx - u0
+    pv = corners[:, 1] / corners[:, 2] * intr.fy + intr.cy - v0
+    h, w = mask.shape
+    vv, uu = np.mgrid[0:h, 0:w]
+    pos = np.ones((h, w), bool)
+    neg = np.ones((h, w), bool)
+    for i in range(4):
+        j = (i + 1) % 4
+        cross = (pu[j] - pu[i]) * (vv - pv[i]) - (pv[j] - pv[i]) * (uu - pu[i])
+        pos &= cross >= 0
+        neg &= cross <= 0
+    inside = pos | neg  # a convex quad: inside when on one side of every edge
+    union = (inside | mask).sum()
+    return float((inside & mask).sum() / union) if union else 0.0
+
+
+@dataclass
+class RgbdEstimator(PoseEstimator):
+    """Colour + depth segments, face-driven hypotheses, batched ICP, scoring, NMS."""
+
+    bin: str = "auto"
+    container: ContainerModel | None = None
+    min_confidence: float = 0.35
+    min_score: float = 30.0
+    icp_points: int = 300
+    score_top: int = 4  # per segment and model, by ICP inliers
+    slack: float = 0.008  # m a segment may exceed a face (noise, flying pixels)
+    name: str = "rgbd"
+
+    def estimate(self, observation: Observation, models: list[PartModel]) -> PerceptionResult:
+        obs = observation
+        if obs.color is None or obs.pixels is None or obs.intrinsics is None:
+            fallback = ClassicalEstimator(
+                bin=self.bin, container=self.container, min_confidence=self.min_confidence
+            )
+            return fallback.estimate(obs, models)
+        timings: dict[str, float] = {}
+        t = time.perf_counter()
+        mask = part_mask(obs, models, self.bin, self.container)
+        timings["roi"] = time.perf_counter() - t
+        t = time.perf_counter()
+        h, w = obs.color.shape[:2]
+        img = np.zeros((h * w, 3))
+        img[obs.pixels] = obs.points
+        valid = np.zeros(h * w, bool)
+        valid[obs.pixels[mask]] = True
+        segments, normals = segment_image(img.reshape(h, w, 3), valid.reshape(h, w), obs.color)
+        normals = normals.reshape(-1, 3)
+        grid = DepthGrid.from_points(obs.points, obs.intrinsics, obs.image_size)
+        owner = np.full(grid.width * grid.height, -1)  # which segment each grid cell shows
+        for k, seg in enumerate(segments):
+            c = grid.cells(img[seg])
+            owner[c[c >= 0]] = k
+        timings["segment"] = time.perf_counter() - t
+        t = time.perf_counter()
+        found: list[tuple[Estimate, PartModel]] = []
+        for k_seg, seg in enumerate(segments):
+            pts, nrm = img[seg], normals[seg]
+            n_mean = nrm.mean(axis=0)
+            n_mean /= np.linalg.norm(n_mean) + 1e-12
+            sub = np.linspace(0, len(seg) - 1, min(len(seg), self.icp_points)).astype(int)
+            cells = np.unique(grid.cells(pts))
+            cells = cells[cells >= 0]
+            region = _colour_region(seg, obs.color)
+            best = None
+            for model in models:
+                poses = face_hypotheses(pts, n_mean, model, self.slack) if model.faces else []
+                if not poses or len(model.faces) < 2:
+                    poses += hypotheses(pts, model)
+                if not poses:
+                    continue
+                refined, inliers = icp_batch(
+                    pts[sub],
+                    nrm[sub],
+                    model,
+                    np.array(poses),
+                    iterations=8,
+                    max_distance=(0.01, 0.003),
+                    return_inliers=True,
+                )
+                for k in np.argsort(-inliers)[: self.score_top]:
+                    s = score(grid, model, refined[k], cells)
+                    foreign, unseen = _foreign_cells(grid, model, refined[k], owner, k_seg)
+                    penalty = FOREIGN_WEIGHT * foreign + UNSEEN_WEIGHT * unseen
+                    rank = max(s.value - penalty, 0.0) * s.confidence
+                    if region is not None and model.faces:
+                        rank *= _top_iou(model, refined[k], obs.intrinsics, region) ** 2
+                    if best is None or rank > best[0]:
+                        best = (rank, s, model, refined[k])
+            if best is not None:
+                _, s, model, pose = best
+                found.append((Estimate(model.name, s.confidence, pose, len(seg), s.value), model))
+        timings["register"] = time.perf_counter() - t
+        t = time.perf_counter()
+        estimates = select(found, self.min_confidence, self.min_score)
+        timings["select"] = time.perf_counter() - t
+        return PerceptionResult(
+            estimates, timings, len(obs.points), int(mask.sum()), len(segments), self.name
+        )
