@@ -27,9 +27,15 @@ def check_backend(backend: str, address: str | None, storage: str | None) -> Non
 
 
 def make_pool(
-    backend: str, workers: int, progress: Any, address: str | None, storage: str | None
+    backend: str,
+    workers: int,
+    progress: Any,
+    address: str | None,
+    storage: str | None,
+    resources: tuple[float, float] = (1.0, 0.0),
 ) -> Any:
-    """The runs' pool for `backend` (checked by `check_backend`)."""
+    """The runs' pool for `backend` (checked by `check_backend`); `resources`: (CPUs, GPUs)
+    each Ray task asks for."""
     check_backend(backend, address, storage)
     if backend == "local":
         from trainer.runs import RunPool
@@ -38,7 +44,9 @@ def make_pool(
     # Imported here, not at the top: without --backend ray nothing imports Ray (issue 19).
     from trainer.ray_backend import RayRunPool
 
-    return RayRunPool(workers, progress, address=address, storage=storage)
+    cpus, gpus = resources
+    return RayRunPool(workers, progress, address=address, storage=storage, cpus_per_run=cpus,
+                      gpus_per_run=gpus)  # fmt: skip
 
 
 def load_policy(run: dict[str, Any]) -> Any:

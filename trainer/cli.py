@@ -213,6 +213,16 @@ def experiment_command(
             "pyarrow filesystem URI (s3://...). Default: OUT/raw/runs."
         ),
     ] = None,
+    ray_cpus: Annotated[
+        float, typer.Option(help="With --backend ray: CPUs each run's task asks for.")
+    ] = 1.0,
+    ray_gpus: Annotated[
+        float,
+        typer.Option(
+            help="With --backend ray: GPUs each run's task asks for (> 0: it trains on cuda, "
+            "on nodes that have them)."
+        ),
+    ] = 0.0,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Reproduce the paper's RL vs RL-IL vs REF procedure end to end, into OUT.
@@ -256,6 +266,8 @@ def experiment_command(
         backend=backend,
         ray_address=ray_address,
         storage=storage,
+        ray_cpus=ray_cpus,
+        ray_gpus=ray_gpus,
         command=shlex.join(["avstudio", *sys.argv[1:]]),
     )
     try:

@@ -89,6 +89,8 @@ class ExperimentOptions:
     backend: str = "local"  # "local" (spawned process pool) or "ray" (trainer.ray_backend)
     ray_address: str | None = None  # None: a local Ray instance; "auto" or host:port: a cluster
     storage: str | None = None  # Ray: where runs and checkpoints go (None: raw/runs)
+    ray_cpus: float = 1.0  # Ray: CPUs each run's task asks for
+    ray_gpus: float = 0.0  # Ray: GPUs each run's task asks for (> 0: it trains on cuda)
     command: str = ""  # the command line, for the report
     notes: list[str] = field(default_factory=list)
 
@@ -262,7 +264,8 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeRemainingColumn())  # fmt: skip
     bar = Progress(*columns, console=console, disable=not opts.progress)
-    training = make_pool(opts.backend, opts.workers, bar, opts.ray_address, opts.storage)
+    training = make_pool(opts.backend, opts.workers, bar, opts.ray_address, opts.storage,
+                         resources=(opts.ray_cpus, opts.ray_gpus))  # fmt: skip
 
     def folder(method: str, budget: int | None) -> str:
         return method if len(budgets) == 1 else f"{method}@{budget}"

@@ -148,6 +148,7 @@ class RayRunPool:
             job = {
                 "config_text": Path(config).read_text(), "seed": seed, "key": rel,
                 "eval_episodes": eval_episodes, "task": folder, "run_dir": str(run_dir),
+                "device": "cuda" if self.options["num_gpus"] else "cpu",
             }  # fmt: skip
             ref = ray.remote(run_on_node).options(**self.options).remote(job, demos, self.board)
             self.jobs[ref] = job

@@ -97,6 +97,7 @@ def train_job(
             resume=state == "resume",
             progress_bar=False,
             torch_threads=1,
+            device=job.get("device", "cpu"),  # "cuda" for a Ray task given a GPU
             callbacks=callbacks or [_ReportProgress(job.get("task", config.method), config.seed)],
         ).metrics
     policy = run_dir / "policy.zip"
