@@ -13,10 +13,11 @@ training such a model raises instead of silently running plain RL.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 
 from trainer.bc import BCSettings, BehavioralCloning, LogProbFn, SampleFn, policy_space_actions
 from trainer.demos import check_demos, sample_weights
@@ -24,8 +25,13 @@ from trainer.gail import GAIL, GAILSettings, time_features
 
 _MODULES = ("bc", "gail")
 
+if TYPE_CHECKING:  # the mixin always sits before an SB3 algorithm (see the module docstring)
+    from stable_baselines3.common.base_class import BaseAlgorithm as _AlgorithmBase
+else:
+    _AlgorithmBase = object
 
-class HybridMixin:
+
+class HybridMixin(_AlgorithmBase):
     """Holds the IL terms of a hybrid algorithm; see the module docstring."""
 
     demos: Any
@@ -34,6 +40,7 @@ class HybridMixin:
     label_weights: dict[int, float] | None
     bc: BehavioralCloning | None
     gail: GAIL | None
+    gamma: float  # the discount of the algorithm it is mixed into
 
     def _init_imitation(
         self,
@@ -140,8 +147,10 @@ class HybridMixin:
 
     def _env_actions(self, policy_actions: th.Tensor, squashed: bool) -> th.Tensor:
         """Stored policy actions → the env-space actions the env executed."""
-        low = th.as_tensor(self.action_space.low, device=policy_actions.device)
-        high = th.as_tensor(self.action_space.high, device=policy_actions.device)
+        space = self.action_space
+        assert isinstance(space, spaces.Box)  # check_demos refuses any other action space
+        low = th.as_tensor(space.low, device=policy_actions.device)
+        high = th.as_tensor(space.high, device=policy_actions.device)
         if squashed:  # SB3 stores actions scaled to [-1, 1] and unscales before env.step
             return low + 0.5 * (policy_actions + 1.0) * (high - low)
         return th.clamp(policy_actions, low, high)  # SB3 clips Gaussian samples to the Box
@@ -150,10 +159,10 @@ class HybridMixin:
 
     def _excluded_save_params(self) -> list[str]:
         transient = ["demos", *_MODULES, "_imitation_detached", "_gail_batch", "_gail_rewards"]
-        return [*super()._excluded_save_params(), *transient]  # type: ignore[misc]
+        return [*super()._excluded_save_params(), *transient]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts, variables = super()._get_torch_save_params()  # type: ignore[misc]
+        state_dicts, variables = super()._get_torch_save_params()
         return [
             *state_dicts,
             *(m for m in _MODULES if getattr(self, m, None) is not None),
@@ -172,7 +181,7 @@ class HybridMixin:
                 for k, v in load_path_or_dict.items()
                 if k not in _MODULES or getattr(self, k, None) is not None
             }
-        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)  # type: ignore[misc]
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
 
 
 def count_minibatches(n_samples: int, batch_size: int) -> int:
