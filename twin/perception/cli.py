@@ -10,10 +10,10 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from demos_store.cli_exit import fail  # the house CLI failure (stdlib + typer only)
 from twin.perception.errors import PerceptionError
 
 console = Console()
-err_console = Console(stderr=True, soft_wrap=True)  # one line, however long
 
 
 def _parse_model(item: str) -> tuple[str, object]:
@@ -128,8 +128,7 @@ def perceive_command(
         )
         result = perceive(observation, part_models, estimator)
     except (PerceptionError, OSError) as exc:
-        err_console.print(f"[red]error:[/red] {exc}", highlight=False)
-        raise typer.Exit(2) from None
+        fail(exc)
     if as_json:
         out = {
             "n_points": result.n_points,
@@ -186,8 +185,7 @@ def eval_command(
             config=EvalConfig(min_visib=min_visib, limit=limit),
         )
     except (PerceptionError, OSError) as exc:
-        err_console.print(f"[red]error:[/red] {exc}", highlight=False)
-        raise typer.Exit(2) from None
+        fail(exc)
     if as_json:
         typer.echo(json.dumps(report))
         return
