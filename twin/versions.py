@@ -35,7 +35,7 @@ from twin.scene import _spec_digest
 NOT_VERSIONED = ("fill_cache_dir",)  # EnvConfig fields that do not change what an env means
 
 
-def env_defaults(env_class: type) -> dict[str, Any]:
+def env_defaults(env_class: type[env_v1.BinPickingEnv]) -> dict[str, Any]:
     """Every default of ``env_class`` (BinPickingEnv or a subclass) that a version fixes."""
     config = EnvConfig()
     fields = {
@@ -52,7 +52,7 @@ def env_defaults(env_class: type) -> dict[str, Any]:
     }
     arguments = {
         name: p.default
-        for name, p in inspect.signature(env_class.__init__).parameters.items()
+        for name, p in inspect.signature(env_class).parameters.items()
         if p.default is not inspect.Parameter.empty and name not in ("config", "render_mode")
     }
     out: dict[str, Any] = {
@@ -109,6 +109,6 @@ def fingerprint(defaults: dict[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def env_fingerprint(env_class: type) -> str:
+def env_fingerprint(env_class: type[env_v1.BinPickingEnv]) -> str:
     """The fingerprint of ``env_class``'s versioned defaults."""
     return fingerprint(env_defaults(env_class))
