@@ -25,10 +25,16 @@ from scipy.sparse.csgraph import connected_components
 
 from twin.perception.container import ContainerModel
 from twin.perception.data import Estimate, Observation, PerceptionResult
-from twin.perception.estimator import ClassicalEstimator, PoseEstimator, part_mask, select
+from twin.perception.estimator import (
+    ClassicalEstimator,
+    PoseEstimator,
+    _near_surface,
+    part_mask,
+    select,
+)
 from twin.perception.icp import icp_batch
 from twin.perception.models import PartModel
-from twin.perception.register import DepthGrid, hypotheses, render, score
+from twin.perception.register import DepthGrid, _interior, hypotheses, render, score
 
 
 def face_dims(model: PartModel) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float, float]]:
@@ -72,17 +78,21 @@ def face_hypotheses(points: np.ndarray, normal: np.ndarray, model: PartModel, sl
     for fn, fu, fc, fl, fw in face_dims(model):
         for swap in (False, True):
             ml, mw = (fw, fl) if swap else (fl, fw)
-            if length > ml + slack or width > mw + slack:
-                continue  # larger than this face
             if length < 0.5 * ml and width < 0.5 * mw:
                 continue  # a scrap: other faces explain it better
+            # a segment larger than the face (two parts of one colour, merged) is explained
+            # one part at a time: the face anchored in each corner of the segment
+            da = max(length - ml, 0.0) / 2 if length > ml + slack else 0.0
+            db = max(width - mw, 0.0) / 2 if width > mw + slack else 0.0
+            anchors = {(sa * da, sb * db) for sa in (-1, 1) for sb in (-1, 1)}
             axis = np.cross(fn, fu) if swap else fu
             for sign in (1.0, -1.0):
                 rot = _frame(normal, sign * u) @ _frame(fn, axis).T
-                pose = np.eye(4)
-                pose[:3, :3] = rot
-                pose[:3, 3] = centre - rot @ fc
-                poses.append(pose)
+                for oa, ob in anchors:
+                    pose = np.eye(4)
+                    pose[:3, :3] = rot
+                    pose[:3, 3] = centre + oa * u + ob * v - rot @ fc
+                    poses.append(pose)
     return poses
 
 
@@ -149,6 +159,7 @@ def _image_normals(p: np.ndarray, valid: np.ndarray, step: int = 3) -> np.ndarra
 
 FOREIGN_WEIGHT = 2.0  # per confirmed cell that another segment shows
 UNSEEN_WEIGHT = 0.5  # per claimed cell with no depth
+IOU_POWER = 4.0  # the top's outline vs the colour region: 42 vs 40 mm wide is IoU 0.95
 
 
 def _foreign_cells(
@@ -165,6 +176,8 @@ def _foreign_cells(
         return 0, 0
     obs = grid.z.ravel()[cells]
     confirmed = (obs > 0) & (np.abs(obs - pred) < 0.004)
+    if confirmed.any():  # not on the outline: a cell there mixes both sides of a gap
+        confirmed &= _interior(grid, cells)
     lab = owner[cells[confirmed]]
     return int(((lab >= 0) & (lab != own)).sum()), int((obs == 0).sum())
 
@@ -190,24 +203,34 @@ def _colour_region(seg: np.ndarray, color: np.ndarray, tol: float = 25.0, pad: i
     return v0, u0, np.isin(comps, keep)
 
 
+def _face_corners(model: PartModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(F, 3) normals, (F, 3) centres and (F, 4, 3) corners of the model's large faces."""
+
+    def build():
+        normals, centres, corners = [], [], []
+        for fn, fu, fc, fl, fw in face_dims(model):
+            fv = np.cross(fn, fu)
+            signs = ((-1, -1), (1, -1), (1, 1), (-1, 1))
+            corners.append([fc + a * fl / 2 * fu + b * fw / 2 * fv for a, b in signs])
+            normals.append(fn)
+            centres.append(fc)
+        return np.array(normals), np.array(centres), np.array(corners)
+
+    return model.memo("face_corners", build)
+
+
 def _top_iou(model: PartModel, pose: np.ndarray, intr, region) -> float:
     """Image IoU of the model face that faces the camera with the segment's colour region:
     a 110 × 40 mm side passed off as the 110 × 42 mm top is 2 mm (1.6 px) too narrow."""
     v0, u0, mask = region
-    best, corners = -1.0, None
-    for fn, fu, fc, fl, fw in face_dims(model):
-        n_cam = pose[:3, :3] @ fn
-        centre = pose[:3, :3] @ fc + pose[:3, 3]
-        facing = -float(n_cam @ centre) / np.linalg.norm(centre)
-        if facing > best:
-            fv = np.cross(fn, fu)
-            local = [
-                fc + a * fl / 2 * fu + b * fw / 2 * fv
-                for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))
-            ]
-            best, corners = facing, np.array(local) @ pose[:3, :3].T + pose[:3, 3]
-    if corners is None or best <= 0:
+    normals, centres, corner_sets = _face_corners(model)
+    rot, t = pose[:3, :3], pose[:3, 3]
+    c_cam = centres @ rot.T + t
+    facing = -np.einsum("ij,ij->i", normals @ rot.T, c_cam) / np.linalg.norm(c_cam, axis=1)
+    best = int(np.argmax(facing))
+    if facing[best] <= 0:
         return 0.0
+    corners = corner_sets[best] @ rot.T + t
     pu = corners[:, 0] / corners[:, 2] * intr.fx + intr.cx - u0
     pv = corners[:, 1] / corners[:, 2] * intr.fy + intr.cy - v0
     h, w = mask.shape
@@ -233,8 +256,9 @@ class RgbdEstimator(PoseEstimator):
     min_confidence: float = 0.35
     min_score: float = 30.0
     icp_points: int = 300
-    score_top: int = 4  # per segment and model, by ICP inliers
+    score_top: int = 2  # per segment and model, by ICP inliers
     slack: float = 0.008  # m a segment may exceed a face (noise, flying pixels)
+    max_splits: int = 3  # parts explained one after another in one segment
     name: str = "rgbd"
 
     def estimate(self, observation: Observation, models: list[PartModel]) -> PerceptionResult:
@@ -264,7 +288,9 @@ class RgbdEstimator(PoseEstimator):
         timings["segment"] = time.perf_counter() - t
         t = time.perf_counter()
         found: list[tuple[Estimate, PartModel]] = []
-        for k_seg, seg in enumerate(segments):
+        queue = [(k, seg, 0) for k, seg in enumerate(segments)]
+        while queue:
+            k_seg, seg, depth = queue.pop(0)
             pts, nrm = img[seg], normals[seg]
             n_mean = nrm.mean(axis=0)
             n_mean /= np.linalg.norm(n_mean) + 1e-12
@@ -294,12 +320,15 @@ class RgbdEstimator(PoseEstimator):
                     penalty = FOREIGN_WEIGHT * foreign + UNSEEN_WEIGHT * unseen
                     rank = max(s.value - penalty, 0.0) * s.confidence
                     if region is not None and model.faces:
-                        rank *= _top_iou(model, refined[k], obs.intrinsics, region) ** 2
+                        rank *= _top_iou(model, refined[k], obs.intrinsics, region) ** IOU_POWER
                     if best is None or rank > best[0]:
                         best = (rank, s, model, refined[k])
             if best is not None:
                 _, s, model, pose = best
                 found.append((Estimate(model.name, s.confidence, pose, len(seg), s.value), model))
+                rest = seg[~_near_surface(pts, pose, model, 0.004)]
+                if depth < self.max_splits and len(rest) >= max(250, 0.25 * len(seg)):
+                    queue.append((k_seg, rest, depth + 1))  # another part in this segment
         timings["register"] = time.perf_counter() - t
         t = time.perf_counter()
         estimates = select(found, self.min_confidence, self.min_score)
