@@ -118,7 +118,8 @@ def search_faults(
     """
     from demos_store import NotFoundError
 
-    faults, tried, successes = [], 0, 0
+    faults: list[Any] = []
+    tried, successes = 0, 0
     for seed in seeds("fault_search", budget):
         if len(faults) >= wanted:
             break

@@ -102,7 +102,7 @@ def sample_weights(demos: Any, by_label: Mapping[int, float] | None) -> np.ndarr
     if np.any(w < 0) or not np.all(np.isfinite(w)):
         raise DemosError("sample weights must be finite and >= 0")
     if w.sum() <= 0:
-        raise DemosError(f"every demo step has weight 0 under label weights {dict(by_label)}")
+        raise DemosError(f"every demo step has weight 0 under label weights {by_label}")
     return (w * (n / w.sum())).astype(np.float32)
 
 
@@ -139,4 +139,5 @@ def load_npz(path: str | Path) -> SimpleNamespace:
 
 def save_npz(path: str | Path, demos: Any) -> None:
     """Write demos as an `.npz` with the six fields (what `avstudio train --demos` reads)."""
-    np.savez_compressed(path, **{f: np.asarray(getattr(demos, f)) for f in FIELDS})
+    arrays: dict[str, Any] = {f: np.asarray(getattr(demos, f)) for f in FIELDS}
+    np.savez_compressed(path, **arrays)

@@ -23,6 +23,7 @@ figure. Training envs draw their fills from the config's pool, settled from `poo
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
@@ -128,6 +129,11 @@ def make_eval_env(run_dir: str | Path) -> Any:
     return env
 
 
+def _keep(base: Any, into: list[Any]) -> None:
+    """The scene at reset, kept beside its rollout (a rollout's on_reset)."""
+    into.append(base.snapshot())
+
+
 def policy_episodes(
     model: Any, env: Any, episode_seeds: Iterable[int], *, fresh_fill: bool = True
 ) -> Iterator[tuple[int, Any, Any]]:
@@ -147,7 +153,7 @@ def policy_episodes(
     for seed in episode_seeds:
         start: list[Any] = []
         rollout = record(
-            env, act, seed=seed, options=options, on_reset=lambda s=start: s.append(base.snapshot())
+            env, act, seed=seed, options=options, on_reset=functools.partial(_keep, base, start)
         )
         yield seed, start[0], rollout
 

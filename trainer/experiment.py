@@ -45,6 +45,7 @@ from demos_store import DemoStore, EpisodeFilter
 from trainer.backends import check_backend, load_policy, make_pool
 from trainer.collect import clear_faults, record_random_demos, search_faults
 from trainer.config import TrainerConfig, dump_config, load_config
+from trainer.errors import TrainerError
 from trainer.evaluate import (
     SEED_RANGES,
     fisher_p_value,
@@ -60,7 +61,7 @@ ENV_ALIASES = {"v1": "avstudio/BinPicking-v1", "v2": "avstudio/BinPicking-v2"}
 _SCENES = {True: " of faults", False: " in random scenes", None: ""}
 
 
-class ExperimentError(ValueError):
+class ExperimentError(TrainerError, ValueError):
     """The experiment cannot run as asked (bad method list, configs that disagree, ...)."""
 
 

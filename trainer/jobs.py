@@ -85,7 +85,7 @@ def parse_job(payload: bytes | str | dict[str, Any], job_id: str | None = None) 
         spec = spec.model_copy(update={"id": job_id})
     if spec.id is None:
         spec = spec.model_copy(update={"id": new_job_id()})
-    if not JOB_ID_RE.match(spec.id):
+    if spec.id is None or not JOB_ID_RE.match(spec.id):
         raise JobError(f"invalid job id {spec.id!r}: letters, digits, '_' and '-', at most 64")
     if not METHOD_RE.match(spec.method):
         raise JobError(f"invalid method {spec.method!r}: a config name like rl, rl_il or ref")
@@ -174,7 +174,7 @@ class JobQueue:
         return _row(row) if row is not None else None
 
     def list(self, status: str | None = None) -> list[dict[str, Any]]:
-        query, args = "SELECT * FROM jobs", ()
+        query, args = "SELECT * FROM jobs", tuple[str, ...]()
         if status is not None:
             query, args = query + " WHERE status = ?", (status,)
         with self._lock:

@@ -37,6 +37,7 @@ Every problem raises a `PolicyError` subclass whose message says what to do (see
 
 from __future__ import annotations
 
+import builtins  # `PolicyRegistry.list` shadows `list` in the class body's annotations
 import contextlib
 import fcntl
 import hashlib
@@ -255,11 +256,14 @@ class PolicyRegistry:
         from trainer.policy_model import from_sb3_zip
 
         run = Path(run_dir)
+        spec: dict[str, Any] | str
         try:
             if (run / WEIGHTS).is_file():
                 weights, spec = (run / WEIGHTS).read_bytes(), (run / SPEC).read_text()
             else:
-                weights, spec = from_sb3_zip(run / LEGACY) if (run / LEGACY).is_file() else ((), "")
+                weights, spec = (
+                    from_sb3_zip(run / LEGACY) if (run / LEGACY).is_file() else (b"", "")
+                )
             config = (run / "config.yaml").read_text()
             metrics = json.loads((run / "metrics.json").read_text())
         except (OSError, ValueError) as exc:
@@ -365,7 +369,7 @@ class PolicyRegistry:
             shutil.rmtree(old, ignore_errors=True)
         return self.get(version)
 
-    def legacy_versions(self) -> list[str]:
+    def legacy_versions(self) -> builtins.list[str]:
         """Versions still stored as SB3 `policy.zip` (see `trainer.policy_convert`)."""
         return [v for v in self.versions() if self.is_legacy(v)]
 

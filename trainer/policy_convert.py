@@ -50,7 +50,8 @@ def convert_version(registry: PolicyRegistry, version: str) -> PolicyInfo:
 
 def convert_registry(registry: PolicyRegistry) -> tuple[list[str], dict[str, str]]:
     """Convert every old version: (converted versions, {version: why it failed})."""
-    done, failed = [], {}
+    done: list[str] = []
+    failed: dict[str, str] = {}
     for version in registry.legacy_versions():
         try:
             convert_version(registry, version)

@@ -122,10 +122,10 @@ class TrainingClient:
             )
         )
         for reply in replies:
-            if reply.ok is None:
+            if reply.err is not None:
                 error = loads(reply.err.payload) or {}
                 raise JobRejectedError(str(error.get("error", "the trainer service refused it")))
-            status = loads(reply.ok.payload)
+            status = loads(reply.ok.payload) if reply.ok is not None else None
             if isinstance(status, dict):
                 self._remember(status)
                 if status.get("status") == "failed":
@@ -147,7 +147,7 @@ class TrainingClient:
             self.session.get(key, timeout=self.timeout_s, target=zenoh.QueryTarget.ALL_COMPLETE)
         )
         for reply in replies:
-            if reply.ok is None:
+            if reply.err is not None:
                 error = loads(reply.err.payload) or {}
                 message = str(error.get("error", "the trainer service could not cancel it"))
                 status = error.get("status")
@@ -157,7 +157,7 @@ class TrainingClient:
                 if error.get("code") == CANCEL_ENDED:
                     raise JobEndedError(message, status)
                 raise TrainingClientError(message)
-            if isinstance(status := loads(reply.ok.payload), dict):
+            if reply.ok is not None and isinstance(status := loads(reply.ok.payload), dict):
                 return self._remember(status)
         raise TrainerUnavailableError(
             f"no trainer service answered on {key} within {self.timeout_s:g} s: start "

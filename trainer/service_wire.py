@@ -64,7 +64,7 @@ def service_token(prefix: str) -> str:
 def status_message(row: dict[str, Any]) -> dict[str, Any]:
     """The public status of a `JobQueue` row."""
     progress = row.get("progress") or {}
-    spec = row.get("spec") if isinstance(row.get("spec"), dict) else {}
+    spec = row["spec"] if isinstance(row.get("spec"), dict) else {}
     return {
         "job_id": row["id"],
         "status": row["status"],

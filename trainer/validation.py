@@ -191,15 +191,17 @@ class ValidatedCheckpoints(BaseCallback):
 
     def validate(self) -> dict[str, Any]:
         """Score the current policy on the validation scenes; keep it if it is the best."""
-        if self._scenes is None and isinstance(self.make_env, tuple):
-            self._scenes = shared_scenes(*self.make_env, "validation", self.episodes)
-        elif self._scenes is None:
-            self._env = self.make_env()
+        make_env = self.make_env
+        if self._scenes is None and isinstance(make_env, tuple):
+            self._scenes = shared_scenes(*make_env, "validation", self.episodes)
+        elif self._scenes is None and callable(make_env):
+            self._env = make_env()
             self._scenes = Scenes(self._env, "validation", self.episodes)
 
         def act(obs: np.ndarray) -> np.ndarray:
             return self.model.predict(obs, deterministic=True)[0]
 
+        assert self._scenes is not None  # make_env is a factory or (env id, kwargs)
         point = point_of(self.num_timesteps, self._scenes.play(act))
         self.points.append(point)
         if self.best is None or point["success_rate"] > self.best["success_rate"]:
@@ -229,7 +231,7 @@ def deploy(
     """
     source = out / BEST if best is not None and (out / BEST / "policy.zip").exists() else None
     copy_policy(source or out / FINAL, out)
-    if source is None:
+    if source is None or best is None:
         return {"selected": "final", "timesteps": int(final_step), **validation}
     return {
         "selected": "validated",
