@@ -11,11 +11,14 @@ from __future__ import annotations
 import logging
 import os
 import sqlite3
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
+from demos_store import credentials
+from demos_store.bus import DEFAULT_ENDPOINT, BusUnavailableError, open_session, resolve_bus
 from demos_store.bus_options import (
     DEFAULT_WAIT_S,
     ZenohConnect,
@@ -24,7 +27,9 @@ from demos_store.bus_options import (
     mode_option,
 )
 from demos_store.cli_exit import RUNTIME, fail
-from server.core.studio import StudioConfig
+from server.core.storage import unwritable_reason
+from server.core.studio import Studio, StudioConfig
+from server.web.tls import self_signed
 
 log = logging.getLogger("avstudio.serve")
 
@@ -82,11 +87,11 @@ def serve_command(
     ] = "world",
 ) -> None:
     """Start the operator studio: REST API + web pages, viser scenes, Zenoh, the store."""
+    # here, not at the top: every other `avstudio` command (and --help) imports this module,
+    # and needs neither the web server, viser, nor the defaults' perception pipeline
     import uvicorn
 
     from server.core.defaults import seed_defaults
-    from server.core.storage import unwritable_reason
-    from server.core.studio import Studio
     from server.viser.app import ViserFrontend
     from server.web.app import create_app
 
@@ -121,8 +126,6 @@ def serve_command(
     ssl = {}
     if tls:
         if cert is None:
-            from server.web.tls import self_signed
-
             cert, key = self_signed(
                 data_dir / "tls", [host] if host not in ("0.0.0.0", "::") else []
             )
@@ -157,8 +160,6 @@ def serve_command(
 def bus_config(listen: list[str] | None, connect: list[str] | None, mode: str | None):
     """The studio's Zenoh session (`demos_store.bus.resolve_bus`; a peer listens on
     tcp/127.0.0.1:7447 by default). None: no bus ('off'). Credentials are added later."""
-    from demos_store.bus import DEFAULT_ENDPOINT, resolve_bus
-
     try:
         return resolve_bus(
             listen=listen, connect=connect, mode=mode, default_listen=(DEFAULT_ENDPOINT,)
@@ -169,8 +170,6 @@ def bus_config(listen: list[str] | None, connect: list[str] | None, mode: str | 
 
 def _credentials(folder: Path) -> Path:
     """The bus credentials folder, made (and announced once) on first start."""
-    from demos_store import credentials
-
     try:
         made = credentials.make(folder)
     except credentials.CredentialsError as exc:
@@ -188,7 +187,7 @@ def _credentials(folder: Path) -> Path:
 
 def _attach_handoff(studio, key: str, frame_id: str) -> None:
     """Every session step's TCP pose to a robot (server.core.handoff; docs/closed_loop.md)."""
-    from server.core.handoff import TcpTargetPublisher
+    from server.core.handoff import TcpTargetPublisher  # here: rosbags, only with a hand-off
 
     if studio.bus is None:
         typer.echo("warning: --handoff-key needs the Zenoh bus; no hand-off", err=True)
@@ -209,11 +208,6 @@ def _attach_handoff(studio, key: str, frame_id: str) -> None:
 def _attach_bus(studio, bus, wait_s: float, credentials_dir: Path) -> None:
     """Open the bus with the studio's login; where it listens, only the dictionary's users get
     in, under the access control of demos_store/bus_acl.py."""
-    from dataclasses import replace
-
-    from demos_store import credentials
-    from demos_store.bus import BusUnavailableError, open_session
-
     try:
         login = credentials.load_login(credentials.login_file(credentials_dir, "studio"), "studio")
     except credentials.CredentialsError as exc:
