@@ -28,6 +28,7 @@ from twin.perception.data import Estimate, Observation, PerceptionResult
 from twin.perception.estimator import (
     ClassicalEstimator,
     PoseEstimator,
+    _distinct,
     _near_surface,
     part_mask,
     select,
@@ -75,7 +76,8 @@ def face_hypotheses(points: np.ndarray, normal: np.ndarray, model: PartModel, sl
     length, width = hi_a - lo_a, hi_b - lo_b
     centre = centroid + (lo_a + hi_a) / 2 * u + (lo_b + hi_b) / 2 * v
     poses = []
-    for fn, fu, fc, fl, fw in face_dims(model):
+    obs_frames = {1.0: np.column_stack([u, v, normal]), -1.0: np.column_stack([-u, -v, normal])}
+    for (_, _, fc, fl, fw), frames in zip(face_dims(model), _model_frames(model), strict=True):
         for swap in (False, True):
             ml, mw = (fw, fl) if swap else (fl, fw)
             if length < 0.5 * ml and width < 0.5 * mw:
@@ -85,15 +87,41 @@ def face_hypotheses(points: np.ndarray, normal: np.ndarray, model: PartModel, sl
             da = max(length - ml, 0.0) / 2 if length > ml + slack else 0.0
             db = max(width - mw, 0.0) / 2 if width > mw + slack else 0.0
             anchors = {(sa * da, sb * db) for sa in (-1, 1) for sb in (-1, 1)}
-            axis = np.cross(fn, fu) if swap else fu
             for sign in (1.0, -1.0):
-                rot = _frame(normal, sign * u) @ _frame(fn, axis).T
+                rot = obs_frames[sign] @ frames[swap].T
                 for oa, ob in anchors:
                     pose = np.eye(4)
                     pose[:3, :3] = rot
                     pose[:3, 3] = centre + oa * u + ob * v - rot @ fc
                     poses.append(pose)
-    return poses
+    return _distinct_under_symmetry(poses, model)
+
+
+def _model_frames(model: PartModel) -> list[dict[bool, np.ndarray]]:
+    """Per face, its frame (main axis, other axis, normal) and the swapped one (cached)."""
+
+    def build():
+        out = []
+        for fn, fu, *_ in face_dims(model):
+            fv = np.cross(fn, fu)
+            out.append({False: _frame(fn, fu), True: _frame(fn, fv)})
+        return out
+
+    return model.memo("face_frames_rgbd", build)
+
+
+def _distinct_under_symmetry(poses: list, model: PartModel) -> list:
+    """Drop poses equal to an earlier one up to the model's discrete symmetries (a box's top
+    seen one way round and its bottom the other are one pose)."""
+    if len(poses) < 2:
+        return poses
+    arr = np.array(poses)
+    group = model.symmetry.group(steps=8)
+    # canonical twin of each pose: the symmetric copy whose rotation is nearest identity
+    cand = np.einsum("hij,gjk->hgik", arr, group)  # (H, G, 4, 4)
+    best = np.argmax(np.trace(cand[..., :3, :3], axis1=-2, axis2=-1), axis=1)
+    canon = cand[np.arange(len(arr)), best]
+    return [poses[i] for i in _distinct(canon, 0.003, 8.0)]
 
 
 def segment_image(
