@@ -24,10 +24,12 @@ from typing import TYPE_CHECKING, Any
 
 from demos_store import ClaimError, DemoStore, EpisodeFilter
 from server.core.errors import Conflict, Invalid, NotFound
+from server.core.inference import InferenceRunner
 from server.core.jobs import JobStore
 from server.core.scenes import env_for_snapshot, load_snapshot
 from server.core.session import Session
 from trainer.policies import PolicyRegistry
+from trainer.signing import PUBLIC_KEY_FILE, SigningError, load_public_key
 from twin.env import BinPickingEnv
 
 if TYPE_CHECKING:  # for annotations only: the client pulls in torch (seconds)
@@ -129,6 +131,8 @@ class Studio:
     # -- bus -----------------------------------------------------------------------------
     def attach_bus(self, session, prefix: str = "avstudio") -> None:
         """Publish accepted demos (and serve catch-up queries) on this Zenoh session."""
+        # here, not at the top: the training client pulls in torch (seconds), and a studio
+        # without a bus needs neither
         from demos_store.stream import EpisodePublisher
         from trainer.service_client import TrainingClient
 
@@ -144,8 +148,6 @@ class Studio:
     def _policy_public_key(self) -> bytes | None:
         """The trainer's policy signing key (``credentials/policy-signing.pub``), or None:
         then no policy from the bus is accepted (``follow_into`` logs that once)."""
-        from trainer.signing import PUBLIC_KEY_FILE, SigningError, load_public_key
-
         path = self.data_dir / PUBLIC_KEY_FILE
         if not path.exists():
             return None
@@ -210,8 +212,6 @@ class Studio:
     def inference(self):
         """The `server.core.inference.InferenceRunner` (made on first use)."""
         if self._inference is None:
-            from server.core.inference import InferenceRunner
-
             with self._lock:
                 if self._inference is None:
                     self._inference = InferenceRunner(self)
