@@ -91,14 +91,19 @@ def _budget_table(
     for m, runs in methods.items():
         d, f = pooled(_counts(runs, "deployed")), pooled(_counts(runs, "final"))
         seeds = ", ".join(_pct(k / n) for k, n in _counts(runs, "deployed"))
-        vs = compare(_counts(runs, "deployed"), _counts(rl, "deployed")) if rl and m != "rl" else {}
-        ci = vs.get("bootstrap_95")
+        vs = (
+            compare(_counts(runs, "deployed"), _counts(rl, "deployed"))
+            if rl and m != "rl"
+            else None
+        )
+        ci = vs["bootstrap_95"] if vs else None
         lo, hi = d["wilson_95"]
         lines.append(
             f"| {NAMES.get(m, m)} | {len(runs)} | {_pct(d['success_rate'])} "
             f"({d['successes']}/{d['n']}) [{_pct(lo)}, {_pct(hi)}] | "
             f"{_pct(f['success_rate'])} ({f['successes']}/{f['n']}) | {seeds} | "
-            f"{_p(vs.get('fisher_p'))} | {_p(vs.get('mann_whitney_p'))} | "
+            f"{_p(vs['fisher_p'] if vs else None)} | "
+            f"{_p(vs['mann_whitney_p'] if vs else None)} | "
             f"{'—' if not ci else f'{100 * ci[0]:+.1f} to {100 * ci[1]:+.1f} points'} | "
             f"{_line_up_verdict(d, refs.get(LINE_UP))} | {_pct(PAPER_SUCCESS.get(m))} |"
         )
@@ -193,7 +198,8 @@ def _forgetting(top: dict[str, list[dict[str, Any]]]) -> list[str]:
 
 def _median_steps(runs: list[dict[str, Any]], level: float) -> float | None:
     hits = [steps_to(r.get("validation") or [], level) for r in runs]
-    return None if not hits or None in hits else float(np.median(hits))
+    reached = [h for h in hits if h is not None]
+    return None if not hits or len(reached) < len(hits) else float(np.median(reached))
 
 
 def _targets(budgets: dict[int, dict[str, list[dict[str, Any]]]], refs: dict[str, Any]) -> list:
@@ -236,10 +242,10 @@ def _targets(budgets: dict[int, dict[str, list[dict[str, Any]]]], refs: dict[str
     top = budgets[max(budgets)]
     if "ref" in top and "rl" in top:
         ref, rl = _median_steps(top["ref"], 0.9), _median_steps(top["rl"], 0.9)
-        met = ref is not None and (rl is None or ref <= rl / 3)
+        fast = ref is not None and (rl is None or ref <= rl / 3)
         lines.append(
             f"- REF's median env steps to 90 % validation success ≤ 1/3 of RL's: "
-            f"{'yes' if met else 'no'} (REF {'never' if ref is None else f'{ref:,.0f}'}, "
+            f"{'yes' if fast else 'no'} (REF {'never' if ref is None else f'{ref:,.0f}'}, "
             f"RL {'never' if rl is None else f'{rl:,.0f}'})"
         )
     worst = max((drop for *_, drop in _drops(top)), default=None)

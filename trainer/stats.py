@@ -13,7 +13,7 @@ Two views of the same test episodes, both in every report:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from scipy import stats
@@ -21,6 +21,15 @@ from scipy import stats
 from trainer.evaluate import fisher_p_value, wilson_interval
 
 BOOTSTRAP_SAMPLES = 10_000
+
+
+class Comparison(TypedDict):
+    """`compare`'s result, typed per key so that reports can do arithmetic on each figure."""
+
+    difference: float
+    fisher_p: float
+    mann_whitney_p: float | None
+    bootstrap_95: list[float] | None
 
 
 def pooled(counts: Sequence[tuple[int, int]]) -> dict[str, Any]:
@@ -57,9 +66,7 @@ def bootstrap_difference(
     return [float(low), float(high)]
 
 
-def compare(
-    a: Sequence[tuple[int, int]], b: Sequence[tuple[int, int]]
-) -> dict[str, float | list[float] | None]:
+def compare(a: Sequence[tuple[int, int]], b: Sequence[tuple[int, int]]) -> Comparison:
     """Method a against method b: pooled Fisher p, seed-level Mann–Whitney p, bootstrap CI."""
     pa, pb = pooled(a), pooled(b)
     rates_a = [k / n for k, n in a if n]
