@@ -181,7 +181,9 @@ def plot_success(evaluation: dict[str, dict[str, Any]], path: Path) -> None:
     x = np.arange(len(methods))
     fig, ax = plt.subplots(figsize=(5, 4))
     ax.bar(x, rates * 100, color=[COLOURS.get(m, "grey") for m in methods], alpha=0.8)
-    ax.errorbar(x, rates * 100, yerr=[(rates - lo) * 100, (hi - rates) * 100], fmt="none",
+    # Wilson bounds at 0 or N successes can sit a rounding error inside the rate
+    err = np.clip([(rates - lo) * 100, (hi - rates) * 100], 0.0, None)
+    ax.errorbar(x, rates * 100, yerr=err, fmt="none",
                 ecolor="black", capsize=5, label="Wilson 95 %")  # fmt: skip
     paper = [(i, PAPER[m]["success"] * 100) for i, m in enumerate(methods) if m in PAPER]
     if paper:
