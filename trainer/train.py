@@ -206,6 +206,8 @@ def load_model(
     `changes` replace saved attributes before the model is rebuilt (e.g. `bc_settings=...`).
     """
     data, _, _ = load_from_zip_file(path, device=device, load_data=True)
+    if data is None:  # SB3 writes "data" into every zip; a file without it is no model
+        raise ValueError(f"{path}: no model data in the zip")
     policy_class = data["policy_class"]
     cls = HybridPPO if not issubclass(policy_class, SACPolicy) else HybridSAC
     cls = RLPDSAC if issubclass(policy_class, RLPDPolicy) else cls
@@ -288,7 +290,7 @@ def train(
         "seed": config.seed,
         "n_envs": config.env.n_envs,
         "max_steps": config.max_steps,
-        "bc_steps": config.bc_settings().steps if config.behavioral_cloning else None,
+        "bc_steps": bc.steps if (bc := config.bc_settings()) is not None else None,
         "dense_until": config.dense_reward.switch_step(config.max_steps),
     }
     metrics = TrainingMetrics(
@@ -304,6 +306,8 @@ def train(
     ]
     curriculum = None
     if config.jsrl is not None:  # the BC guide plays the first h steps of each episode
+        # the config allows jsrl with PPO only, whose model builds the guide from the demos
+        assert isinstance(model, HybridPPO) and model.guide is not None
         venv.env_method("set_guide", numpy_actor(model.guide), config.jsrl.horizon)
         curriculum = JSRLCurriculum(config.jsrl.settings())
         cbs.append(curriculum)
@@ -325,8 +329,9 @@ def train(
     cbs += callbacks or []
     first_step = model.num_timesteps
     remaining = config.max_steps - first_step
-    if is_ppo:  # PPO learns in whole rollouts: stop at the last one that fits in max_steps
-        rollout = config.hyperparameters.n_steps * config.env.n_envs
+    # PPO learns in whole rollouts: stop at the last one that fits in max_steps
+    if isinstance(hp := config.hyperparameters, PPOHyperparameters):
+        rollout = hp.n_steps * config.env.n_envs
         remaining = max(remaining // rollout, 1 if remaining > 0 else 0) * rollout
     started = time.monotonic()
     if remaining > 0:
