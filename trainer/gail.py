@@ -33,7 +33,7 @@ the demonstrator's pace (issue 14, item 4).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch as th
@@ -41,6 +41,7 @@ import torch.nn.functional as F
 from torch import nn
 
 EPSILON = 1e-7  # ML-Agents' bound on D inside the log
+_Weights = TypeVar("_Weights", th.Tensor, None)  # expert samples carry weights, policy ones none
 
 # Observation columns that tell the discriminator how far into the episode a step is: the
 # elapsed fraction t / max_steps (obs[31] of the twin, v1 and v2; see their class docstrings).
@@ -196,8 +197,8 @@ class GAIL:
         return x
 
     def _with_absorbing(
-        self, x: th.Tensor, w: th.Tensor | None, terminals: th.Tensor | None
-    ) -> tuple[th.Tensor, th.Tensor | None]:
+        self, x: th.Tensor, w: _Weights, terminals: th.Tensor | None
+    ) -> tuple[th.Tensor, _Weights]:
         """Append one absorbing sample per terminal step (weighted as that step)."""
         if not self.settings.absorbing or terminals is None or not bool(terminals.any()):
             return x, w
