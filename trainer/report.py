@@ -187,7 +187,8 @@ def plot_success(evaluation: dict[str, dict[str, Any]], path: Path) -> None:
                 ecolor="black", capsize=5, label="Wilson 95 %")  # fmt: skip
     paper = [(i, PAPER[m]["success"] * 100) for i, m in enumerate(methods) if m in PAPER]
     if paper:
-        ax.scatter(*zip(*paper, strict=True), marker="_", s=600, color="red", label="paper")
+        xs, ys = zip(*paper, strict=True)
+        ax.scatter(xs, ys, marker="_", s=600, color="red", label="paper")
     n = evaluation[methods[0]]["n_episodes"]
     ax.set_xticks(x, [_name(m) for m in methods])
     ax.set_ylabel(f"success rate, % (N = {n} held-out episodes)")
