@@ -9,8 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.perception.data import Estimate, Observation, PerceptionResult
-from twin.perception.estimator import PoseEstimator, _part_points
+from twin.perception.estimator import PoseEstimator
 from twin.perception.models import PartModel
+from twin.perception.roi import _part_points
 
 
 @dataclass

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.perception.container import ContainerModel, find_container
-from twin.perception.data import BinPrior, Estimate, Observation, PerceptionResult
+from twin.perception.container import ContainerModel
+from twin.perception.data import Estimate, Observation, PerceptionResult
 from twin.perception.icp import icp_batch
 from twin.perception.linalg import apply, to_local
 from twin.perception.models import PartModel, dominant_direction
@@ -43,12 +43,11 @@ from twin.perception.register import (
     principal_frame,
     score,
 )
+from twin.perception.roi import _part_points
 from twin.perception.segment import (
     cluster,
-    crop_to_bin,
     downsample,
     normals_towards_camera,
-    remove_support_planes,
     split_evenly,
 )
 
@@ -61,43 +60,6 @@ class PoseEstimator(ABC):
     @abstractmethod
     def estimate(self, observation: Observation, models: list[PartModel]) -> PerceptionResult:
         """One :class:`Estimate` per detected part (pose model → camera)."""
-
-
-def _part_points(
-    observation: Observation,
-    models: list[PartModel],
-    mode: str = "planes",
-    container: ContainerModel | None = None,
-) -> np.ndarray:
-    return observation.points[part_mask(observation, models, mode, container)]
-
-
-def part_mask(
-    observation: Observation,
-    models: list[PartModel],
-    mode: str = "planes",
-    container: ContainerModel | None = None,
-) -> np.ndarray:
-    """Which points may be parts: the known bin's interior, or the container found.
-
-    ``mode``: ``planes`` removes every planar patch larger than the largest part (the old
-    unknown-bin path: it also removes the level tops of packed parts), ``auto`` finds the
-    container from its walls (:mod:`twin.perception.container`), ``none`` keeps everything.
-    """
-    points = observation.points
-    if observation.bin is not None:
-        # the bin in the camera frame: one transform of the cloud instead of two
-        in_camera = np.linalg.inv(observation.extrinsics) @ observation.bin.pose
-        return crop_to_bin(points, BinPrior(observation.bin.carrier, in_camera))
-    if container is not None:
-        pose = container.register(points, find_container(points))
-        return container.content(points, pose)
-    if mode == "auto":
-        return find_container(points).content(points)
-    if mode == "none":
-        return np.ones(len(points), bool)
-    largest = max(m.diameter for m in models)
-    return remove_support_planes(points, 1.2 * largest)
 
 
 @dataclass

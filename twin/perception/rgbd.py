@@ -30,12 +30,12 @@ from twin.perception.estimator import (
     PoseEstimator,
     _distinct,
     _near_surface,
-    part_mask,
     select,
 )
 from twin.perception.icp import icp_batch
 from twin.perception.models import PartModel
 from twin.perception.register import DepthGrid, _interior, hypotheses, render, score
+from twin.perception.roi import part_mask
 
 
 def face_dims(model: PartModel) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float, float]]:
