@@ -9,9 +9,11 @@ generator, so building it does not move the learner's random stream.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 
@@ -49,9 +51,11 @@ def pretrain_bc_policy(
     return teacher
 
 
-def numpy_actor(policy: ActorCriticPolicy) -> callable:
+def numpy_actor(policy: ActorCriticPolicy) -> Callable[[np.ndarray], np.ndarray]:
     """obs (obs_dim,) -> the policy's mean action, clipped to its Box (what the env runs)."""
-    low, high = policy.action_space.low, policy.action_space.high
+    space = policy.action_space
+    assert isinstance(space, spaces.Box)  # continuous control: PPO's guide acts in a Box
+    low, high = space.low, space.high
 
     def act(obs: np.ndarray) -> np.ndarray:
         with th.no_grad():
