@@ -28,7 +28,7 @@ from typing import Literal
 import numpy as np
 import torch as th
 
-from trainer.demos import DemosError
+from trainer.demos import DemoArrays, DemosError
 
 ValueFn = Callable[[th.Tensor], th.Tensor]
 OffsetFn = Callable[[th.Tensor], th.Tensor | float]
@@ -65,7 +65,7 @@ def discounted_returns(rewards: np.ndarray, episode_index: np.ndarray, gamma: fl
     return out.astype(np.float32)
 
 
-def demo_episodes(demos: object) -> np.ndarray:
+def demo_episodes(demos: DemoArrays) -> np.ndarray:
     """Each demo row's episode: `episode_index` (the store's) or else counted from `dones` /
     `truncations` (an episode ends after such a row)."""
     episodes = getattr(demos, "episode_index", None)
@@ -78,14 +78,14 @@ def demo_episodes(demos: object) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(ends[:-1])])
 
 
-def demo_rewards(demos: object) -> np.ndarray:
+def demo_rewards(demos: DemoArrays) -> np.ndarray:
     rewards = getattr(demos, "rewards", None)
     if rewards is None:
         raise DemosError("Q-filtered BC needs the demos' rewards (the store's datasets have them)")
     return np.asarray(rewards, dtype=np.float32).reshape(-1)
 
 
-def demo_returns(demos: object, gamma: float, extra: np.ndarray | None = None) -> np.ndarray:
+def demo_returns(demos: DemoArrays, gamma: float, extra: np.ndarray | None = None) -> np.ndarray:
     """`discounted_returns` of a demo set's `rewards` (+ `extra` per row: the GAIL reward the
     critic also learns, so G_demo and V count the same rewards)."""
     rewards = demo_rewards(demos)
