@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -87,7 +87,7 @@ class JSRLRollIn(gym.Wrapper):
                 return obs, info | {"jsrl_guide_steps": played}
         raise RuntimeError(f"the JSRL guide ended 100 episodes in a row within {played} steps")
 
-    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._learner_steps += 1
         info = info | {"jsrl_guide_steps": self._played, "actor": "policy"}
