@@ -103,7 +103,7 @@ class DemoAnchor:
         loss = w * self.loss(*batch)
         grads = th.autograd.grad(loss, self.parameters, allow_unused=True)
         pairs = [(p, g) for p, g in zip(self.parameters, grads, strict=True) if g is not None]
-        norm = th.sqrt(sum((g**2).sum() for _, g in pairs))
+        norm = th.sqrt(sum(((g**2).sum() for _, g in pairs), th.zeros(())))
         scale = min(1.0, self.max_grad_norm / (float(norm) + 1e-6))
         for p, g in pairs:
             p.grad = g * scale if p.grad is None else p.grad + g * scale
