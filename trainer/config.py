@@ -71,7 +71,7 @@ class TrainingEnvSettings(_Model):
 class PPOHyperparameters(_Model):
     """SB3 PPO arguments (the discount lives in `reward_signals.extrinsic.gamma`)."""
 
-    trainer_type: Literal["ppo"] = Field("ppo", exclude=True)
+    trainer_type: Literal["ppo"] = Field(default="ppo", exclude=True)
     learning_rate: Annotated[float, Field(gt=0)] = 3e-4
     learning_rate_schedule: Literal["constant", "linear"] = "linear"
     n_steps: PositiveInt = 1024
@@ -88,7 +88,7 @@ class PPOHyperparameters(_Model):
 class SACHyperparameters(_Model):
     """SB3 SAC arguments (the discount lives in `reward_signals.extrinsic.gamma`)."""
 
-    trainer_type: Literal["sac"] = Field("sac", exclude=True)
+    trainer_type: Literal["sac"] = Field(default="sac", exclude=True)
     learning_rate: Annotated[float, Field(gt=0)] = 3e-4
     learning_rate_schedule: Literal["constant", "linear"] = "constant"
     buffer_size: PositiveInt = 1_000_000
