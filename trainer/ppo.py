@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.policies import ActorCriticPolicy
@@ -159,23 +160,28 @@ class HybridPPO(HybridMixin, PPO):
             return
         obs, actions, weights = self._demo_tensors()
         seed = int(self.seed or 0)
-        if self.bc is not None and self.bc_settings.q_filter is not None:
+        bc_settings = self.bc_settings  # set whenever self.bc is
+        if self.bc is not None and bc_settings is not None and bc_settings.q_filter is not None:
             offset = None
             env_id = self._env_id()
-            if env_id in SHAPING_POTENTIALS:
+            if env_id in SHAPING_POTENTIALS and self.env is not None:  # an id comes from an env
                 cfg = self.env.get_attr("config", [0])[0]
                 offset = shaping_offset(
                     env_id,
                     float(cfg.dense_scale),
                     float(cfg.dense_angle_weight),
-                    lambda: bool(self.env.get_attr("dense_reward", [0])[0]),
+                    self._dense_reward_on,
                 )
             returns = th.as_tensor(demo_returns(self.demos, float(self.gamma)), device=self.device)
             self.bc.q_filter = QFilter(
-                self.bc_settings.q_filter, returns, self.policy.predict_values, offset
+                bc_settings.q_filter, returns, self.policy.predict_values, offset
             )
         settings = self.demo_anchor_settings
-        pretrain = {"lr": self.lr_schedule(1.0), "batch_size": 256, "seed": seed + 3}
+        pretrain: dict[str, Any] = {
+            "lr": self.lr_schedule(1.0),
+            "batch_size": 256,
+            "seed": seed + 3,
+        }
         if settings is not None and settings.kind == "kl":
             self.teacher = pretrain_bc_policy(
                 self.policy, obs, actions, weights, steps=settings.pretrain_steps, **pretrain
@@ -193,6 +199,11 @@ class HybridPPO(HybridMixin, PPO):
                 lambda: self.num_timesteps, float(self.max_grad_norm),
             )  # fmt: skip
             self.policy.optimizer.register_step_pre_hook(self.anchor.pre_step)
+
+    def _dense_reward_on(self) -> bool:
+        """Whether the training env pays its dense shaping now (read per call: it switches off)."""
+        assert self.env is not None
+        return bool(self.env.get_attr("dense_reward", [0])[0])
 
     def _demo_returns_with_gail(self) -> th.Tensor:
         """The demos' return-to-go with the current discriminator's reward added (the critic's
@@ -223,7 +234,7 @@ class HybridPPO(HybridMixin, PPO):
         if not self.rollout_buffer.full:
             return None
         states = th.as_tensor(self.rollout_buffer.observations, device=self.device)
-        states = states.reshape(-1, *self.observation_space.shape)
+        states = states.reshape(-1, *(self.observation_space.shape or ()))
         idx = th.randint(len(states), (size,), generator=generator).to(self.device)
         with th.no_grad():
             target = self.teacher.get_distribution(states[idx]).get_actions(deterministic=True)
@@ -246,10 +257,10 @@ class HybridPPO(HybridMixin, PPO):
         """Add the GAIL reward to a full rollout; keep its (obs, action) pairs for the update."""
         assert self.gail is not None
         obs = th.as_tensor(buffer.observations, device=self.device)
-        obs = obs.reshape(-1, *self.observation_space.shape)
-        actions = th.as_tensor(buffer.actions, device=self.device).reshape(
-            -1, self.action_space.shape[0]
-        )
+        obs = obs.reshape(-1, *(self.observation_space.shape or ()))
+        space = self.action_space
+        assert isinstance(space, spaces.Box)  # check_demos refuses any other action space
+        actions = th.as_tensor(buffer.actions, device=self.device).reshape(-1, space.shape[0])
         actions = self._env_actions(actions, squashed=self.policy.squash_output)
         gail_reward = self.gail.reward(obs, actions).cpu().numpy().reshape(buffer.rewards.shape)
         terminals = getattr(buffer, "terminals", np.zeros(buffer.rewards.shape, dtype=bool))
