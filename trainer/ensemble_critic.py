@@ -28,6 +28,8 @@ class EnsembleCritic(BaseModel):
     :param layer_norm: Linear → LayerNorm → activation in every hidden layer (RLPD's critic)
     """
 
+    features_extractor: BaseFeaturesExtractor  # always given (as SB3's ContinuousCritic)
+
     def __init__(
         self,
         observation_space: spaces.Space,
