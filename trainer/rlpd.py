@@ -84,7 +84,7 @@ class RLPDSAC(HybridSAC):
     :param label_weights: per provenance label sampling weights of the demo rows
     """
 
-    policy_aliases: ClassVar[dict[str, type]] = {"MlpPolicy": RLPDPolicy}  # type: ignore[assignment]
+    policy_aliases: ClassVar[dict[str, type]] = {"MlpPolicy": RLPDPolicy}
 
     def __init__(
         self, policy: Any, env: Any, *, rlpd: RLPDSettings | None = None, **kwargs: Any
@@ -154,7 +154,7 @@ class RLPDSAC(HybridSAC):
         if self.ent_coef_optimizer is None or self.log_ent_coef is None:
             return self.ent_coef_tensor, None
         ent_coef = th.exp(self.log_ent_coef.detach())
-        loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+        loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()
         self.ent_coef_optimizer.zero_grad()
         loss.backward()
         self.ent_coef_optimizer.step()
@@ -171,6 +171,7 @@ class RLPDSAC(HybridSAC):
         logs: dict[str, list[float]] = {"ent_coef": [], "actor_loss": [], "critic_loss": []}
         ent_losses: list[float] = []
         assert isinstance(self.critic, EnsembleCritic)
+        assert isinstance(self.critic_target, EnsembleCritic)
         for step in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             discounts = data.discounts if data.discounts is not None else self.gamma
