@@ -133,7 +133,7 @@ def _selection(config: TrainerConfig, opts: ExperimentOptions, store: DemoStore)
     notes. Parts take the oldest episodes first, so REF's 100 random-scene demos are the
     first 100 of RL-IL's 350."""
     notes, parts = opts.notes, []
-    caps = {False: opts.demos, True: opts.faults * opts.demos_per_fault}
+    caps: dict[bool | None, int] = {False: opts.demos, True: opts.faults * opts.demos_per_fault}
     for sel in config.demos:
         found = store.count(EpisodeFilter(mode=sel.mode, status=sel.status, has_fault=sel.fault))
         found = min(found, caps.get(sel.fault, found))
@@ -164,7 +164,10 @@ def _write_config(
 
 def _recording_env(config: TrainerConfig) -> Any:
     env = make_env(config.env.id, dict(config.env.kwargs))
-    env.unwrapped.set_dense_reward(False)  # stored returns are the sparse outcome
+    base = env.unwrapped
+    if not hasattr(base, "set_dense_reward"):
+        raise ExperimentError(f"{config.env.id} has no set_dense_reward(bool) to record demos with")
+    base.set_dense_reward(False)  # stored returns are the sparse outcome
     return env
 
 
@@ -237,7 +240,7 @@ def _budgets(opts: ExperimentOptions) -> list[int | None]:
         raise ExperimentError("give either --steps or --budgets, not both")
     if any(b < 1 for b in opts.budgets):
         raise ExperimentError(f"budgets must be positive env step counts, got {opts.budgets}")
-    return sorted(set(opts.budgets)) or [None]
+    return [*sorted(set(opts.budgets))] or [None]
 
 
 def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> dict[str, Any]:
