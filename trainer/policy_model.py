@@ -161,8 +161,11 @@ def parse_spec(text: str | bytes | dict[str, Any]) -> dict[str, Any]:
     return spec
 
 
-def rebuild(weights: bytes, spec: dict[str, Any], config: Any, device: str = "cpu") -> BasePolicy:
-    """A fresh SB3 policy shaped by `spec` and `config`, holding exactly `weights`."""
+def rebuild(
+    weights: bytes, spec: str | bytes | dict[str, Any], config: Any, device: str = "cpu"
+) -> BasePolicy:
+    """A fresh SB3 policy shaped by `spec` (`policy.json`, as text or parsed) and `config`,
+    holding exactly `weights`."""
     from trainer.ppo import HybridPPO
     from trainer.train import algorithm_kwargs
 
