@@ -16,11 +16,14 @@ stays the embedded default and must work without Ray being imported or even inst
 - storage: `trainer.run_storage.RunStorage`, the run folders under `raw/runs` by default, or
   `--storage DIR|URI`.
 
-Failures: a task whose node dies is retried (`max_retries`, Ray's system-failure retries); the
-retry asks the board for the newest checkpoint that reached the driver and resumes from it.
-The driver seeds the board with the checkpoints it finds in storage, so a new driver (after the
-old one died) resumes the unfinished runs as well. A run that failed with an exception is not
-retried: it stops the experiment, as it does locally. `notes()` says which runs were retried.
+Failures: a run whose node or worker died is submitted again by the driver (up to
+`max_retries` times), with the newest checkpoint that reached storage as an argument, and
+resumes from it. Not Ray's own task retries: those rerun a task with its first arguments, so
+the checkpoint would have to be fetched with a `ray.get` inside the task, and a task blocked
+in `ray.get` hands its CPU back (the raylet then starts a second run on that core). A new
+driver (after the old one died) finds the checkpoints in storage the same way. A run that
+failed with an exception is not retried: it stops the experiment, as it does locally.
+`notes()` says which runs were retried.
 """
 
 from __future__ import annotations
@@ -52,7 +55,9 @@ def connect(address: str | None, cpus: int) -> bool:
     if address:
         ray.init(address=address, **options)
     else:
-        ray.init(num_cpus=cpus, **options)
+        # "local": always a new instance (no address would join a `ray start` cluster found
+        # on this machine, and that is not what the user asked for)
+        ray.init(address="local", num_cpus=cpus, **options)
     return True
 
 
@@ -75,13 +80,14 @@ class RayRunPool:
             scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False)
         ).remote()
         self.storage_uri = storage
-        self.options = {"num_cpus": cpus_per_run, "num_gpus": gpus_per_run,
-                        "max_retries": max_retries, "retry_exceptions": False}  # fmt: skip
+        self.options = {"num_cpus": cpus_per_run, "num_gpus": gpus_per_run, "max_retries": 0}
+        self.max_retries = max_retries
         self.progress = progress
         self.tasks: dict[str, Any] = {}
         self.seen: dict[str, int] = {}
         self.demos: dict[str, Any] = {}
-        self.jobs: dict[Any, dict[str, Any]] = {}  # ObjectRef -> job
+        self.jobs: dict[str, dict[str, Any]] = {}  # key -> job (and its demos, config)
+        self.current: dict[str, Any] = {}  # key -> the ObjectRef of its latest attempt
         self.results: dict[str, dict[str, Any]] = {}
         self.attempts: dict[str, int] = {}
         self.storages: dict[Path, RunStorage] = {}
@@ -141,7 +147,6 @@ class RayRunPool:
                 futures.append(self._localize(done, run_dir))
                 self._advance(rel, done["num_timesteps"])
                 continue
-            self._seed_checkpoint(store, rel, run_config)
             demos = (
                 self._demo_ref(run_config, Path(out) / "data") if run_config.uses_demos else None
             )
@@ -150,26 +155,36 @@ class RayRunPool:
                 "eval_episodes": eval_episodes, "task": folder, "run_dir": str(run_dir),
                 "device": "cuda" if self.options["num_gpus"] else "cpu",
             }  # fmt: skip
-            ref = ray.remote(run_on_node).options(**self.options).remote(job, demos, self.board)
-            self.jobs[ref] = job
-            futures.append(ref)
+            self.jobs[rel] = job | {"_demos": demos, "_config": run_config}
+            self._launch(rel)
+            futures.append(rel)  # `wait` follows the key through any resubmission
         return futures
 
-    def _seed_checkpoint(self, store: RunStorage, rel: str, config: Any) -> None:
-        """Hand the board a checkpoint of this very run found in storage (driver restart)."""
+    def _launch(self, key: str) -> None:
+        """Submit (or resubmit) a run's task from the newest checkpoint in storage."""
+        job = self.jobs[key]
+        latest = self._checkpoint(key, job["_config"])
+        task = {k: v for k, v in job.items() if not k.startswith("_")}
+        remote = ray.remote(run_on_node).options(**self.options)
+        self.current[key] = remote.remote(task, job["_demos"], self.board, latest)
+        self.attempts[key] = self.attempts.get(key, 0) + 1
+
+    def _checkpoint(self, rel: str, config: Any) -> dict[str, bytes] | None:
+        """This very run's newest checkpoint in storage (same method, seed and length)."""
         from trainer.checkpoint_data import STATE, WEIGHTS
 
+        store = next(iter(self.storages.values()))
         names = (WEIGHTS, STATE, "metrics.json", "best/validated.json",
                  "best/policy.safetensors", "best/policy.json")  # fmt: skip
         files = {n: store.read(f"{rel}/{CHECKPOINT_DIR}/{n}") for n in names}
         files = {n: data for n, data in files.items() if data is not None}
         if WEIGHTS not in files or STATE not in files or "metrics.json" not in files:
-            return
+            return None
         meta = json.loads(files["metrics.json"])
-        if (meta.get("method"), meta.get("seed"), meta.get("max_steps")) == (
+        same = (meta.get("method"), meta.get("seed"), meta.get("max_steps")) == (
             config.method, config.seed, config.max_steps,
-        ):  # fmt: skip
-            ray.get(self.board.seed.remote(rel, files))
+        )  # fmt: skip
+        return files if same else None
 
     def _write_local(self, run_dir: Path, store: RunStorage, rel: str) -> None:
         """Copy a run's data files to the experiment folder when storage is elsewhere."""
@@ -194,8 +209,7 @@ class RayRunPool:
             self.progress.advance(self.tasks[task], delta)
 
     def _drain(self) -> None:
-        steps, fresh, attempts = ray.get(self.board.drain.remote())
-        self.attempts |= attempts
+        steps, fresh = ray.get(self.board.drain.remote())
         for key, n in steps.items():
             self._advance(key, n)
         for key, files in fresh.items():
@@ -205,10 +219,20 @@ class RayRunPool:
             for name, data in files.items():
                 store.write(f"{key}/{CHECKPOINT_DIR}/{name}", data)
 
-    def _land(self, ref: Any) -> dict[str, Any]:
-        """Store a finished run's files (result.json last) and return its summary."""
-        job = self.jobs[ref]
-        result = ray.get(ref)  # a run that failed for good stops the experiment here
+    def _land(self, key: str) -> dict[str, Any] | None:
+        """Store a finished run's files (result.json last) and return its summary; None when
+        its node died and it was submitted again."""
+        job = self.jobs[key]
+        try:
+            result = ray.get(self.current[key])
+        except ray.exceptions.RayTaskError:
+            raise  # the run's own error stops the experiment, as locally
+        except ray.exceptions.RayError:  # its node or worker died
+            if self.attempts[key] > self.max_retries:
+                raise
+            self._drain()  # the newest checkpoint into storage first
+            self._launch(key)
+            return None
         files = result.pop("files")
         key, run_dir = job["key"], Path(job["run_dir"])
         store = next(iter(self.storages.values()))
@@ -226,26 +250,15 @@ class RayRunPool:
 
     def wait(self, futures: list[Any]) -> list[dict[str, Any]]:
         """The runs' results, in order, updating the bars meanwhile; a failed run raises."""
-        pending = [f for f in futures if isinstance(f, ray.ObjectRef) and f not in self._landed]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=len(pending), timeout=0.5)
+        keys = [f for f in futures if isinstance(f, str)]
+        while pending := [k for k in keys if k not in self.results]:
+            refs = {self.current[k]: k for k in pending}
+            ready, _ = ray.wait(list(refs), num_returns=len(refs), timeout=0.5)
             self._drain()
             for ref in ready:
-                self._land(ref)
+                self._land(refs[ref])
         self._drain()
-        out = []
-        for future in futures:
-            if isinstance(future, ray.ObjectRef):
-                key = self.jobs[future]["key"]
-                self.results[key]["attempts"] = self.attempts.get(key, 1)
-                out.append(self.results[key])
-            else:
-                out.append(future)
-        return out
-
-    @property
-    def _landed(self) -> set[Any]:
-        return {ref for ref, job in self.jobs.items() if job["key"] in self.results}
+        return [self.results[f] if isinstance(f, str) else f for f in futures]
 
     def notes(self) -> list[str]:
         """One line per run that needed more than one attempt (a node or worker died)."""
@@ -263,8 +276,8 @@ class RayRunPool:
 
     def close(self) -> None:
         """Cancel what is still queued (after a failure) and leave the cluster."""
-        for ref, job in self.jobs.items():
-            if job["key"] not in self.results:
+        for key, ref in self.current.items():
+            if key not in self.results:
                 ray.cancel(ref, force=True)
         ray.kill(self.board)
         if self._owns:

@@ -12,8 +12,8 @@ the local worker writes) and checkpoints (as data, `trainer.checkpoint_data`) co
 through the `RunBoard` actor; the finished run's data files (policy as safetensors +
 `policy.json`, `metrics.json`, `config.yaml`) are the task's result and are written into the
 job's run folder, which `PolicyRegistry.add_run` then registers as for a local run. A task
-whose node dies is retried (`max_retries`) from the newest checkpoint that reached the
-service; after a service restart, the job resumes from the checkpoint in its run folder.
+whose node dies is submitted again (up to `max_retries` times) with the newest checkpoint that
+reached the run folder as an argument; after a service restart the job resumes from it too.
 """
 
 from __future__ import annotations
@@ -44,9 +44,10 @@ class _BoardReports:
 
 
 def run_job_on_node(
-    job_id: str, config_text: str, demos: dict[str, Any] | None, board: Any
+    job_id: str, config_text: str, demos: Any, board: Any, latest: dict | None
 ) -> dict[str, Any]:
-    """One service job on this node; returns its data files (what `add_run` reads)."""
+    """One service job on this node, from checkpoint `latest` if given; returns its data
+    files (what `add_run` reads). No `ray.get` here (see `trainer.ray_worker.run_on_node`)."""
     import torch as th
 
     from trainer.config import load_config
@@ -54,7 +55,6 @@ def run_job_on_node(
     from trainer.train import train
 
     th.set_num_threads(1)
-    latest = ray.get(board.start.remote(job_id))
     arrays = SimpleNamespace(**demos) if demos is not None else None
     with tempfile.TemporaryDirectory(prefix="avstudio-job-") as tmp:
         path = Path(tmp) / "config.yaml"
@@ -76,17 +76,33 @@ def run_job_on_node(
 class RayJob:
     """A job's Ray task, seen by the scheduler as a worker process."""
 
-    def __init__(self, owner: RayJobs, job_id: str, run_dir: Path, ref: Any) -> None:
-        self.owner, self.job_id, self.run_dir, self.ref = owner, job_id, run_dir, ref
+    def __init__(self, owner: RayJobs, job_id: str, run_dir: Path, args: tuple) -> None:
+        self.owner, self.job_id, self.run_dir, self.args = owner, job_id, run_dir, args
         self._exitcode: int | None = None
         self._reports: list[dict[str, Any]] = []
+        self.attempts = 0
+        self.ref = self._launch()
+
+    def _launch(self) -> Any:
+        """Submit (again) from the newest checkpoint in the run folder."""
+        self.attempts += 1
+        task = ray.remote(run_job_on_node).options(num_cpus=1, max_retries=0)
+        return task.remote(*self.args, self.owner.checkpoint(self.run_dir))
 
     def _settle(self) -> None:
         if self._exitcode is not None or not ray.wait([self.ref], timeout=0)[0]:
             return
         try:
             files = ray.get(self.ref)
-        except Exception as exc:  # the task's own error, or retries used up
+        except ray.exceptions.RayTaskError as exc:  # the job's own error: not retried
+            self._reports.append({"job": self.job_id, "event": "failed", "error": str(exc)})
+            self._exitcode = 1
+            return
+        except ray.exceptions.RayError as exc:  # its node or worker died
+            if self.attempts <= self.owner.max_retries:
+                self.owner.pull()  # the newest checkpoint into the run folder first
+                self.ref = self._launch()
+                return
             self._reports.append({"job": self.job_id, "event": "failed", "error": str(exc)})
             self._exitcode = 1
             return
@@ -147,13 +163,16 @@ class RayJobs:
         if config.uses_demos:
             arrays = from_store(job["demos_dir"], config.demos)
             demos = ray.put({f: getattr(arrays, f) for f in FIELDS})
+        self.run_dirs[job["id"]] = run_dir
+        return RayJob(self, job["id"], run_dir, (job["id"], text, demos, self.board))
+
+    @staticmethod
+    def checkpoint(run_dir: Path) -> dict[str, bytes] | None:
+        """The newest checkpoint that reached the run folder (a retry or a restart resumes)."""
         stored = {n: run_dir / CHECKPOINT_DIR / n for n in CHECKPOINT_FILES}
         files = {n: p.read_bytes() for n, p in stored.items() if p.is_file()}
-        if {"checkpoint.safetensors", "checkpoint.json", "metrics.json"} <= set(files):
-            ray.get(self.board.seed.remote(job["id"], files))  # a service restart resumes
-        self.run_dirs[job["id"]] = run_dir
-        task = ray.remote(run_job_on_node).options(num_cpus=1, max_retries=self.max_retries)
-        return RayJob(self, job["id"], run_dir, task.remote(job["id"], text, demos, self.board))
+        needed = {"checkpoint.safetensors", "checkpoint.json", "metrics.json"}
+        return files if needed <= set(files) else None
 
     def pull(self) -> None:
         """Drain the board: progress events per job, checkpoints into each run folder."""

@@ -6,7 +6,8 @@ and starts nothing, but the local default must not depend on Ray at all.
 `run_on_node(job, demos, board)` trains one run in a temporary folder on whichever node Ray
 picked. It reads nothing from a shared filesystem: the config comes as text in `job`, the demo
 arrays from the object store (`ray.put` once by the driver, shared by every run), the last
-checkpoint that reached the driver from the board. It sends back only data: the progress (env
+checkpoint that reached the driver as an argument (the driver retries a run whose node
+died, `trainer.ray_backend`). It sends back only data: the progress (env
 steps after every rollout) and each new checkpoint (`trainer.checkpoint_data`: safetensors +
 JSON, with the run's `metrics.json` and validated best so far) to the board, and, as the task's
 result, the run's summary and its data files (policies as safetensors + `policy.json`,
@@ -35,23 +36,13 @@ BEST_FILES = ("best/validated.json", "best/policy.safetensors", "best/policy.jso
 
 @ray.remote(num_cpus=0, max_restarts=0)
 class RunBoard:
-    """Per-run progress, attempts and newest checkpoint, keyed `<folder>/seed-<k>`."""
+    """Per-run progress and newest checkpoint (keyed `<folder>/seed-<k>`), service reports."""
 
     def __init__(self) -> None:
         self.steps: dict[str, int] = {}
-        self.attempts: dict[str, int] = {}
         self.latest: dict[str, dict[str, bytes]] = {}
         self.fresh: list[str] = []
         self.events: dict[str, list[dict[str, Any]]] = {}
-
-    def seed(self, key: str, files: dict[str, bytes]) -> None:
-        """A checkpoint the driver found in storage (resume after a driver failure)."""
-        self.latest[key] = files
-
-    def start(self, key: str) -> dict[str, bytes] | None:
-        """A task (or its retry) begins: count it, hand it the newest checkpoint."""
-        self.attempts[key] = self.attempts.get(key, 0) + 1
-        return self.latest.get(key)
 
     def report(self, key: str, steps: int) -> None:
         self.steps[key] = max(steps, self.steps.get(key, 0))
@@ -71,11 +62,11 @@ class RunBoard:
         self.fresh = []
         return events, fresh
 
-    def drain(self) -> tuple[dict[str, int], dict[str, dict[str, bytes]], dict[str, int]]:
-        """(env steps per run, checkpoints not drained yet, attempts per run)."""
+    def drain(self) -> tuple[dict[str, int], dict[str, dict[str, bytes]]]:
+        """(env steps per run, checkpoints not drained yet)."""
         fresh = {key: self.latest[key] for key in dict.fromkeys(self.fresh)}
         self.fresh = []
-        return dict(self.steps), fresh, dict(self.attempts)
+        return dict(self.steps), fresh
 
 
 class BoardCallback(BaseCallback):
@@ -132,10 +123,13 @@ def _unpack(files: dict[str, bytes], config: Any, demos: Any, run_dir: Path) -> 
     return step
 
 
-def run_on_node(job: dict[str, Any], demos: dict[str, Any] | None, board: Any) -> dict[str, Any]:
-    """One training run (and its test scoring) on this node; returns summary + data files."""
+def run_on_node(
+    job: dict[str, Any], demos: dict[str, Any] | None, board: Any, latest: dict | None = None
+) -> dict[str, Any]:
+    """One training run (and its test scoring) on this node, from checkpoint `latest` if
+    given; returns summary + data files. No `ray.get` in here: a task blocked in one hands
+    its CPU back to the raylet, which then starts another run on it (two runs on one core)."""
     key = job["key"]
-    latest = ray.get(board.start.remote(key))  # first: every attempt is counted
     import torch as th
 
     from trainer.config import load_config
