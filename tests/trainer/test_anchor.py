@@ -65,9 +65,9 @@ def test_log_std_floor_holds(demos):
     with th.no_grad():
         model.policy.log_std.fill_(-3.0)
     model.learn(512)
-    assert float(model.policy.log_std.min()) >= -0.5
+    assert float(model.policy.log_std.detach().min()) >= -0.5
     floored = HybridPPO(
         "MlpPolicy", _venv(), seed=3, log_std_min=-0.2,
         policy_kwargs={"net_arch": [32, 32], "log_std_init": -2.0}, n_steps=128, batch_size=64,
     )  # fmt: skip
-    assert float(floored.policy.log_std.min()) == pytest.approx(-0.2)  # held from setup on
+    assert float(floored.policy.log_std.detach().min()) == pytest.approx(-0.2)  # held from setup on
