@@ -38,7 +38,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
@@ -61,13 +61,16 @@ from trainer.service_wire import (
 )
 from trainer.worker_process import Worker, end_stray_workers
 
+if TYPE_CHECKING:  # Ray is imported only with --backend ray
+    from trainer.ray_service import RayJob
+
 log = logging.getLogger(__name__)
 DEFAULT_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 @dataclass
 class _Running:
-    process: Worker
+    process: Worker | RayJob  # a local worker process or a Ray task, the same interface
     started: float
     done: dict[str, Any] | None = None
     failed: str | None = None
