@@ -1,9 +1,11 @@
 """N Q-networks as one batched module: every layer is a single `baddbmm` over the ensemble.
 
 RLPD (Ball et al. 2023) wants 10 LayerNorm critics; as 10 separate SB3 MLPs that is 10 small
-matmuls per layer and per pass, which on 2 CPU cores costs more in dispatch than in
-arithmetic. Here layer l of all N members is one `(N, in, out)` weight tensor, so a forward
-pass is `num_layers + 1` batched matmuls whatever N is.
+matmuls per layer and per pass. Here layer l of all N members is one `(N, in, out)` weight
+tensor, so a forward pass is `num_layers + 1` batched matmuls whatever N is. Measured on the
+project's 2-core CPU at 2 × 128 and batch 256 (docs/benchmarks.md "SAC path") that is no faster
+than SB3's separate critics — the arithmetic dominates there — but it is one module to
+LayerNorm, save and rebuild.
 
 The members are *initialised* as SB3's `ContinuousCritic` initialises its `qf0, qf1, ...`
 (the same `nn.Linear` layers created in the same order, then stacked), so with N = 2 and no
