@@ -76,7 +76,10 @@ def run_job_on_node(
 class RayJob:
     """A job's Ray task, seen by the scheduler as a worker process."""
 
-    def __init__(self, owner: RayJobs, job_id: str, run_dir: Path, args: tuple) -> None:
+    def __init__(
+        self, owner: RayJobs, job_id: str, run_dir: Path, args: tuple[str, str, Any, Any]
+    ) -> None:
+        """`args`: `run_job_on_node`'s job id, config text, demos and board (all but `latest`)."""
         self.owner, self.job_id, self.run_dir, self.args = owner, job_id, run_dir, args
         self._exitcode: int | None = None
         self._reports: list[dict[str, Any]] = []
@@ -143,7 +146,8 @@ class RayJobs:
     def __init__(self, address: str | None, cpus: int, max_retries: int = 3) -> None:
         self._owns = connect(address, cpus)
         here = ray.get_runtime_context().get_node_id()
-        self.board = RunBoard.options(
+        # mypy keeps a decorated class as the class; @ray.remote made RunBoard an ActorClass
+        self.board = RunBoard.options(  # type: ignore[attr-defined]
             scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False)
         ).remote()
         self.max_retries = max_retries

@@ -39,7 +39,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
 PR_SET_PDEATHSIG = 1
 EXIT_ORPHANED = 75  # the service died before this worker could tie its life to it
@@ -87,6 +87,12 @@ def lock_run(run_dir: Path) -> IO[str]:
     return lock
 
 
+class ReportSink(Protocol):
+    """Where a job's progress goes: the report pipe here, a Ray board in `trainer.ray_service`."""
+
+    def put(self, report: dict[str, Any]) -> None: ...
+
+
 class Reports:
     """JSON lines on the report pipe; the service reads them in its own thread."""
 
@@ -107,7 +113,7 @@ def _finite(value: Any) -> float | None:
     return round(value, 6) if math.isfinite(value) else None
 
 
-def progress_callback(job_id: str, total: int, reports: Reports, every_s: float = 0.5) -> Any:
+def progress_callback(job_id: str, total: int, reports: ReportSink, every_s: float = 0.5) -> Any:
     """A stable-baselines3 callback that reports step, reward, success and ETA (built here, so
     the module imports stable-baselines3 only after the worker is tied to its service)."""
     from stable_baselines3.common.callbacks import BaseCallback
