@@ -76,7 +76,8 @@ class RayRunPool:
     ) -> None:
         self._owns = connect(address, workers)
         here = ray.get_runtime_context().get_node_id()
-        self.board = RunBoard.options(
+        # mypy keeps a decorated class as the class; @ray.remote made RunBoard an ActorClass
+        self.board = RunBoard.options(  # type: ignore[attr-defined]
             scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False)
         ).remote()
         self.storage_uri = storage
@@ -176,8 +177,8 @@ class RayRunPool:
         store = next(iter(self.storages.values()))
         names = (WEIGHTS, STATE, "metrics.json", "best/validated.json",
                  "best/policy.safetensors", "best/policy.json")  # fmt: skip
-        files = {n: store.read(f"{rel}/{CHECKPOINT_DIR}/{n}") for n in names}
-        files = {n: data for n, data in files.items() if data is not None}
+        read = {n: store.read(f"{rel}/{CHECKPOINT_DIR}/{n}") for n in names}
+        files = {n: data for n, data in read.items() if data is not None}
         if WEIGHTS not in files or STATE not in files or "metrics.json" not in files:
             return None
         meta = json.loads(files["metrics.json"])
