@@ -6,13 +6,14 @@ code in the loader. So a stored policy is two data files instead:
     policy.safetensors   the policy network's `state_dict` (safetensors: a JSON header + raw
                          tensors, nothing executable)
     policy.json          {"kind": "avstudio-policy-spec", "version": 1, "policy_class":
-                         "ActorCriticPolicy" | "SACPolicy", "observation_space": BOX,
+                         "ActorCriticPolicy" | "SACPolicy" | "RLPDPolicy", "observation_space": BOX,
                          "action_space": BOX} with BOX = {"type": "Box", "shape": [...],
                          "dtype": "float32", "low": [...], "high": [...]} ("inf" / "-inf" for
                          unbounded entries)
 
 and the run's `config.yaml` (its `network_settings`) says the layer sizes and activation. `rebuild`
-constructs a fresh `ActorCriticPolicy` (PPO) or `SACPolicy` (SAC) from these and loads the
+constructs a fresh `ActorCriticPolicy` (PPO), `SACPolicy` (SAC) or `RLPDPolicy` (SAC with
+`rlpd`: the ensemble critic, `trainer.rlpd`) from these and loads the
 tensors strictly (every name and shape must match). `LoadedPolicy` wraps the result.
 
 `from_sb3_zip` is the one place that reads an SB3 zip: for a user's own run directory and the
