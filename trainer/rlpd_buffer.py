@@ -68,7 +68,7 @@ class RLPDReplayBuffer(ReplayBuffer):
         """How many rows of a batch of `batch_size` come from the demos."""
         if self._demo is None:
             return 0
-        return min(batch_size, int(round(self.demo_fraction * batch_size)))
+        return min(batch_size, round(self.demo_fraction * batch_size))
 
     def sample_demo_indices(self, n: int) -> np.ndarray:
         """`n` demo rows, with replacement, probability ∝ weight."""
