@@ -75,4 +75,4 @@ def test_a_world_frame_scan_is_refused_with_what_to_fix(client, auth, tmp_path):
         headers=auth,
     )
     assert r.status_code == 422, r.text
-    assert "camera frame" in r.text and "world-frame" in r.text
+    assert "another frame than the camera" in r.text and "world" in r.text  # names the fix
