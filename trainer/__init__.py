@@ -8,8 +8,9 @@ Modules, one concept each (docs/trainer.md; the layering: docs/architecture.md):
   BC), `anchor` (the demo anchor, a floor under log σ), `guide` (a frozen BC policy), `jsrl`
   (guide roll-ins), `rlpd` / `rlpd_buffer` / `ensemble_critic` (SAC in the RLPD recipe).
 - Data and configs: `demos` (demonstration arrays and their weights), `recording` (twin
-  rollouts as store episodes), `config` (method YAML files), `guidance_config` and
-  `rlpd_config` (their sections), `errors` (`TrainerError`, the package's one error root).
+  rollouts as store episodes), `config` (method YAML files), `algorithm_config`,
+  `guidance_config` and `rlpd_config` (their sections), `errors` (`TrainerError`, the
+  package's one error root).
 - A run: `train` (one training run), `callbacks` (dense schedule, checkpoints, metrics),
   `validation` (the deployed, validated checkpoint), `checkpoint_data` (a checkpoint as data),
   `cli` (`avstudio train`, `avstudio experiment`).
