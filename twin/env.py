@@ -10,20 +10,15 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from twin.contacts import most_telling, place_gripper
 from twin.env_config import EnvConfig
-from twin.fill import Fill, FillPool, default_cache_dir, settle_fill
-from twin.grasping import PREGRASP_DISTANCE, GraspTarget, grasp_frame
+from twin.fill import Fill, FillPool, default_cache_dir
+from twin.grasping import GraspTarget, grasp_frame
 from twin.kinematics import ActionLimits, apply_action
+from twin.observation import OBS_BOUND, OBS_SIZE, Observation, nearest_neighbours
 from twin.rotations import quat_axes, quat_to_mat
-from twin.scene import CATEGORY_NAMES, GRIPPER, PART, Scene, SceneConfig, parse_parts
-from twin.start_state import draw_estimate_noise, draw_target, draw_tcp_start
-
-N_NEIGHBOURS = 4
-APPROACH_AT = 32 + 7 * N_NEIGHBOURS  # where the approach block starts
-OBS_SIZE = APPROACH_AT + 9
-CONTACT_RANK = {"target": 0, "part": 1, "wall": 2, "floor": 3}
-OBS_BOUND = 10.0  # every observation element is within ±10 by construction
-_ABSENT = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])  # an absent neighbour: 1 m away, size 0
+from twin.scene import Scene, SceneConfig, parse_parts
+from twin.start_state import draw_estimate_noise, draw_fill, draw_target, draw_tcp_start
 
 
 class BinPickingEnv(gym.Env):
@@ -78,6 +73,7 @@ class BinPickingEnv(gym.Env):
     Each neighbour: centre relative to the TCP (3, bin frame), main axis (3, bin frame, sign
     chosen so that its z component is >= 0), bounding radius (1, m). Relative vectors are in
     the bin frame, the frame actions are given in, so that "move along obs[18:21]" is a move.
+    The layout's constants and its construction are :mod:`twin.observation`.
 
     The goal grasp is the one a grasp planner would hand the robot: when the fill was made,
     each part got its most natural grasp whose straight approach from 10 cm back keeps the most
@@ -187,9 +183,8 @@ class BinPickingEnv(gym.Env):
         self.dense_reward = cfg.dense_reward
         self._radii = np.array([s.bounding_radius for s in self.scene.specs])
         self._axes = np.array([s.main_axis for s in self.scene.specs])
-        self._hx, self._hy = cfg.scene.carrier.half_inner
         self._limits_of: tuple[EnvConfig, ActionLimits] | None = None
-        self._obs = np.zeros(OBS_SIZE, dtype=np.float32)
+        self._observation = Observation(cfg.scene.carrier.half_inner)
         self._fill: Fill | None = None
         self._t = 0
 
@@ -258,17 +253,8 @@ class BinPickingEnv(gym.Env):
         if options.get("snapshot") is not None:
             options["snapshot"].restore(self)
             return self._observe(), self._info(None, False)
-        rng = self.np_random
-        if options.get("fresh_fill"):
-            fill = settle_fill(self.scene, int(rng.integers(2**31)))
-        else:
-            index = options.get("fill_index")
-            if index is None:
-                index = int(rng.integers(self.pool.size))
-            elif not (isinstance(index, int | np.integer) and 0 <= index < self.pool.size):
-                raise ValueError(f"fill_index {index!r} is outside the pool of {self.pool.size}")
-            fill = self.pool.get(int(index))
-        cfg = self.config
+        rng, cfg = self.np_random, self.config
+        fill = draw_fill(rng, self.pool, bool(options.get("fresh_fill")), options.get("fill_index"))
         target = draw_target(
             rng, fill, cfg.target_selection, self.scene.n_parts, options.get("target")
         )
@@ -320,15 +306,7 @@ class BinPickingEnv(gym.Env):
         self._area = self.scene.specs[target].grasp
         self._true_g_pos, self._true_g_rot = grasp_frame(self._area, self._true_pos, self._true_rot)
         self._est_g_pos, self._est_g_rot = grasp_frame(self._area, self._est_pos, self._est_rot)
-        others = np.flatnonzero(fill.in_bin)
-        others = others[others != target]
-        dist = np.linalg.norm(fill.qpos[others, :3] - self._true_pos, axis=1)
-        self._neighbours = others[np.argsort(dist)[:N_NEIGHBOURS]]
-        self._n_pos = fill.qpos[self._neighbours, :3].copy()
-        axes = np.array([quat_to_mat(fill.qpos[i, 3:]) @ self._axes[i] for i in self._neighbours])
-        axes = axes.reshape(-1, 3)
-        axes *= np.where(axes[:, 2:3] < 0, -1.0, 1.0)
-        self._n_axes = axes
+        self._neighbours, n_pos, n_axes = nearest_neighbours(fill, target, self._axes)
         self._true_target = GraspTarget(self._area, self._true_g_pos, self._true_g_rot)
         planned = None
         if fill.clearance[target] > 0:  # the fill's collision-free plan, seen through the estimate
@@ -341,84 +319,26 @@ class BinPickingEnv(gym.Env):
         self._p = np.asarray(tcp_pos, float).tolist()
         self._q = np.asarray(tcp_quat, float).tolist()
         self._tcp_axes = quat_axes(self._q)
-        self._est_block = (
-            np.concatenate([self._est_pos, self._est_rot[:, 0], self._est_rot[:, 2]])
-        ).tolist()
-        obs = self._obs
-        obs[:] = 0.0
-        block = np.tile(_ABSENT, N_NEIGHBOURS).reshape(N_NEIGHBOURS, 7)
-        block[: len(self._neighbours), 6] = self._radii[self._neighbours]
-        block[: len(self._neighbours), 3:6] = self._n_axes
-        obs[32:APPROACH_AT] = block.ravel()
+        radii = self._radii[self._neighbours]
+        self._observation.start(self._est_pos, self._est_rot, n_pos, n_axes, radii)
         self._approach = self._est_target.approach
-        self._n_count = len(self._neighbours)
-        self._n_block = obs[32 : 32 + 7 * self._n_count].reshape(self._n_count, 7)
         self._last_potential = 0.0
         self._observe()
         self._last_potential = self._potential()
 
     def _collide(self) -> str | None:
-        m, d = self.model, self.data
-        adr = self.scene.gripper_qpos
-        d.qpos[adr : adr + 3] = self._p
-        d.qpos[adr + 3 : adr + 7] = self._q
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_collision(m, d)
-        if d.ncon == 0:
-            return None
-        # with several contacts, name the most telling: the target, another part, a wall, the floor
-        contact = d.contact
-        best = None
-        for g1, g2 in zip(contact.geom1[: d.ncon], contact.geom2[: d.ncon], strict=True):
-            name = self._contact_kind(int(g1), int(g2))
-            if best is None or CONTACT_RANK[name] < CONTACT_RANK[best]:
-                best = name
-        return best
-
-    def _contact_kind(self, g1: int, g2: int) -> str:
-        """What the gripper touches in a contact: 'target', 'part', 'wall' or 'floor'."""
-        cat = self.scene.geom_category
-        other = g2 if cat[g1] == GRIPPER else g1
-        if cat[other] == PART:
-            return "target" if self.scene.geom_part[other] == self._target else "part"
-        return CATEGORY_NAMES[int(cat[other])]
+        """The most telling contact of the gripper at the TCP pose, or ``None``."""
+        n = place_gripper(self.scene, self.data, self._p, self._q)
+        return most_telling(self.scene, self._target, self.data.contact, range(n)) if n else None
 
     def _observe(self) -> np.ndarray:
-        obs, p = self._obs, self._p
-        tx, _, tz = self._tcp_axes
-        e, dist, r, angle = self._est_target.guidance(p, self._q)
+        """The observation now (a copy); keeps the goal error the shaping potential reads."""
+        elapsed = self._t / self.config.max_steps
+        obs, dist, angle = self._observation.write(
+            self._p, self._q, self._tcp_axes, self._est_target, self._approach, elapsed
+        )
         self._est_err = (dist, angle)
-        hx, hy = self._hx, self._hy
-        obs[:32] = [
-            *p,
-            *tx,
-            *tz,
-            *self._est_block,
-            *e,
-            *r,
-            dist,
-            angle,
-            p[0] + hx,
-            hx - p[0],
-            p[1] + hy,
-            hy - p[1],
-            p[2],
-            self._t / self.config.max_steps,
-        ]
-        if self._n_count:
-            self._n_block[:, 0:3] = self._n_pos - p
-        a = self._approach
-        along = e[0] * a[0] + e[1] * a[1] + e[2] * a[2]
-        obs[APPROACH_AT:] = [
-            e[0] - a[0] * PREGRASP_DISTANCE,
-            e[1] - a[1] * PREGRASP_DISTANCE,
-            e[2] - a[2] * PREGRASP_DISTANCE,
-            e[0] - a[0] * along,
-            e[1] - a[1] * along,
-            e[2] - a[2] * along,
-            *a,
-        ]
-        return obs.copy()
+        return obs
 
     def _potential(self) -> float:
         dist, angle = self._est_err

@@ -9,7 +9,8 @@ from typing import Any, ClassVar
 import mujoco
 import numpy as np
 
-from twin.env import CONTACT_RANK, BinPickingEnv, _total
+from twin.contacts import most_telling, place_gripper
+from twin.env import BinPickingEnv, _total
 from twin.grasping import CollisionProbe, GraspTarget, candidate_grasps
 from twin.kinematics import apply_action
 from twin.lift_check import LiftCheck, LiftResult
@@ -279,12 +280,7 @@ class BinPickingEnvV2(BinPickingEnv):
         if margin != self._margin:
             m.geom_margin[self._gripper_geoms] = margin
             self._margin = margin
-        adr = self.scene.gripper_qpos
-        d.qpos[adr : adr + 3] = p
-        d.qpos[adr + 3 : adr + 7] = q
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_collision(m, d)
-        n = d.ncon
+        n = place_gripper(self.scene, d, p, q)
         if n == 0:
             return None, False
         contact = d.contact
@@ -294,12 +290,7 @@ class BinPickingEnvV2(BinPickingEnv):
                 return None, True
         else:  # without a margin every reported contact touches
             pen = range(n)
-        best = None
-        for i in pen:
-            name = self._contact_kind(int(contact.geom1[i]), int(contact.geom2[i]))
-            if best is None or CONTACT_RANK[name] < CONTACT_RANK[best]:
-                best = name
-        return best, True
+        return most_telling(self.scene, self._target, contact, pen), True
 
     def _info(self, collision, success, terms=None, *, grasp_error=None, grasp=False, lift=None):
         """v1's info plus the grasp keys; at reset (no terms, no grasp) none of them set yet.

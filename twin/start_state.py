@@ -1,7 +1,7 @@
 """An episode's Starting State (the env docstring's section of that name), drawn in one place.
 
 Called by ``BinPickingEnv.reset`` in this order, so a seed gives the same episode as it always
-has: the fill (the env's pool), then :func:`draw_target`, :func:`draw_estimate_noise` and
+has: the fill (:func:`draw_fill`), then :func:`draw_target`, :func:`draw_estimate_noise` and
 :func:`draw_tcp_start`. ``START_BOX`` and ``START_DOWN`` are versioned defaults
 (:mod:`twin.versions`).
 """
@@ -13,11 +13,23 @@ import math
 import mujoco
 import numpy as np
 
-from twin.fill import Fill
+from twin.fill import Fill, FillPool, settle_fill
 from twin.rotations import rot_about, small_random_rotation
 
 START_BOX = ((-0.08, 0.08), (-0.06, 0.06), (0.20, 0.25))  # m: the TCP's start, bin frame
 START_DOWN = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))  # approach axis down
+
+
+def draw_fill(rng: np.random.Generator, pool: FillPool, fresh: bool = False, index=None) -> Fill:
+    """A fill drawn uniformly from ``pool``, pool fill ``index`` (checked), or, with ``fresh``,
+    a newly settled one."""
+    if fresh:
+        return settle_fill(pool.scene, int(rng.integers(2**31)))
+    if index is None:
+        index = int(rng.integers(pool.size))
+    elif not (isinstance(index, int | np.integer) and 0 <= index < pool.size):
+        raise ValueError(f"fill_index {index!r} is outside the pool of {pool.size}")
+    return pool.get(int(index))
 
 
 def target_candidates(fill: Fill, selection: str) -> np.ndarray:

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from twin import env as env_v1
-from twin import env_v2, grasping, kinematics, start_state
+from twin import env_v2, grasping, kinematics, observation, start_state
 from twin.env_config import EnvConfig
 from twin.lift_check import CONTACT_SEEN, FINGER_MASS, LIFT_HEIGHT, MAX_SLIP, LiftSettings
 from twin.parts import PartSpec
@@ -60,11 +60,11 @@ def env_defaults(env_class: type[env_v1.BinPickingEnv]) -> dict[str, Any]:
         "arguments": arguments,
         "reward_terms": list(env_class.REWARD_TERMS),
         "observation": {
-            "size": env_v1.OBS_SIZE,
-            "bound": env_v1.OBS_BOUND,
-            "neighbours": env_v1.N_NEIGHBOURS,
-            "approach_at": env_v1.APPROACH_AT,
-            "absent_neighbour": env_v1._ABSENT.tolist(),
+            "size": observation.OBS_SIZE,
+            "bound": observation.OBS_BOUND,
+            "neighbours": observation.N_NEIGHBOURS,
+            "approach_at": observation.APPROACH_AT,
+            "absent_neighbour": observation.ABSENT.tolist(),
             "pregrasp_distance": grasping.PREGRASP_DISTANCE,
             "max_approach_tilt": grasping.MAX_APPROACH_TILT,
             "clearances": list(grasping.CLEARANCES),
