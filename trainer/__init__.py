@@ -20,8 +20,9 @@ Modules, one concept each (docs/trainer.md; the layering: docs/architecture.md):
 - Policy versions: `policies` (the registry), `policy_model` (weights as safetensors),
   `policy_bundle` (the signed wire form), `policy_info`, `policy_errors`, `policy_convert`
   (`avstudio policies convert`), `signing` (Ed25519).
-- The trainer service: `service` (demos in, jobs, progress and policies out), `service_cli`
-  (`avstudio trainer-service`), `service_worker` / `worker_process` (a job's process),
-  `ray_service` (jobs as Ray tasks), `jobs` (`JobSpec`, `JobQueue`), `service_wire` (key space
-  and messages), `service_client` (the studio's side).
+- The trainer service: `service` (demos in, jobs, progress and policies out), `service_bus`
+  (its Zenoh keys' handlers and puts), `service_cli` (`avstudio trainer-service`),
+  `service_worker` / `worker_process` (a job's process), `ray_service` (jobs as Ray tasks),
+  `jobs` (`JobSpec`, `JobQueue`), `service_wire` (key space and messages), `service_client`
+  (the studio's side).
 """

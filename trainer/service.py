@@ -20,7 +20,8 @@ none, and says so in its log: studios refuse unsigned bundles anyway). Puts to n
 lost, so the same keys are also queryables served from disk: a client that starts late (or
 after a restart of either side) asks for the newest policy and the latest status of its jobs. A
 get on `{prefix}/train/cancel/{id}` cancels a queued or running job: its worker is ended, the
-job is `cancelled` for good, no policy.
+job is `cancelled` for good, no policy. The Zenoh side (those keys' handlers and puts) is
+`trainer.service_bus`; this module is the scheduler.
 
 On start, any worker a dead service left behind is killed first (`end_stray_workers`), then a
 job left `running` by a crash is resumed from its newest checkpoint (or from the
@@ -35,7 +36,6 @@ import logging
 import shutil
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -47,18 +47,8 @@ from demos_store.bus import DEFAULT_PREFIX, check_prefix
 from demos_store.stream import EpisodeSubscriber
 from trainer.jobs import JOB_ID_RE, JobError, JobQueue, JobSpec, parse_job, resolve_config
 from trainer.policies import PolicyError, PolicyRegistry
-from trainer.service_wire import (
-    CANCEL_ENDED,
-    CANCEL_UNKNOWN,
-    JSON,
-    POLICY_ENCODING,
-    CancelRefused,
-    dumps,
-    policy_key,
-    progress_key,
-    service_token,
-    status_message,
-)
+from trainer.service_bus import ServiceBus
+from trainer.service_wire import CANCEL_ENDED, CANCEL_UNKNOWN, CancelRefused, status_message
 from trainer.worker_process import Worker, end_stray_workers
 
 if TYPE_CHECKING:  # Ray is imported only with --backend ray
@@ -115,7 +105,10 @@ class TrainerService:
         self._running: dict[str, _Running] = {}
         self._stop = threading.Event()
         self._lock = threading.RLock()  # the scheduler's tick and cancels, one at a time
-        self._inbox = ThreadPoolExecutor(max_workers=1, thread_name_prefix="train-jobs")
+        self._bus = ServiceBus(
+            session, self.prefix, self.jobs, self.registry, self.signing_key, self._stop,
+            submit=self.submit, cancel=self.cancel,
+        )  # fmt: skip
         self.stray_workers = end_stray_workers(self.data / "jobs")  # before any job resumes
         self._ray = None
         if backend == "ray":  # imported here: without --backend ray, Ray is never imported
@@ -126,17 +119,10 @@ class TrainerService:
             raise ValueError(f"backend {backend!r} (ray address {ray_address!r}): local or ray")
         self.recovered = self._recover()
         self.demos = EpisodeSubscriber(session, self.store, prefix=prefix, resync_s=resync_s)
-        p = self.prefix
-        self._entities: list[Any] = [
-            session.declare_subscriber(f"{p}/train/jobs/*", self._on_job_put),
-            session.declare_queryable(f"{p}/train/jobs/*", self._on_job_query, complete=True),
-            session.declare_queryable(f"{p}/train/cancel/*", self._on_cancel_query, complete=True),
-            session.declare_queryable(f"{p}/train/progress/*", self._on_progress_query),
-            session.declare_queryable(f"{p}/policy/*", self._on_policy_query),
-        ]
+        self._bus.declare()
         for row in self.jobs.list():  # statuses as they are now, for anyone already listening
-            self._publish_status(row)
-        self._entities.append(session.liveliness().declare_token(service_token(p)))
+            self._bus.publish_status(row)
+        self._bus.announce()
         self._loop = threading.Thread(target=self._run, daemon=True, name="train-scheduler")
         self._loop.start()
 
@@ -151,34 +137,15 @@ class TrainerService:
             if fallback is None:
                 raise
             row = self.jobs.add_failed(fallback, _text(payload), str(exc))
-            self._publish_status(row)
+            self._bus.publish_status(row)
             if row["error"] != str(exc):  # the id was already taken by a real job
                 raise JobError(f"job id {fallback} is taken: {exc}") from None
             return status_message(row)
         row, new = self.jobs.add(spec)
         if new:
             log.info("job %s queued: %s", spec.id, spec.model_dump_json())
-            self._publish_status(row)
+            self._bus.publish_status(row)
         return status_message(row)
-
-    def _on_job_put(self, sample: zenoh.Sample) -> None:
-        job_id = str(sample.key_expr).rsplit("/", 1)[-1]
-        payload = sample.payload.to_bytes()
-        self._inbox.submit(self._guard, self.submit, payload, job_id)
-
-    def _on_job_query(self, query: zenoh.Query) -> None:
-        job_id = str(query.key_expr).rsplit("/", 1)[-1]
-        payload = query.payload.to_bytes() if query.payload is not None else b""
-        try:
-            if not payload:  # a plain get: the job's status
-                row = self.jobs.get(job_id)
-                if row is not None:
-                    query.reply(query.key_expr, dumps(status_message(row)), encoding=JSON)
-                return
-            status = self._inbox.submit(self.submit, payload, job_id).result(30)
-            query.reply(query.key_expr, dumps(status), encoding=JSON)
-        except Exception as exc:  # a bad query must never kill the Zenoh thread
-            query.reply_err(dumps({"error": str(exc)}))
 
     def cancel(self, job_id: str) -> dict[str, Any]:
         """Cancel a queued or running job (its worker is ended); returns its `cancelled` status.
@@ -198,76 +165,8 @@ class TrainerService:
             if running is not None:
                 running.process.stop()
             log.info("job %s %s", job_id, note)
-        self._publish_status(row)
+        self._bus.publish_status(row)
         return status_message(row)  # type: ignore[arg-type]
-
-    def _on_cancel_query(self, query: zenoh.Query) -> None:
-        job_id = str(query.key_expr).rsplit("/", 1)[-1]
-        try:  # through the inbox: a cancel right after a submit finds the job
-            status = self._inbox.submit(self.cancel, job_id).result(30)
-            query.reply(query.key_expr, dumps(status), encoding=JSON)
-        except CancelRefused as exc:
-            row = status_message(exc.row) if exc.row is not None else None
-            query.reply_err(dumps({"error": str(exc), "code": exc.code, "status": row}))
-        except Exception as exc:
-            query.reply_err(dumps({"error": str(exc)}))
-
-    def _guard(self, fn: Any, *args: Any) -> Any:
-        try:
-            return fn(*args)
-        except Exception as exc:
-            log.warning("trainer service: %s", exc)
-            return None
-
-    # -- status and policies out ----------------------------------------------------------------
-    def _publish_status(self, row: dict[str, Any] | None) -> None:
-        if row is None or self._stop.is_set():
-            return
-        self.session.put(
-            progress_key(self.prefix, row["id"]), dumps(status_message(row)), encoding=JSON,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )  # fmt: skip
-
-    def _publish_policy(self, version: str) -> None:
-        if self.signing_key is None:  # see __init__: an unsigned bundle is refused anyway
-            log.warning("policy %s not published: this service has no signing key", version)
-            return
-        info = self.registry.get(version)
-        self.session.put(
-            policy_key(self.prefix, version), self.registry.bundle(version, self.signing_key),
-            encoding=POLICY_ENCODING, attachment=dumps(info.to_dict()),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )  # fmt: skip
-
-    def _on_progress_query(self, query: zenoh.Query) -> None:
-        try:
-            rows = self.jobs.list()
-            for row in rows:
-                key = progress_key(self.prefix, row["id"])
-                if zenoh.KeyExpr(key).intersects(query.key_expr):
-                    query.reply(key, dumps(status_message(row)), encoding=JSON)
-        except Exception as exc:
-            query.reply_err(dumps({"error": str(exc)}))
-
-    def _on_policy_query(self, query: zenoh.Query) -> None:
-        if self.signing_key is None:
-            query.reply_err(dumps({"error": "this trainer service has no policy signing key"}))
-            return
-        try:
-            newest = max(1, min(int(query.parameters.get("newest") or 1), 100))
-            infos = [
-                i
-                for i in self.registry.list()
-                if zenoh.KeyExpr(policy_key(self.prefix, i.version)).intersects(query.key_expr)
-            ]
-            for info in infos[-newest:]:
-                query.reply(
-                    policy_key(self.prefix, info.version),
-                    self.registry.bundle(info.version, self.signing_key),
-                    encoding=POLICY_ENCODING, attachment=dumps(info.to_dict()),
-                )  # fmt: skip
-        except Exception as exc:
-            query.reply_err(dumps({"error": str(exc)}))
 
     # -- running ----------------------------------------------------------------------------
     def _run_dir(self, job_id: str) -> Path:
@@ -321,7 +220,7 @@ class TrainerService:
         # from this thread: it lives as long as the service (or a Ray task: trainer.ray_service)
         process = Worker(job, run_dir) if self._ray is None else self._ray.start(job, run_dir)
         self._running[job_id] = _Running(process=process, started=time.monotonic())
-        self._publish_status(updated)
+        self._bus.publish_status(updated)
 
     def _finish(self, job_id: str, note: str | None = None) -> None:
         row = self.jobs.get(job_id)
@@ -333,7 +232,7 @@ class TrainerService:
                 meta={"source": source, "deployed": _deployed(self._run_dir(job_id))},
             )
         except PolicyError as exc:
-            self._publish_status(self.jobs.update(job_id, status="failed", error=str(exc)))
+            self._bus.publish_status(self.jobs.update(job_id, status="failed", error=str(exc)))
             return
         progress = dict(row["progress"])
         progress["step"] = info.metrics.get("num_timesteps", progress.get("step"))
@@ -343,8 +242,8 @@ class TrainerService:
         updated = self.jobs.update(
             job_id, status="done", policy_version=info.version, progress=progress, **notes
         )
-        self._publish_policy(info.version)
-        self._publish_status(updated)
+        self._bus.publish_policy(info.version)
+        self._bus.publish_status(updated)
         log.info("job %s done: policy %s", job_id, info.version)
 
     def _handle(self, report: dict[str, Any]) -> None:
@@ -357,7 +256,7 @@ class TrainerService:
             if row is not None and row["status"] == "running":
                 keys = ("step", "total", "mean_reward", "success", "fps", "eta_s")
                 progress = {k: report.get(k) for k in keys}
-                self._publish_status(self.jobs.update(job_id, progress=progress))  # type: ignore[arg-type]
+                self._bus.publish_status(self.jobs.update(job_id, progress=progress))  # type: ignore[arg-type]
         elif event == "done":
             running.done = report
         elif event == "failed":
@@ -380,7 +279,7 @@ class TrainerService:
                 self._finish(job_id)
             else:
                 error = running.failed or f"worker exited with code {running.process.exitcode}"
-                self._publish_status(self.jobs.update(job_id, status="failed", error=error))
+                self._bus.publish_status(self.jobs.update(job_id, status="failed", error=error))
                 log.warning("job %s failed: %s", job_id, error)
 
     def _tick(self) -> None:
@@ -409,11 +308,9 @@ class TrainerService:
         """Stop accepting, end the workers (their jobs stay `running`: resumed next start)."""
         self._stop.set()
         self._loop.join(timeout=10)
-        for entity in self._entities:
-            entity.undeclare()
-        self._entities.clear()
+        self._bus.undeclare()
         self.demos.close()
-        self._inbox.shutdown(wait=True, cancel_futures=True)
+        self._bus.inbox.shutdown(wait=True, cancel_futures=True)
         for running in self._running.values():
             running.process.stop()
         self._running.clear()
