@@ -29,6 +29,7 @@ failed with an exception is not retried: it stops the experiment, as it does loc
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +57,10 @@ def connect(address: str | None, cpus: int) -> bool:
         ray.init(address=address, **options)
     else:
         # "local": always a new instance (no address would join a `ray start` cluster found
-        # on this machine, and that is not what the user asked for)
+        # on this machine, and that is not what the user asked for). Ray runs its workers at
+        # nice 15 by default: beside any busy process a training run then gets ~3 % of a core
+        # and stalls (seen with two CPU-bound processes on 2 cores). Training is the work.
+        os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(address="local", num_cpus=cpus, **options)
     return True
 

@@ -62,7 +62,7 @@ class Node:
         self.log = open(log, "w")  # noqa: SIM115 (closed in kill)
         self.tmp = log.with_suffix(".tmp")
         self.tmp.mkdir()
-        env = env | {"TMPDIR": str(self.tmp)}
+        env = env | {"TMPDIR": str(self.tmp), "RAY_worker_niceness": "0"}  # see connect()
         self.proc = subprocess.Popen(
             [str(RAY), "start", "--block", "--node-ip-address=127.0.0.1", "--num-cpus=1",
              "--disable-usage-stats", *args],
