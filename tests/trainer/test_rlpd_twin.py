@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 from types import SimpleNamespace
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -17,7 +16,7 @@ from trainer.policies import PolicyRegistry
 from trainer.train import train
 
 twin = pytest.importorskip("twin")
-from twin.demonstrator import ScriptedDemonstrator  # noqa: E402
+from tests.trainer.twin_demos import demonstrator_demos  # noqa: E402
 
 ENV_ID = "avstudio/BinPicking-v2"
 ENV_KWARGS = {"pool_size": 4, "fill_cache_dir": None}  # a few fills, in memory only
@@ -26,28 +25,7 @@ ENV_KWARGS = {"pool_size": 4, "fill_cache_dir": None}  # a few fills, in memory 
 @pytest.fixture(scope="module")
 def v2_demos() -> SimpleNamespace:
     """Demonstrator episodes on v2 with their rewards (RLPD replays them as transitions)."""
-    env = gym.make(ENV_ID, **ENV_KWARGS)
-    demonstrator = ScriptedDemonstrator(env, seed=0)
-    keys = ("obs", "actions", "next_obs", "rewards", "dones")
-    rows: dict[str, list] = {k: [] for k in keys}
-    for episode in range(3):
-        obs, _ = env.reset(seed=episode)
-        demonstrator.reset()
-        done = False
-        while not done:
-            action = demonstrator.act(obs)
-            next_obs, reward, terminated, truncated, _ = env.step(action)
-            done = terminated or truncated
-            for key, value in zip(keys, (obs, action, next_obs, reward, terminated), strict=True):
-                rows[key].append(value)
-            obs = next_obs
-    env.close()
-    n = len(rows["obs"])
-    return SimpleNamespace(
-        **{k: np.asarray(v, bool if k == "dones" else np.float32) for k, v in rows.items()},
-        labels=np.full(n, -1, np.int8),
-        weights=np.ones(n, np.float32),
-    )
+    return demonstrator_demos(ENV_ID, ENV_KWARGS, 3, rewards=True)
 
 
 @pytest.mark.slow

@@ -4,15 +4,13 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-import gymnasium as gym
-import numpy as np
 import pytest
 
 from tests.trainer.support import DenseLog, small_config
 from trainer.train import train
 
 twin = pytest.importorskip("twin")
-from twin.demonstrator import ScriptedDemonstrator  # noqa: E402
+from tests.trainer.twin_demos import demonstrator_demos  # noqa: E402
 
 ENV_KWARGS = {"pool_size": 4, "fill_cache_dir": None}  # a few fills, in memory only
 
@@ -20,27 +18,7 @@ ENV_KWARGS = {"pool_size": 4, "fill_cache_dir": None}  # a few fills, in memory 
 @pytest.fixture(scope="module")
 def twin_demos() -> SimpleNamespace:
     """Scripted-demonstrator episodes; row i is the action the demonstrator took in obs[i]."""
-    env = gym.make(twin.ENV_ID, **ENV_KWARGS)
-    demonstrator = ScriptedDemonstrator(env, seed=0)
-    rows: dict[str, list] = {k: [] for k in ("obs", "actions", "next_obs", "dones")}
-    for episode in range(6):
-        obs, _ = env.reset(seed=episode)
-        demonstrator.reset()
-        done = False
-        while not done:
-            action = demonstrator.act(obs)
-            next_obs, _, terminated, truncated, _ = env.step(action)
-            done = terminated or truncated
-            for key, value in zip(rows, (obs, action, next_obs, terminated), strict=True):
-                rows[key].append(value)
-            obs = next_obs
-    env.close()
-    n = len(rows["obs"])
-    return SimpleNamespace(
-        **{k: np.asarray(v, np.float32 if k != "dones" else bool) for k, v in rows.items()},
-        labels=np.full(n, -1, np.int8),
-        weights=np.ones(n, np.float32),
-    )
+    return demonstrator_demos(twin.ENV_ID, ENV_KWARGS, 6)
 
 
 @pytest.mark.parametrize("method", ["rl", "rl_il", "ref"])
