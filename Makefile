@@ -29,7 +29,7 @@ test: install
 test-fast: install
 	$(BIN)/ruff check .
 	$(WEBUI_TEST)
-	$(BIN)/python -m pytest -q -m "not slow and not e2e and not process"
+	$(BIN)/python -m pytest -q -n 2 -m "not slow and not e2e and not process"
 
 install: system-deps $(STAMP) $(WEBUI_STAMP)
 
