@@ -73,6 +73,7 @@ class RolloutBuilder:
         self._latency: list[float] = []
         self.labels: list[int] = []  # per step, when given (a takeover relabels in place)
         self._sources: list[str] = []
+        self._outcomes: list[tuple[bool, str | None]] = []  # (success, collision) per step
         self.success = False
         self.collision: str | None = None
 
@@ -118,6 +119,26 @@ class RolloutBuilder:
             self._sources.append(source)
         self.success = bool(info.get("is_success", False))
         self.collision = info.get("collision")
+        self._outcomes.append((self.success, self.collision))
+
+    def truncate(self, steps: int) -> None:
+        """Keep the first `steps` steps, as if the later ones had never been added (an undo).
+
+        The replay state the next step is taken in becomes the one the first dropped step was
+        taken in; success and collision are the kept last step's.
+        """
+        if not 0 <= steps <= self.steps:
+            raise ValueError(f"can keep 0..{self.steps} steps, not {steps}")
+        if steps == self.steps:
+            return
+        self._state = self._states[steps]
+        del self._obs[steps + 1 :]
+        for kept in (
+            self._states, self._actions, self._rewards, self._terms, self._truncs,
+            self._walls, self._latency, self.labels, self._sources, self._outcomes,
+        ):  # fmt: skip
+            del kept[steps:]
+        self.success, self.collision = self._outcomes[-1] if self._outcomes else (False, None)
 
     def rollout(self, control_dt: float, *, stopped: bool = False) -> Rollout:
         """The steps so far as a Rollout (labels and sources when every step had one)."""

@@ -44,3 +44,23 @@ def test_labels_and_sources_only_when_every_step_has_one():
     assert rollout.labels is None and rollout.sources is None
     assert rollout.input_latency.tolist()[0] == 0.0  # a clock step back is no negative latency
     assert rollout.success and rollout.episode_return == 1.5 and builder.returns == 1.5
+
+
+def test_truncate_keeps_the_first_steps_as_if_the_rest_never_happened():
+    env = twin.BinPickingEnv(fill_cache_dir=None, pool_size=2)
+    obs, _ = env.reset(seed=4)
+    full, short = RolloutBuilder(obs, env.replay_state()), RolloutBuilder(obs, env.replay_state())
+    action = np.array([0.1, 0.2, 0.1, 0.0, 0.0, 0.1], np.float32)
+    for t in range(6):
+        step = env.step(action)
+        for builder in (full, short) if t < 4 else (full,):
+            builder.add(action, step[0], step[1], step[2], step[3], step[4],
+                        env.replay_state(), latency=0.0, label=-1, source="keyboard",
+                        wall_time=float(t))  # fmt: skip
+    full.truncate(4)
+    a, b = full.rollout(0.04), short.rollout(0.04)
+    for name in ("observations", "actions", "rewards", "mj_state", "wall_time", "labels"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert a.sources == b.sources and full._state.tolist() == short._state.tolist()
+    full.truncate(0)
+    assert full.steps == 0 and len(full.rollout(0.04).observations) == 1
