@@ -17,6 +17,7 @@ import uuid
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
+from demos_store import fault_holds
 from demos_store.episode import ID_RE
 from demos_store.errors import ClaimError, InvalidTransitionError, NotFoundError
 
@@ -77,6 +78,7 @@ class Claim:
     operator: str
     token: str
     expires_at: float
+    taken_from: str | None = None  # a take-over: the holder before
 
 
 def link_episode(
@@ -294,8 +296,50 @@ class FaultQueue:
             _maybe_resolve(conn, fault_id, now)
             return self._row(conn, fault_id)
 
-    def discard(self, fault_id: str, reason: str) -> Fault:
-        """Drop a fault that is not worth demos (say why: it is kept for reporting)."""
+    def take_over(self, fault_id: str, operator: str, *, lease_s: float = DEFAULT_LEASE_S) -> Claim:
+        """Take a fault someone else holds (explicitly; an open one is simply claimed).
+
+        The old claim ends as ``taken_over`` (`taken_over_by` tells its holder who has it now);
+        the returned claim names the previous holder in ``taken_from``.
+        """
+        if not operator or not operator.strip():
+            raise ClaimError("a take-over needs an operator name")
+        if lease_s <= 0:
+            raise ValueError("lease_s must be positive")
+        with self._store._tx() as conn:
+            now = self._store.clock()
+            self._expire(conn, now)
+            fault = self._row(conn, fault_id)
+            if fault.status == "open":
+                pass  # claimed below, outside this transaction
+            elif fault.status != "claimed":
+                raise InvalidTransitionError(
+                    f"fault {fault_id} is {fault.status}: nothing to take over"
+                )
+            else:
+                token, previous = fault_holds.take_over(conn, fault_id, operator, now, lease_s)
+                return Claim(fault_id, operator, token, now + lease_s, taken_from=previous)
+        return self.claim(fault_id, operator, lease_s=lease_s)
+
+    def taken_over_by(self, token: str) -> str | None:
+        """Who took over the fault this claim held (None: not taken over, or held still)."""
+        with self._store._tx() as conn:
+            return fault_holds.taken_over_by(conn, token)
+
+    def check_review(self, episode_id: str, reviewer: str, what: str = "review") -> None:
+        """ClaimError (409) if the demo counts for a fault someone other than `reviewer` holds."""
+        with self._store._tx() as conn:
+            self._expire(conn, self._store.clock())
+            fault_holds.check_review(conn, episode_id, reviewer, what)
+
+    def discard(
+        self, fault_id: str, reason: str, *, by: str | None = None, token: str | None = None
+    ) -> Fault:
+        """Drop a fault that is not worth demos (say why: it is kept for reporting).
+
+        A claimed fault is its holder's: pass the holder's ``token`` or name (``by``), or get a
+        ClaimError naming the holder. Neither given is an administrative discard (the CLI).
+        """
         if not reason or not reason.strip():
             raise InvalidTransitionError("discarding a fault needs a reason")
         with self._store._tx() as conn:
@@ -304,6 +348,7 @@ class FaultQueue:
             fault = self._row(conn, fault_id)
             if fault.status not in ("open", "claimed"):
                 raise InvalidTransitionError(f"fault {fault_id} is {fault.status}: cannot discard")
+            fault_holds.check_holder(conn, fault_id, by=by, token=token, what="discard it")
             token = conn.execute("SELECT claim_token FROM faults WHERE id=?", (fault_id,))
             held = token.fetchone()[0]
             if held:
