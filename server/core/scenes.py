@@ -77,6 +77,13 @@ def _model_file(name: str, source: str, models_dir: Path) -> Path:
         f"({', '.join(sorted(BUILTIN_PARTS))}) nor a {'/'.join(MODEL_SUFFIXES)} file in the "
         "studio's models folder (<data-dir>/models/; give the path relative to it)"
     )
+    return models_folder_file(source, models_dir, refusal)
+
+
+def models_folder_file(source: str, models_dir: Path, refusal: Invalid) -> Path:
+    """A mesh file inside ``models_dir``, or ``refusal``: absolute paths, ``..``, other
+    suffixes and symlinks out of the folder all get the same message, so the answer never
+    tells whether some server path exists."""
     rel = PurePosixPath(source)
     if (
         rel.is_absolute()
@@ -93,6 +100,23 @@ def _model_file(name: str, source: str, models_dir: Path) -> Path:
     if not real.is_relative_to(root) or not real.is_file():
         raise refusal
     return real
+
+
+def load_container(item: str, models_dir: Path) -> Any:
+    """The upload's ``bin_model`` field, ``FILE[:unit]`` in the models folder: the container
+    mesh the estimator crops the scan with (frame: inner floor centre, z up)."""
+    from twin.perception.container import ContainerModel
+
+    path, colon, unit = item.strip().rpartition(":")
+    if not colon or unit not in ("m", "cm", "mm", "in"):
+        path, unit = item.strip(), "m"
+    refusal = Invalid(
+        f"bin_model {item[:80]!r} must be a {'/'.join(MODEL_SUFFIXES)} file in the studio's "
+        "models folder (<data-dir>/models/, the path relative to it), optionally with :m, "
+        ":cm, :mm or :in"
+    )
+    real = models_folder_file(path, models_dir, refusal)
+    return ContainerModel.from_file(real, unit)  # PerceptionError (unreadable, wrong size) → 422
 
 
 def load_models(models: dict[str, str | Path | None], models_dir: Path) -> dict[str, Any]:

@@ -31,22 +31,16 @@ def _parse_model(item: str) -> tuple[str, object]:
 
 
 def make_estimator(bin_mode: str, bin_model: str | None, *, color: bool = False, **kwargs):
-    """The estimator the CLI options ask for (the RGB-D one when colour is given)."""
+    """The estimator the CLI options ask for (``--bin-model FILE[:unit]`` read here)."""
     from twin.perception.container import ContainerModel
-    from twin.perception.estimator import ClassicalEstimator
+    from twin.perception.pipeline import make_estimator as pipeline_estimator
 
-    if bin_mode not in ("auto", "planes", "none"):
-        raise PerceptionError(f"--bin takes auto, planes or none, not {bin_mode!r}")
     container = None
     if bin_model:
         path, _, unit = bin_model.rpartition(":")
         path, unit = (path, unit) if unit in ("m", "cm", "mm", "in") else (bin_model, "m")
         container = ContainerModel.from_file(path, unit)
-    if color:
-        from twin.perception.rgbd import RgbdEstimator
-
-        return RgbdEstimator(bin=bin_mode, container=container, **kwargs)
-    return ClassicalEstimator(bin=bin_mode, container=container, **kwargs)
+    return pipeline_estimator(bin_mode, container, color=color, **kwargs)
 
 
 def perceive_command(

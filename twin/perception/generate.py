@@ -90,7 +90,7 @@ def load_observation(
     bin_pose: Any = None,
     carrier: Klt = KLT_4147,
     roi: Any = None,
-    color: PathLike | None = None,
+    color: PathLike | bytes | None = None,
 ) -> Observation:
     """An Observation from a cloud file/bytes or a depth PNG file/bytes (exactly one).
 
@@ -162,6 +162,8 @@ def snapshot_from_files(
     carrier: Klt = KLT_4147,
     settle_time: float = 0.3,
     estimator=None,
+    roi: Any = None,
+    color: PathLike | bytes | None = None,
 ) -> Snapshot:
     """Perceive a real scan and rebuild it as a physics twin; a snapshot of that twin.
 
@@ -184,6 +186,8 @@ def snapshot_from_files(
         drop_invalid=drop_invalid,
         bin_pose=bin_pose,
         carrier=carrier,
+        roi=roi,
+        color=color,
     )
     part_models = resolve_models(models, default=("shifting_rod", "flange_disc", "l_bracket"))
     result = perceive(observation, part_models, estimator)

@@ -14,6 +14,7 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -294,16 +295,21 @@ def save_cloud_ply(points: np.ndarray) -> bytes:
     return header.encode() + pts.tobytes()
 
 
-def load_color(source: str | os.PathLike, shape: tuple[int, ...]) -> np.ndarray:
-    """An 8-bit RGB PNG/JPEG aligned with a depth image of ``shape`` (H, W), as (H, W, 3)."""
+def load_color(source: str | os.PathLike | bytes, shape: tuple[int, ...]) -> np.ndarray:
+    """An 8-bit RGB PNG/JPEG (a file, or an upload's bytes) aligned with a depth image of
+    ``shape`` (H, W), as (H, W, 3)."""
     from PIL import Image
 
-    path = Path(source)
-    if not path.is_file():
-        raise PerceptionError(f"colour image file not found: {path}")
+    if isinstance(source, bytes):
+        path: Any = "the colour image"
+        opened: Any = io.BytesIO(source)
+    else:
+        path = opened = Path(source)
+        if not path.is_file():
+            raise PerceptionError(f"colour image file not found: {path}")
     Image.MAX_IMAGE_PIXELS = MAX_DEPTH_PIXELS
     try:
-        with Image.open(path) as img:
+        with Image.open(opened) as img:
             rgb = np.asarray(img.convert("RGB"))
     except Exception as exc:  # PIL raises many types for malformed files
         raise PerceptionError(f"{path} is not a readable image: {exc}") from None

@@ -20,9 +20,28 @@ __all__ = [
     "Estimate",
     "Observation",
     "PerceptionResult",
+    "make_estimator",
     "perceive",
     "resolve_models",
 ]
+
+BIN_MODES = ("auto", "planes", "none")
+
+
+def make_estimator(
+    bin_mode: str = "auto", container: Any = None, *, color: bool = False, **kwargs: Any
+) -> PoseEstimator:
+    """The estimator for a scan: how to find an unknown bin (``auto``: from its walls,
+    ``planes``: the old large-plane removal, ``none``), a known container mesh, and the RGB-D
+    estimator when a colour image comes with the depth. The CLI and the studio's upload both
+    build theirs here, so a scan gives the same parts on either path."""
+    if bin_mode not in BIN_MODES:
+        raise PerceptionError(f"bin mode must be one of {', '.join(BIN_MODES)}, not {bin_mode!r}")
+    if color:
+        from twin.perception.rgbd import RgbdEstimator
+
+        return RgbdEstimator(bin=bin_mode, container=container, **kwargs)
+    return ClassicalEstimator(bin=bin_mode, container=container, **kwargs)
 
 
 def resolve_models(

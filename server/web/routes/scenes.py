@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, File, Form, Query, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
@@ -13,6 +13,7 @@ from demos_store.episode import ID_RE
 from server.core.errors import Invalid, NotFound
 from server.core.scenes import (
     check_scene,
+    load_container,
     load_models,
     load_snapshot,
     model_labels,
@@ -25,6 +26,7 @@ from server.web.models import SceneInfo
 from server.web.openapi_docs import STORED, WRITE, errors
 from server.web.routes import Id, StudioDep
 from twin.perception.generate import snapshot_from_files, store_snapshot
+from twin.perception.pipeline import make_estimator
 from twin.snapshot_check import check_snapshot
 
 router = APIRouter(prefix="/scenes", tags=["scenes"])
@@ -44,18 +46,31 @@ def _intrinsics(text: str | None) -> tuple[float, float, float, float] | None:
     return values  # type: ignore[return-value]
 
 
-def _perceive(data: bytes, filename: str, depth_scale, intrinsics, models, models_dir, store):
-    """Run the perception pipeline on an uploaded cloud / depth image; the new scene id."""
-    kwargs: dict = {"filename": filename}
+def _perceive(data: bytes, filename: str, options: dict, models, models_dir, store):
+    """Run the perception pipeline on an uploaded cloud / depth image; the new scene id.
+
+    The estimator is the CLI's (`twin.perception.pipeline.make_estimator`): the bin found
+    from its walls by default, a container mesh from the models folder, the RGB-D estimator
+    when a colour image comes with a depth image."""
+    kwargs: dict = {"filename": filename, "roi": options["roi"]}
     if filename.lower().endswith(".png"):
-        kwargs.update(depth_bytes=data, depth_scale=depth_scale, intrinsics=intrinsics)
+        kwargs.update(
+            depth_bytes=data,
+            depth_scale=options["depth_scale"],
+            intrinsics=options["intrinsics"],
+            color=options["color"],
+        )
     else:
         kwargs.update(cloud_bytes=data)
-        if intrinsics is not None:
-            kwargs["intrinsics"] = intrinsics
+        if options["intrinsics"] is not None:
+            kwargs["intrinsics"] = options["intrinsics"]
     part_models = load_models(models, models_dir) if models else None
     if part_models:
         kwargs["models"] = part_models
+    container = load_container(options["bin_model"], models_dir) if options["bin_model"] else None
+    kwargs["estimator"] = make_estimator(
+        options["bin_mode"], container, color=options["color"] is not None
+    )
     snapshot = snapshot_from_files(**kwargs)  # PerceptionError → 422
     if part_models:
         snapshot.meta["perception"]["models"] = model_labels(part_models, models_dir)
@@ -79,6 +94,26 @@ async def upload(
         list[str] | None,
         Form(description="NAME=builtin or NAME=<file in <data-dir>/models/>, repeatable"),
     ] = None,
+    bin_mode: Annotated[
+        Literal["auto", "planes", "none"],
+        Form(
+            alias="bin",
+            description="unknown container: auto (found from its walls), planes (the old "
+            "large-plane removal), none",
+        ),
+    ] = "auto",
+    bin_model: Annotated[
+        str | None,
+        Form(description="container mesh FILE[:unit] in <data-dir>/models/ (inner floor centre)"),
+    ] = None,
+    roi: Annotated[
+        str | None,
+        Form(description="crop: pixels u0,v0,u1,v1 or a camera-frame box x0,y0,z0,x1,y1,z1 (m)"),
+    ] = None,
+    color: Annotated[
+        UploadFile | None,
+        File(description="colour PNG/JPEG aligned with a depth PNG: splits touching parts"),
+    ] = None,
 ):
     shown = "".join(c for c in Path(file.filename or "").name if c.isprintable())[:128]
     suffix = Path(shown).suffix.lower()
@@ -88,6 +123,9 @@ async def upload(
     if not data:
         raise Invalid("the uploaded file is empty")
     k = _intrinsics(intrinsics)
+    colour = await color.read() if color is not None else None
+    if colour is not None and (suffix != ".png" or not colour):
+        raise Invalid("a colour image goes with a depth .png (aligned with it), and not empty")
     models_dir = studio.data_dir / "models"
     models = parse_models(model or [], models_dir)
     store = studio.store
@@ -99,8 +137,16 @@ async def upload(
         )
     else:
         name = f"upload{suffix}"
+        options = {
+            "depth_scale": depth_scale,
+            "intrinsics": k,
+            "bin_mode": bin_mode,
+            "bin_model": bin_model,
+            "roi": roi.strip() if roi and roi.strip() else None,
+            "color": colour,
+        }
         scene_id = await run_in_threadpool(
-            _perceive, data, name, depth_scale, k, models, models_dir, store
+            _perceive, data, name, options, models, models_dir, store
         )
     rows = {r["id"]: r for r in store.list_scenes()}
     return scene_view(rows[scene_id])
