@@ -65,4 +65,8 @@ class Recorder(RolloutBuilder):
         ends = np.zeros((2, rollout.length), dtype=bool)
         ends[:, -1] = rollout.terminations[-1], rollout.truncations[-1]
         rollout = dataclasses.replace(rollout, terminations=ends[0], truncations=ends[1])
+        # human effort (demos_store.effort): record start → last step, undone steps included;
+        # from the steps, not the clock, so a retried store gives the same episode
+        recording_s = round(max(0.0, float(rollout.wall_time[-1]) - self.started_at), 3)
+        meta["extra"] = {"recording_s": recording_s, **(meta.get("extra") or {})}
         return episode_from_rollout(rollout, episode_id=self.id, **meta)
