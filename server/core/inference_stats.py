@@ -30,7 +30,9 @@ def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
     denom = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # the interval holds p; at 0 % or 100 % the float error of centre ± half (≈ 1e-17) must not
+    # put a bound on the wrong side of the rate
+    return (min(max(0.0, centre - half), p), max(min(1.0, centre + half), p))
 
 
 class InferenceStats:
@@ -133,7 +135,9 @@ def stats_png(stats: list[dict[str, Any]], width: float = 6.4, height: float = 3
         low = np.array([s["wilson_95"][0] for s in stats]) * 100
         high = np.array([s["wilson_95"][1] for s in stats]) * 100
         ax.bar(x, rate, color="#2f6db5", alpha=0.8, width=0.6)
-        ax.errorbar(x, rate, yerr=[rate - low, high - rate], fmt="none", ecolor="k", capsize=4)
+        # matplotlib refuses a negative yerr: clip at 0 (bounds from elsewhere may cross the rate)
+        yerr = np.clip([rate - low, high - rate], 0.0, None)
+        ax.errorbar(x, rate, yerr=yerr, fmt="none", ecolor="k", capsize=4)
         for i, s in enumerate(stats):
             ax.text(
                 i,
