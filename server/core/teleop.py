@@ -5,7 +5,8 @@ xyz then rotation vector xyz, each scaled to the env's per-step limits), so what
 exactly what the env applied.
 
 - **Keys** (docs/api.md keymap, chosen to avoid viser's W/A/S/D/Q/E/arrow camera keys): one
-  full-scale step on one axis per press.
+  step on one axis per press, full scale by default; ``scale`` (the panel's speed slider, within
+  :data:`KEY_SCALE_RANGE`) makes it finer for the last centimetres.
 - **Targets** (the viser gizmo, REST ``target``, the XR clutch): :func:`servo_action` moves
   the TCP toward a pose within the per-step limits; :data:`REACHED_POSITION` and
   :data:`REACHED_ANGLE` say when the target counts as reached (then the loop stops stepping).
@@ -40,6 +41,7 @@ KEYMAP: dict[str, tuple[int, float, str]] = {
     "M": (5, -1.0, "yaw - (about z)"),
 }
 RECORD_KEY = "R"
+KEY_SCALE_RANGE = (0.1, 1.0)  # a key step as a fraction of the env's per-step limits
 REACHED_POSITION = 0.0005  # m: a target closer than this is reached
 # m: the largest coordinate of a target or an XR pose. The bin is under 1 m across (the env
 # keeps the TCP inside it); anything farther is a wrong unit or an attack, refused so that no
@@ -53,15 +55,19 @@ class TeleopError(Invalid, ValueError):
     """An input cannot be turned into an action (unknown key, bad pose)."""
 
 
-def key_action(key: str) -> np.ndarray:
-    """The action of one key press of the keymap (case-insensitive)."""
+def key_action(key: str, scale: float = 1.0) -> np.ndarray:
+    """The action of one key press of the keymap (case-insensitive), ``scale`` of a full step
+    (within `KEY_SCALE_RANGE`)."""
+    lo, hi = KEY_SCALE_RANGE
+    if not (isinstance(scale, int | float) and lo <= scale <= hi):
+        raise TeleopError(f"a key step scale is a number in [{lo:g}, {hi:g}], got {scale!r}")
     entry = KEYMAP.get(key.upper())
     if entry is None:
         keys = " ".join(sorted(KEYMAP))
         raise TeleopError(f"key {key!r} is not in the keymap ({keys}; R toggles recording)")
     axis, sign, _ = entry
     action = np.zeros(6, dtype=np.float32)
-    action[axis] = sign
+    action[axis] = sign * float(scale)
     return action
 
 
