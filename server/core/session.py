@@ -38,6 +38,7 @@ import numpy as np
 
 from demos_store import LABELS, DemoStore
 from server.core import geometry
+from server.core.episode_feedback import FeedbackProbe
 from server.core.errors import Conflict
 from server.core.session_autopilot import AutopilotControls
 from server.core.session_events import Listener, Listeners, SessionEvent
@@ -101,6 +102,7 @@ class Session(AutopilotControls):
         self._last_step = 0.0
         self._autopilot: Autopilot | None = None
         self._handoff = HandOff(handoff, session_id)  # the robot link, or off
+        self._feedback = FeedbackProbe(env)  # state()["feedback"]: budget, grasp error, gaps
         self._new_episode(seed)
         self._thread = threading.Thread(target=self._run, name=f"session-{session_id}", daemon=True)
         self._thread.start()
@@ -159,6 +161,13 @@ class Session(AutopilotControls):
                 "last_episode_id": self._recording.last_episode_id,
                 "autopilot": self.autopilot_state(),
                 "tcp": {"position": position.tolist(), "wxyz": mat_to_quat(rotation).tolist()},
+                "feedback": self._feedback.measure(
+                    self.env,
+                    step=self._step,
+                    success=self._success,
+                    collision=self._collision,
+                    done=self._done,
+                ).to_dict(),
             }
 
     @property
