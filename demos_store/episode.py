@@ -32,6 +32,7 @@ import time
 import uuid
 import zlib
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -64,6 +65,7 @@ __all__ = [
     "check_envelope",
     "decode",
     "encode",
+    "read_meta",
 ]
 
 MAGIC = b"\x89AVEP\r\n\n"
@@ -237,6 +239,26 @@ def check_envelope(blob: bytes) -> tuple[int, int]:
     if zlib.crc32(memoryview(blob)[: -_TRAILER.size]) != stored:
         fail("episode checksum mismatch: the blob is corrupted")
     return header_len, payload_len
+
+
+def read_meta(path: str | Path) -> dict[str, Any]:
+    """An episode file's metadata from its header alone (no payload read, no checksum):
+    cheap enough to scan a whole store for statistics; never for training data."""
+    with open(path, "rb") as handle:
+        prefix = handle.read(_PREFIX.size)
+        if len(prefix) < _PREFIX.size:
+            fail(f"{path}: truncated episode header")
+        magic, version, _, header_len, _ = _PREFIX.unpack(prefix)
+        if magic != MAGIC or version != FORMAT_VERSION or header_len > MAX_HEADER:
+            fail(f"{path}: not an episode file of format {FORMAT_VERSION}")
+        header = handle.read(header_len)
+    try:
+        meta = json.loads(header.decode("utf-8"))["meta"]
+    except (UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+        raise EpisodeFormatError(f"{path}: episode header is not valid: {exc}") from exc
+    if not isinstance(meta, dict):
+        fail(f"{path}: episode header's meta is not an object")
+    return meta
 
 
 def decode(blob: bytes) -> Episode:
