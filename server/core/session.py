@@ -15,7 +15,7 @@ as a typed `server.core.session_events.SessionEvent`. Readers from other threads
 accessors (`state`, `tcp_pose`, `scene_geometry`, `observation_and_replay_state`), never the
 lock. The parts: inputs (`session_inputs`), the recording state machine (`session_recording`),
 autopilot and takeover (`session_autopilot`), the claim lease and robot hand-off
-(`session_links`).
+(`session_links`), undo / re-record / trim (`recording_edit`).
 
 **Autopilot and takeover** (`server.core.takeover`): with :meth:`Session.engage_autopilot` the
 policy drives whenever the operator does not, one step per tick; the first operator input
@@ -40,6 +40,7 @@ from demos_store import LABELS, DemoStore
 from server.core import geometry
 from server.core.episode_feedback import FeedbackProbe
 from server.core.errors import Conflict
+from server.core.recording_edit import RecordingEdits, StepHistory
 from server.core.session_autopilot import AutopilotControls
 from server.core.session_events import Listener, Listeners, SessionEvent
 from server.core.session_inputs import InputQueue, new_input, servo_step
@@ -54,7 +55,7 @@ log = logging.getLogger("avstudio.session")
 DEMO = LABELS["demo"]
 
 
-class Session(AutopilotControls):
+class Session(AutopilotControls, RecordingEdits):
     """A VR or AV session around one env (see the module docstring)."""
 
     def __init__(
@@ -101,6 +102,7 @@ class Session(AutopilotControls):
         self._episode = 0
         self._last_step = 0.0
         self._autopilot: Autopilot | None = None
+        self._history = StepHistory()  # the state before each step: what an undo restores
         self._handoff = HandOff(handoff, session_id)  # the robot link, or off
         self._feedback = FeedbackProbe(env)  # state()["feedback"]: budget, grasp error, gaps
         self._new_episode(seed)
@@ -126,6 +128,7 @@ class Session(AutopilotControls):
         self._success = False
         self._done = False
         self._inputs.clear()
+        self._history.clear()
         if self._autopilot is not None:
             self._autopilot.driver = "policy"  # a new episode: the policy drives again
 
@@ -310,6 +313,7 @@ class Session(AutopilotControls):
                 return
             self._last_step = time.perf_counter()
             latency = self._last_step - inp.t_in
+            self._history.push(self._before_step())
             obs, reward, terminated, truncated, info = self.env.step(action)
             self._handoff.step(self.env, inp.source)
             self._step += 1

@@ -15,6 +15,7 @@ from typing import Any, Literal
 import numpy as np
 
 from demos_store import DemoStore
+from server.core.episode_trim import new_episode_id, trim_episode
 from server.core.errors import Conflict
 from server.core.recorder import Recorder
 from server.core.storage import storing
@@ -46,13 +47,19 @@ class Recording:
         self._device: str | None = None
         self._last_recorded = 0
         self._policy_version: str | None = None
+        self._head = 0  # steps a trim drops from the start of the recording in progress
 
     @property
     def recorded_steps(self) -> int:
         """Steps of the recording in progress, or of the one in review; else 0."""
         if self._recorder:
-            return self._recorder.steps
+            return self._recorder.steps - self._head
         return self._last_recorded if self.status == "review" else 0
+
+    @property
+    def device(self) -> str | None:
+        """The input device the recording was started with (None: from its steps)."""
+        return self._device
 
     def check_can_start(self) -> None:
         if self.status == "recording":
@@ -63,6 +70,7 @@ class Recording:
         self.check_can_start()
         self._recorder = Recorder(obs, replay_state)
         self._policy_version = None
+        self._head = 0
         self._device = device
         self.status = "recording"
 
@@ -77,6 +85,46 @@ class Recording:
     def relabel_tail(self, window: int, old: int, new: int) -> int:
         """A takeover: the last `window` steps labelled `old` become `new`; how many did."""
         return self._recorder.relabel_tail(window, old, new) if self._recorder else 0
+
+    # -- edits (server.core.recording_edit) ----------------------------------------------
+    def undo(self, steps: int) -> None:
+        """Drop the last `steps` steps of the recording in progress (the session checked)."""
+        if self._recorder is not None:
+            self._recorder.truncate(self._recorder.steps - steps)
+
+    def drop_head(self, steps: int) -> None:
+        """A trim while recording: the first `steps` (of those kept) go when it is stored."""
+        self._head += steps
+
+    def drop_take(self, reviewer: str) -> str:
+        """Re-record: forget the recording in progress, or reject the stored one in review."""
+        if self.status == "recording":
+            dropped = self.recorded_steps
+            self._recorder, self.status, self._head = None, "idle", 0
+            return f"{dropped} steps dropped"
+        episode_id = self.last_episode_id
+        if self.status != "review" or episode_id is None:
+            raise Conflict(f"no take to drop (recording state {self.status})")
+        with storing(f"reject {episode_id}", keep="the recording is kept in review"):
+            self.store.reject(episode_id, reviewer=reviewer, note="re-recorded")
+        self.status = "idle"
+        return f"{episode_id} rejected"
+
+    def trim_stored(self, start: int, end: int) -> str:
+        """Replace the pending take in review by its steps [start, end); the new episode id."""
+        old = self.last_episode_id
+        if self.status != "review" or old is None:
+            raise Conflict(f"no stored take to trim (recording state {self.status})")
+        episode = self.store.get(old)
+        if episode.status != "pending":
+            self.status = "idle"
+            raise Conflict(f"episode {old} is {episode.status} already: only pending takes trim")
+        trimmed = trim_episode(episode, start, end, episode_id=new_episode_id())
+        with storing(f"store the trimmed {old}", keep="the untrimmed take stays in review"):
+            self.store.put(trimmed)
+            self.store.delete(old)
+        self.last_episode_id, self._last_recorded = trimmed.id, trimmed.n_steps
+        return trimmed.id
 
     def stop_command(self, start_snapshot) -> str:
         """The operator's stop: store the recording; the line that says what happened."""
@@ -116,10 +164,10 @@ class Recording:
         session stays `recording`, and the next stop stores them under the same episode id.
         """
         recorder = self._recorder
-        if recorder is None or recorder.steps == 0:
-            self._recorder, self.status = None, "idle"
+        if recorder is None or self.recorded_steps == 0:
+            self._recorder, self.status, self._head = None, "idle", 0
             return None
-        keep = f"the {recorder.steps} recorded steps are kept: stop again to store them"
+        keep = f"the {self.recorded_steps} recorded steps are kept: stop again to store them"
         counts = recorder.sources()
         operator_counts = [(k, n) for k, n in counts.most_common() if k != POLICY_SOURCE]
         device = self._device or (operator_counts or counts.most_common(1))[0][0]
@@ -140,9 +188,11 @@ class Recording:
             policy_version=self._policy_version,
             extra={"session_id": self._session_id, **recorder.takeover_extra()},
         )
+        if self._head:  # a trim while recording: the first steps go, the id stays
+            episode = trim_episode(episode, self._head, episode.n_steps, episode_id=episode.id)
         with storing("store the recording", keep):
             self.store.put(episode)
-        self._recorder, self._last_recorded = None, recorder.steps
+        self._recorder, self._last_recorded, self._head = None, episode.n_steps, 0
         self.last_episode_id = episode.id
         self.status = "review"
         return episode.id

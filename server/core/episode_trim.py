@@ -1,0 +1,55 @@
+"""A take cut to steps [start, end): the pure part of a trim (`server.core.recording_edit`).
+
+Its own module because both the recording (which stores trimmed takes) and the session's edit
+controls use it, and neither may import the other's module for it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import uuid
+
+from demos_store import Episode
+from server.core.errors import Invalid
+
+
+class EditError(Invalid, ValueError):
+    """An undo or trim the take cannot do (bounds); 422 with what would be accepted."""
+
+
+def check_bounds(start: int, end: int, steps: int) -> None:
+    """EditError unless 0 <= start < end <= steps (a trim keeps at least one step)."""
+    if not (0 <= start < end <= steps):
+        raise EditError(
+            f"trim keeps steps [start, end) with 0 <= start < end <= {steps} (the take has "
+            f"{steps} steps), got start={start} end={end}"
+        )
+
+
+def trim_episode(episode: Episode, start: int, end: int, *, episode_id: str) -> Episode:
+    """A copy of `episode` with only steps [start, end) (observations start..end).
+
+    Its end flags and success are the kept last step's (a trimmed-off success is no success);
+    ``extra["trimmed"]`` says what it was cut from, so a replay knows it does not begin at
+    the scene's start.
+    """
+    n = episode.n_steps
+    check_bounds(start, end, n)
+    arrays = {
+        name: (value[start : end + 1] if name == "observations" else value[start:end]).copy()
+        for name, value in episode.arrays().items()
+    }
+    trimmed = {"from": episode.id, "start": start, "end": end, "steps": n}
+    return dataclasses.replace(
+        episode,
+        **arrays,
+        id=episode_id,
+        success=episode.success and end == n,
+        return_=None,
+        status="pending",
+        extra={**episode.extra, "trimmed": trimmed},
+    )
+
+
+def new_episode_id() -> str:
+    return uuid.uuid4().hex
