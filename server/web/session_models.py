@@ -114,6 +114,30 @@ class TargetPose(Pose):
     model_config = ConfigDict(strict=True)
 
 
+class ClearanceModel(BaseModel):
+    """The nearest gap of the gripper (`server.core.episode_feedback.Clearance`)."""
+
+    distance_m: float | None  # None: nothing within 3 cm; 0.0 when touching
+    nearest: Literal["target", "part", "wall", "floor"] | None
+    warning: bool  # nearer than 15 mm (5 mm for the target): a collision is one step away
+
+
+class EpisodeFeedbackModel(BaseModel):
+    """The episode as the operator sees it (`server.core.episode_feedback.EpisodeFeedback`)."""
+
+    step: int
+    max_steps: int
+    robot_time_s: float
+    distance_m: float  # TCP to the target's grasp area, true pose (what success judges)
+    angle_deg: float
+    position_tolerance_m: float
+    angle_tolerance_deg: float
+    in_tolerance: bool
+    clearance: ClearanceModel
+    outcome: Literal["success", "collision", "out_of_steps"] | None
+    message: str  # "Success: ...", "Collision with ...", "Out of steps ..."; "" while it runs
+
+
 class SessionStateModel(BaseModel):
     episode: int
     step: int
@@ -127,6 +151,7 @@ class SessionStateModel(BaseModel):
     last_episode_id: str | None
     autopilot: dict[str, Any] | None = None  # `Autopilot` (routes/inference.py): who drives
     tcp: Pose
+    feedback: EpisodeFeedbackModel | None = None
 
     model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
 
