@@ -176,6 +176,22 @@ class RecordingCommand(Strict):
     action: Literal["start", "stop", "accept", "discard"]
 
 
+MAX_EDIT_STEPS = 100_000  # far over any episode's max_steps: the take's own length is checked
+
+
+class RecordingUndo(Strict):
+    """Undo the last ``steps`` steps of the recording in progress (at most what it has)."""
+
+    steps: int = Field(default=1, ge=1, le=MAX_EDIT_STEPS)
+
+
+class RecordingTrim(Strict):
+    """Keep steps [start, end) of the take; ``end`` past the take's length is a 422."""
+
+    start: int = Field(ge=0, le=MAX_EDIT_STEPS)
+    end: int = Field(ge=1, le=MAX_EDIT_STEPS)
+
+
 def _exactly_one(*names: str) -> dict[str, Any]:
     """JSON Schema for "exactly one of these fields is given (not null)", for the OpenAPI."""
     return {

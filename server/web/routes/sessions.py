@@ -16,6 +16,8 @@ from server.web.openapi_docs import GATED, WRITE, errors
 from server.web.routes import Id, StudioDep
 from server.web.session_models import (
     RecordingCommand,
+    RecordingTrim,
+    RecordingUndo,
     SceneGeometry,
     SessionCreate,
     SessionModel,
@@ -87,6 +89,45 @@ def reset_session(studio: StudioDep, session_id: Id, body: SessionReset | None =
 def recording(studio: StudioDep, session_id: Id, body: RecordingCommand):
     session = studio.get_session(session_id)
     session.recording_command(body.action)
+    return session_view(studio, session)
+
+
+@router.post(
+    "/{session_id}/recording/undo",
+    response_model=SessionModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
+def undo(studio: StudioDep, session_id: Id, body: RecordingUndo | None = None):
+    """The twin goes back ``steps`` steps (default 1) and the recording drops them."""
+    session = studio.get_session(session_id)
+    session.undo(body.steps if body else 1)
+    return session_view(studio, session)
+
+
+@router.post(
+    "/{session_id}/recording/rerecord",
+    response_model=SessionModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
+def rerecord(studio: StudioDep, session_id: Id):
+    """Throw the take away (a stored pending one is rejected) and record again from the start."""
+    session = studio.get_session(session_id)
+    session.rerecord()
+    return session_view(studio, session)
+
+
+@router.post(
+    "/{session_id}/recording/trim",
+    response_model=SessionModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
+def trim(studio: StudioDep, session_id: Id, body: RecordingTrim):
+    """Keep steps [start, end) of the take (in review: a new pending episode replaces it)."""
+    session = studio.get_session(session_id)
+    session.trim(body.start, body.end)
     return session_view(studio, session)
 
 
