@@ -97,7 +97,7 @@ def train_command(
                 "pass --data DIR (or AVSTUDIO_DATA), or --demos FILE.npz"
             )
         try:
-            arrays = from_store(data, cfg.demos)
+            arrays = from_store(data, cfg.demos, method=cfg.method)
         except (StoreError, ValueError, OSError) as exc:  # SelectionError...: the store's words
             fail(f"{config}: demos {selection} from {data}: {exc}")
     result = train(

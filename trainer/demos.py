@@ -106,15 +106,24 @@ def sample_weights(demos: Any, by_label: Mapping[int, float] | None) -> np.ndarr
     return (w * (n / w.sum())).astype(np.float32)
 
 
-def from_store(data_dir: str | Path, selection: Iterable[Any], strict: bool = True) -> Any:
+def from_store(
+    data_dir: str | Path,
+    selection: Iterable[Any],
+    strict: bool = True,
+    method: str | None = None,
+) -> Any:
     """The `demos_store` dataset a config's demo selection names (`{mode, status, fault, limit}`).
 
     Parts are taken in order, oldest episodes first, without repeats (see
-    `demos_store.datasets`); with `strict`, a part the store cannot fill is an error.
+    `demos_store.datasets`); with `strict`, a part the store cannot fill is an error. A
+    selection the store cannot meet (no episode at all, or strict and short) is a `DemosError`
+    in operator words from `trainer.demo_requirements` (what `method` needs, what there is).
     Imported lazily: the algorithms never need `demos_store`.
     """
     from demos_store import DemoStore, EpisodeFilter, Part, build_dataset
+    from trainer.demo_requirements import check
 
+    selection = list(selection)
     parts = [
         Part(EpisodeFilter(mode=s.mode, status=s.status, has_fault=s.fault), s.limit)
         for s in selection
@@ -123,6 +132,9 @@ def from_store(data_dir: str | Path, selection: Iterable[Any], strict: bool = Tr
         raise DemosError("empty demo selection")
     store = DemoStore(data_dir)
     try:
+        needs = check(store, selection, strict=strict, method=method)
+        if not needs.ready:
+            raise DemosError(needs.message)
         return build_dataset(store, parts, strict=strict)
     finally:
         store.close()

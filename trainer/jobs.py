@@ -54,6 +54,9 @@ class JobSpec(BaseModel):
     seed: int | None = Field(None, ge=0, le=2**31 - 1)
     overrides: dict[str, Any] = Field(default_factory=dict, description="dotted config keys")
     demos: list[DemoSelection] | None = Field(None, description="replaces the config's demos")
+    strict_demos: bool = Field(
+        True, description="every demo part filled in full (else: take what the store has)"
+    )
     source: dict[str, Any] = Field(default_factory=dict, description="who asked (kept in meta)")
 
 

@@ -159,13 +159,16 @@ class RayJobs:
         from trainer.config import dump_config
         from trainer.jobs import JobSpec, resolve_config
 
-        config = resolve_config(JobSpec.model_validate(job["spec"]), job["configs_dir"])
+        spec = JobSpec.model_validate(job["spec"])
+        config = resolve_config(spec, job["configs_dir"])
         run_dir.mkdir(parents=True, exist_ok=True)
         dump_config(config, run_dir / ".ray-job.yaml")
         text = (run_dir / ".ray-job.yaml").read_text()
         demos = None
         if config.uses_demos:
-            arrays = from_store(job["demos_dir"], config.demos)
+            arrays = from_store(
+                job["demos_dir"], config.demos, strict=spec.strict_demos, method=config.method
+            )
             demos = ray.put({f: getattr(arrays, f) for f in FIELDS})
         self.run_dirs[job["id"]] = run_dir
         return RayJob(self, job["id"], run_dir, (job["id"], text, demos, self.board))

@@ -171,7 +171,11 @@ def _train(job: dict[str, Any], run_dir: Path, reports: Reports) -> None:
     th.set_num_threads(int(job.get("torch_threads") or 1))
     spec = JobSpec.model_validate(job["spec"])
     config = resolve_config(spec, job["configs_dir"])
-    demos = from_store(job["demos_dir"], config.demos) if config.uses_demos else None
+    demos = None
+    if config.uses_demos:
+        demos = from_store(
+            job["demos_dir"], config.demos, strict=spec.strict_demos, method=config.method
+        )
     train(
         config,
         out_dir=run_dir,
@@ -180,6 +184,17 @@ def _train(job: dict[str, Any], run_dir: Path, reports: Reports) -> None:
         progress_bar=False,
         callbacks=[progress_callback(job["id"], config.max_steps, reports)],
     )
+
+
+def _error_text(exc: BaseException) -> str:
+    """A job's error as its operator reads it: our own errors (already in words) as they are,
+    anything else (a bug) with its type."""
+    from demos_store.errors import StoreError
+    from trainer.errors import TrainerError
+
+    if isinstance(exc, TrainerError | StoreError) and str(exc):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -199,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         with lock:
             _train(job, args.run_dir, reports)
     except BaseException as exc:
-        error = f"{type(exc).__name__}: {exc}"
+        error = _error_text(exc)
         reports.put({"job": job.get("id"), "event": "failed", "error": error})
         return 1
     reports.put({"job": job["id"], "event": "done", "run_dir": str(args.run_dir)})

@@ -190,7 +190,10 @@ def test_cli_reads_the_configs_demo_selection_from_the_store(tmp_path):
 
     too_many = str(_small_rl_il_yaml(tmp_path, [{"mode": "vr", "status": "accepted", "limit": 3}]))
     result = _cli("--config", too_many, "--out", str(tmp_path / "run2"), *common)
-    assert result.exit_code == 2 and "asks for 3 episodes, the store has 2" in result.output
+    assert (
+        result.exit_code == 2
+        and "needs 3 accepted VR demos (you have 2: record 1 more)" in result.output
+    )
 
 
 def test_cli_reports_config_errors_and_missing_demos(tmp_path):
