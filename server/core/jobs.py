@@ -17,9 +17,9 @@ down), a queued or running record reads `"service_unreachable_since": <unix time
 status of a new attempt (after a resume) replaces the progress: the previous attempt's step,
 ETA and rate are never shown as the current one's.
 
-Record: ``{"job_id", "status", "method", "steps", "seed", "overrides", "demos", "created_at",
-"updated_at", "progress": {"step", "total", "mean_reward", "success", "eta_s", "fps"},
-"policy_version", "error", "message", "attempt"}``.
+Record: ``{"job_id", "status", "method", "steps", "seed", "overrides", "demos", "selection",
+"strict_demos", "created_at", "updated_at", "progress": {"step", "total", "mean_reward",
+"success", "eta_s", "fps"}, "policy_version", "error", "message", "attempt"}``.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ NO_BUS = (
     "this studio runs without a Zenoh bus (--zenoh-listen off), so no trainer service can "
     "be reached: restart `avstudio serve` with a Zenoh endpoint"
 )
-SPEC_FIELDS = ("method", "steps", "seed", "overrides", "demos", "source")
+SPEC_FIELDS = ("method", "steps", "seed", "overrides", "demos", "strict_demos", "source")
 FIRST_SIGHT_S = 3.0  # how long a fresh studio waits for the service's token before it tells
 
 
@@ -87,6 +87,8 @@ class JobStore:
             "seed": request.get("seed"),
             "overrides": request.get("overrides") or {},
             "demos": request.get("demos"),
+            "selection": request.get("selection"),
+            "strict_demos": request.get("strict_demos", True),
             "created_at": now,
             "updated_at": now,
             "progress": {"step": 0, "total": request.get("steps")},

@@ -5,17 +5,23 @@ once the service has it, 422 when the service refuses it (the reason in ``detail
 no service is reachable. ``POST /{id}/cancel`` asks the service to cancel a queued or running
 job: 200 with the record (``cancelled``), 404 unknown, 409 ended already, 503 no service.
 ``GET`` answers from the studio's records, kept live from the service's progress messages
-(status, step of total, mean reward, success estimate, ETA).
+(status, step of total, mean reward, success estimate, ETA). ``GET /requirements?method=&
+selection=`` says what a method's demo selection needs and what the store has, before submit
+(`server.core.train_check`); a request's ``selection`` becomes the job's demos there too.
 """
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from typing import Literal
 
+from fastapi import APIRouter, Depends
+from fastapi.concurrency import run_in_threadpool
+
+from server.core.train_check import requirements, resolve_request
 from server.web.auth import require_token
-from server.web.models import TrainJob, TrainRequest
 from server.web.openapi_docs import GATED, WRITE, errors
 from server.web.routes import JobId, StudioDep
+from server.web.train_models import DemoSelectionName, TrainJob, TrainRequest, TrainRequirements
 
 router = APIRouter(prefix="/train", tags=["train"])
 
@@ -28,9 +34,20 @@ router = APIRouter(prefix="/train", tags=["train"])
     responses=errors(*WRITE, 409, 503),  # 422: the service refused it, with its reason
 )
 def train(studio: StudioDep, body: TrainRequest):
-    request = body.model_dump(exclude_none=True)
+    request = resolve_request(body.model_dump(exclude_none=True))
     request["source"] = {"studio": studio.api_url}
     return studio.submit_training(request)
+
+
+@router.get("/requirements", response_model=TrainRequirements, responses=errors(422))
+async def train_requirements(
+    studio: StudioDep,
+    method: Literal["rl", "rl_il", "ref"],
+    selection: DemoSelectionName = "config",
+):
+    """Before submit: the demos `method` needs with `selection`, what the store has, and a
+    sentence saying so (``ready`` false: a job would fail for want of demos)."""
+    return await run_in_threadpool(requirements, studio.store, method, selection)
 
 
 @router.get("", response_model=list[TrainJob])

@@ -1,0 +1,52 @@
+"""The ``/api/train`` routes' models beyond `server.web.models`: the demo selection a request
+may name, the job record's copy of it, and the preflight answer of ``GET /requirements``.
+
+`TrainRequest` and `TrainJob` extend the base models of the same name (so the OpenAPI keeps
+their names); `server.core.train_check` gives the selections their meaning.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, Field
+
+from server.web import models
+
+DemoSelectionName = Literal["config", "available", "accepted", "faults"]
+
+
+class TrainRequest(models.TrainRequest):
+    selection: DemoSelectionName | None = Field(
+        default=None,
+        description="config: the method's parts in full; available: its parts, whatever the "
+        "store has; accepted: every accepted demo; faults: every accepted AV fault demo",
+    )
+
+
+class TrainJob(models.TrainJob):
+    selection: str | None = None  # the request's selection (None: the method's own)
+    strict_demos: bool = True  # False: the job takes what the store has
+
+
+class RequirementPart(BaseModel):
+    mode: str
+    status: str
+    fault: bool | None
+    limit: int | None  # None: every matching demo
+    have: int
+    missing: int
+    label: str  # e.g. "accepted random-scene VR demos"
+
+
+class TrainRequirements(BaseModel):
+    """What a method's demo selection needs from the studio's store, and what it has."""
+
+    method: str
+    selection: str
+    uses_demos: bool
+    strict: bool
+    ready: bool  # false: a job would fail for want of demos
+    total: int
+    message: str
+    parts: list[RequirementPart]
