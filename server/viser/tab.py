@@ -1,12 +1,17 @@
 """One browser tab of the viser page: its scene, GUI panel and hotkeys, following one session.
 
 Per tab (``client.scene``/``client.gui``, so tabs never see each other's nodes): the bin and
-parts as meshes (target in orange), the target's grasp area (green), the gripper at the TCP, a
-transform gizmo for the TCP target (servoed by the session within the action limits), and in
-AV mode the snapshot's point cloud (float32) and pose estimates as frames with confidence
-labels. The GUI panel shows mode, recording state, step, reward, collision and success, with
-the recording buttons, and registers the keymap of docs/api.md as hotkeys. Everything live
-sits under ``/scene``; a demo replay hides it and plays under ``/replay``. The drawing itself:
+parts as meshes (target in orange), the target's grasp area (green; it and the target light up
+on success), the gripper (violet) at the TCP, a transform gizmo for the TCP target (servoed by
+the session within the action limits), and in AV mode the snapshot's point cloud and pose
+estimates, with their controls in the "AV view" folder (`server.viser.av_view`). The panel
+(`server.viser.panel`) shows the binding, the episode's feedback and its outcome, with the
+recording buttons enabled only when they apply; Start (button or R) counts 3-2-1 first
+(`server.core.countdown`, on the frontend's ``scheduler`` when it has one: tests give a
+manual clock). The "Camera" folder holds the presets (`server.viser.camera`); the keymap of
+docs/api.md is registered as hotkeys, each press a step of the panel's "Key step" size; keys
+after the episode's end say once that they are ignored. Everything live sits under
+``/scene``; a demo replay hides it and plays under ``/replay``. The drawing itself:
 `server.viser.scene`; the policy folder: `server.viser.takeover`; training: `.training`.
 """
 
@@ -22,19 +27,25 @@ import numpy as np
 import viser
 
 from server.core import geometry
+from server.core.countdown import Countdown, ThreadScheduler
 from server.core.errors import StudioError
+from server.core.operator_controls import why_not_start
 from server.core.session import Session
 from server.core.session_events import SessionEvent
-from server.core.teleop import KEYMAP, RECORD_KEY, TeleopError
+from server.core.teleop import KEY_SCALE_RANGE, KEYMAP, RECORD_KEY, TeleopError, key_action
+from server.viser.av_view import AvView
+from server.viser.camera import CameraControls
+from server.viser.edit_controls import EditControls
+from server.viser.panel import Panel
 from server.viser.scene import (
     GRIPPER_COLOUR,
     draw_bin,
-    draw_cloud,
     draw_estimates,
     draw_grasp_area,
     draw_gripper,
     draw_parts,
     draw_tcp,
+    show_success,
 )
 from server.viser.takeover import PolicyControls
 from server.viser.training import TrainingPanel
@@ -59,7 +70,14 @@ class ClientView:
         self._dragging = False
         self._replaying = False
         self._parts: list[Any] = []
+        self._area: Any = None
+        self._target: Any = None
+        self._lit = False
+        self._noted_episode = 0  # the episode whose "keys are ignored" note was shown
         self._last_panel = 0.0
+        self.av_view: AvView | None = None
+        scheduler = getattr(frontend, "scheduler", None) or ThreadScheduler()
+        self.countdown = Countdown(scheduler, self._on_countdown, self._countdown_done)
         self._build_gui()
         self._build_scene()
         self._remove_listener = session.add_listener(self._on_event)
@@ -75,9 +93,7 @@ class ClientView:
             self._root = scene.add_frame("/scene", show_axes=False)
             draw_bin(scene, geo["bin"]["boxes"], "/scene/bin/slab{i}", wall_opacity=0.85)
             self._add_parts(geo)
-            if points is not None:
-                draw_cloud(scene, points, "/scene/cloud")
-            draw_estimates(scene, geo["estimates"], "/scene")
+            estimates = draw_estimates(scene, geo["estimates"], "/scene")
             tcp = geo["tcp"]
             self._tcp = draw_tcp(
                 scene, "/scene/tcp", position=tuple(tcp["position"]), wxyz=tuple(tcp["wxyz"])
@@ -90,6 +106,10 @@ class ClientView:
                 wxyz=tuple(tcp["wxyz"]),
             )
         self._gizmo.on_update(self._on_gizmo)
+        if session.mode == "av":
+            self.av_view = AvView(
+                self.client, points, geo["parts"], estimates, lambda: list(self._parts)
+            )
 
     def _add_parts(self, geo: dict[str, Any]) -> None:
         for handle in self._parts:
@@ -97,12 +117,20 @@ class ClientView:
                 handle.remove()
         scene = self.client.scene
         self._parts = draw_parts(scene, geo["parts"], "/scene")
-        self._parts.append(draw_grasp_area(scene, geo["grasp_area"], "/scene/grasp_area"))
+        targets = [h for h, part in zip(self._parts, geo["parts"], strict=True) if part["target"]]
+        self._target = targets[0] if targets else None
+        self._area = draw_grasp_area(scene, geo["grasp_area"], "/scene/grasp_area")
+        self._parts.append(self._area)
+        self._lit = False
+        if self.av_view is not None:
+            self.av_view.apply_parts()
 
     def _on_gizmo(self, event) -> None:
         phase = getattr(event, "phase", "update")
         self._dragging = phase != "end"
         handle = event.target
+        if self._episode_over():
+            return
         rot = geometry.quat_matrix(handle.wxyz)
         try:
             self.session.set_target(np.asarray(handle.position), rot, "mouse")
@@ -114,20 +142,22 @@ class ClientView:
         gui, session = self.client.gui, self.session
         gui.configure_theme(control_width="medium")
         with gui.add_folder("AV Studio"):
-            self._panel = gui.add_markdown(self._panel_text(session.state()))
-            # each handler right after its button: a click that arrives while the rest of the
-            # panel is built is not lost
-            self._start = gui.add_button("Start recording", color="red")
-            self._start.on_click(lambda _: self._recording("start"))
-            self._stop = gui.add_button("Stop recording")
-            self._stop.on_click(lambda _: self._recording("stop"))
-            self._accept = gui.add_button("Accept", color="green")
-            self._accept.on_click(lambda _: self._recording("accept"))
-            self._discard = gui.add_button("Discard")
-            self._discard.on_click(lambda _: self._recording("discard"))
-            self._new = gui.add_button("New scene")
-            self._new.on_click(lambda _: self._reset())
+            self.panel = Panel(
+                gui,
+                session,
+                {
+                    "start": self._start,
+                    "stop": self._stop,
+                    "accept": lambda: self._recording("accept"),
+                    "discard": lambda: self._recording("discard"),
+                    "new_scene": self._reset,
+                },
+            )
+        self.camera = CameraControls(self.client, session.state()["tcp"]["position"])
         self.policy_controls = PolicyControls(self)  # "Policy drives" / "Hand back"
+        self.edit_controls = EditControls(self)  # "Fix the take": undo, re-record, trim
+        self.edit_controls = EditControls(self)  # "Fix the take": undo, re-record, trim
+        # undo / trim / re-record before accepting: server.viser.edit_controls mounts here
         with gui.add_folder("Keyboard teleop", expand_by_default=False):
             gui.add_markdown(keymap_markdown())
         self._commands = []
@@ -138,18 +168,6 @@ class ClientView:
         record = gui.add_command("R: start / stop recording", hotkey=RECORD_KEY)
         record.on_trigger(lambda _: self._toggle())
         self._commands.append(record)
-
-    def _panel_text(self, state: dict[str, Any]) -> str:
-        s = self.session
-        where = f"fault `{s.fault_id[:8]}`" if s.fault_id else f"scene `{s.scene_id or 'random'}`"
-        return (
-            f"**{s.mode.upper()}** session `{s.id}` · {where}  \n"
-            f"recording: **{state['recording']}** ({state['recorded_steps']} steps)  \n"
-            f"episode {state['episode']} · step **{state['step']}** · "
-            f"reward {state['reward']:+.3f} · return {state['return']:+.3f}  \n"
-            f"collision: **{state['collision'] or '-'}** · "
-            f"success: **{'yes' if state['success'] else 'no'}**"
-        )
 
     def notify(self, title: str, body: str, color: str | None = None) -> None:
         with contextlib.suppress(Exception):
@@ -165,11 +183,55 @@ class ClientView:
             log.exception("viser action failed")
             self.notify("Error", str(exc), "red")
 
+    def _episode_over(self) -> bool:
+        """The episode is over: say once per episode that inputs are ignored until a reset."""
+        state = self.session.state()
+        if not state["done"]:
+            return False
+        if self._noted_episode != state["episode"]:
+            self._noted_episode = state["episode"]
+            self.notify(
+                "Episode over: keys are ignored",
+                f"{state['feedback']['message']} (or Start recording to do it again)",
+                "yellow",
+            )
+        return True
+
     def _key(self, key: str) -> None:
-        self.guard(self.session.submit_key, key, "keyboard")
+        if self._episode_over():
+            return
+        lo, hi = KEY_SCALE_RANGE
+        scale = min(hi, max(lo, float(self.panel.key_scale.value)))
+        self.guard(lambda: self.session.submit_action(key_action(key, scale), "keyboard"))
 
     def _toggle(self) -> None:
-        self.guard(self.session.toggle_recording, None)
+        """R: stop a recording, cancel a countdown, or start one."""
+        if self.countdown.remaining is not None:
+            self.countdown.cancel()
+        elif self.session.recording == "recording":
+            self._recording("stop")
+        else:
+            self._start()
+
+    def _start(self) -> None:
+        why = why_not_start(self.session.state(), self.countdown.remaining is not None)
+        if why is not None:
+            self.notify("Not now", why, "yellow")
+            return
+        self.guard(self.countdown.start)
+
+    def _stop(self) -> None:
+        if not self.countdown.cancel():
+            self._recording("stop")
+
+    def _on_countdown(self, remaining: int) -> None:
+        with contextlib.suppress(Exception):
+            self.panel.update(self.session.state(), remaining or None)
+
+    def _countdown_done(self) -> None:
+        self._recording("start")
+        with contextlib.suppress(Exception):  # a refused start: the panel shows the state again
+            self.panel.update(self.session.state(), None)
 
     def _recording(self, action: str) -> None:
         self.guard(self.session.recording_command, action)
@@ -189,18 +251,16 @@ class ClientView:
             self._add_parts(self.session.scene_geometry())
         if not self._dragging and (kind != "step" or event.source != "mouse"):
             self._gizmo.position, self._gizmo.wxyz = tcp["position"], tcp["wxyz"]
+        if self._lit != bool(state["success"]) and self._area is not None:
+            self._lit = bool(state["success"])
+            show_success(self._area, self._target, self._lit)  # the band and the part light up
         now = time.monotonic()
         if kind != "step" or now - self._last_panel > 0.05 or state["done"]:
             self._last_panel = now
-            self._panel.content = self._panel_text(state)
-        if kind == "step" and state["done"]:
-            if state["success"]:
-                self.notify("Grasp reached", f"success after {state['step']} steps", "green")
-            elif state["collision"]:
-                self.notify("Collision", f"the gripper hit the {state['collision']}", "red")
-            else:
-                self.notify("Episode over", "step limit reached", "yellow")
-        if kind in ("recording", "stored") and event.detail:
+            self.panel.update(state, self.countdown.remaining)
+            self.camera.follow(tcp["position"])
+        # a start shows in the panel; a stored, accepted or refused demo is worth a toast
+        if kind in ("recording", "stored") and event.detail and not event.restarted:
             self.notify("Recording", event.detail, "blue")
 
     # -- replay --------------------------------------------------------------------------
@@ -235,6 +295,7 @@ class ClientView:
                 self._replaying = False
 
     def close(self) -> None:
+        self.countdown.cancel()
         self._remove_listener()
         self.policy_controls.close()
         self.training.close()
