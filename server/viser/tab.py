@@ -36,6 +36,7 @@ from server.core.teleop import KEY_SCALE_RANGE, KEYMAP, RECORD_KEY, TeleopError,
 from server.viser.av_view import AvView
 from server.viser.camera import CameraControls
 from server.viser.edit_controls import EditControls
+from server.viser.edit_controls import EditControls
 from server.viser.panel import Panel
 from server.viser.scene import (
     GRIPPER_COLOUR,
@@ -155,6 +156,7 @@ class ClientView:
             )
         self.camera = CameraControls(self.client, session.state()["tcp"]["position"])
         self.policy_controls = PolicyControls(self)  # "Policy drives" / "Hand back"
+        self.edit_controls = EditControls(self)  # "Fix the take": undo, re-record, trim
         self.edit_controls = EditControls(self)  # "Fix the take": undo, re-record, trim
         self.edit_controls = EditControls(self)  # "Fix the take": undo, re-record, trim
         # undo / trim / re-record before accepting: server.viser.edit_controls mounts here
