@@ -15,7 +15,17 @@ from server.core.studio import VERSION, Studio
 from server.web import errors, openapi_docs, storage_errors, viser_proxy, xr
 from server.web.gate import AuthGate
 from server.web.limits import BodyLimit
-from server.web.routes import demos, faults, health, inference, policies, scenes, sessions, train
+from server.web.routes import (
+    demos,
+    faults,
+    health,
+    inference,
+    operators,
+    policies,
+    scenes,
+    sessions,
+    train,
+)
 
 DESCRIPTION = """\
 REST API of AV Studio. Reads (GET) are open; every mutating call needs
@@ -54,7 +64,7 @@ def create_app(studio: Studio) -> FastAPI:
         )
 
     app.add_exception_handler(RequestValidationError, validation)
-    for module in (health, sessions, demos, scenes, faults, train, policies, inference):
+    for module in (health, sessions, demos, scenes, faults, train, policies, inference, operators):
         app.include_router(module.router, prefix="/api")
     app.include_router(xr.router, prefix="/api")
     app.include_router(viser_proxy.router)  # /api/login and viser under /viser/
