@@ -4,6 +4,9 @@ The client sends one ``pose`` message per XR frame (grip pose in XR ``local-floo
 and trigger states). While squeeze is held the TCP follows the controller's motion since the
 squeeze began (:class:`server.core.teleop.XrClutch`), servoed by the session's control loop within
 the action limits; a rising trigger edge toggles recording (episodes labelled ``webxr``).
+The desktop client sends the same messages from a virtual controller driven by a gamepad, a
+3D mouse or held keys, naming its ``device`` (one of :data:`POSE_DEVICES`), which labels the
+steps and the recording instead of ``webxr``.
 The server answers every control tick that changed something with a ``state`` message that
 echoes ``t`` of the newest pose the step applied (clients measure their latency with it).
 """
@@ -29,6 +32,7 @@ router = APIRouter(tags=["xr"])
 log = logging.getLogger("avstudio.xr")
 MAX_MESSAGE = 64 * 1024
 MAX_CLOSE_REASON = 123  # bytes: a close frame's payload is at most 125, 2 of them the code
+POSE_DEVICES = ("webxr", "gamepad", "spacemouse", "keyboard")  # what a pose message may name
 
 
 class XrMessageError(ValueError):
@@ -62,6 +66,8 @@ def parse_pose(raw: str) -> dict[str, Any]:
     for name in ("squeeze", "trigger"):
         if not isinstance(msg.get(name, False), bool):
             raise XrMessageError(f"'{name}' must be true or false")
+    if msg.get("device", "webxr") not in POSE_DEVICES:
+        raise XrMessageError(f"'device' must be one of {', '.join(POSE_DEVICES)}")
     t = msg.get("t")
     if t is not None and (not isinstance(t, int | float) or not math.isfinite(t)):
         raise XrMessageError("'t' must be a finite number")
@@ -126,8 +132,9 @@ async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = N
                     raise XrMessageError("binary frames are not read: send JSON text")
                 msg = parse_pose(raw)
                 trigger = bool(msg.get("trigger", False))
+                device = msg.get("device", "webxr")
                 if trigger and not trigger_was:
-                    await run_in_threadpool(session.toggle_recording, "webxr")
+                    await run_in_threadpool(session.toggle_recording, device)
                 trigger_was = trigger
                 tcp_p, tcp_r = session.tcp_pose()
                 was_engaged = clutch.engaged
@@ -135,7 +142,7 @@ async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = N
                     msg["position"], msg["xyzw"], bool(msg.get("squeeze")), tcp_p, tcp_r
                 )
                 if target is not None:
-                    session.set_target(*target, "webxr", t_client=msg.get("t"))
+                    session.set_target(*target, device, t_client=msg.get("t"))
                 elif was_engaged:
                     session.clear_target()
             except (XrMessageError, TeleopError, StudioError) as exc:
