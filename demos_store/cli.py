@@ -10,6 +10,7 @@ reports where it cannot.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sqlite3
 import sys
@@ -193,14 +194,42 @@ def demos_export(
     """Export a selection as a Minari dataset (MINARI_DATASETS_PATH=OUT_DIR to load it)."""
     if fmt != "minari":
         fail(f"unknown export format {fmt!r}: use --format minari", as_json=as_json)
+    from demos_store.effort_versions import versions_for
     from demos_store.export import export_minari
 
     with _open(data, as_json, read_only=True) as store:
         summary = export_minari(
-            store, out_dir, parts=parse_selection(select), dataset_id=dataset_id
-        )
+            store, out_dir, parts=parse_selection(select), dataset_id=dataset_id,
+            versions=versions_for(data),
+        )  # fmt: skip
     _emit(
         summary, as_json, lambda s: _console.print(f"wrote {s['episodes']} episodes to {s['path']}")
+    )
+
+
+@demos_app.command("effort")
+def demos_effort(
+    data: DataDir = Path("data"),
+    operator: Annotated[str | None, typer.Option(help="Only this operator's row.")] = None,
+    as_json: AsJson = False,
+) -> None:
+    """Human effort per operator and success gained per human hour per policy version."""
+    from demos_store.effort_versions import effort_report, knows_versions, versions_for
+    from demos_store.effort_view import render
+
+    with _open(data, as_json, read_only=True) as store:
+        report = effort_report(store, versions_for(data))
+    if operator is not None:
+        rows = [o for o in report.operators if o.operator == operator]
+        if not rows:
+            fail(
+                f"no operator {operator!r} has recorded a demo or claimed a fault", as_json=as_json
+            )
+        report = dataclasses.replace(report, operators=rows)
+    _emit(
+        report.as_dict(),
+        as_json,
+        lambda _: render(report, _console, versions_known=knows_versions()),
     )
 
 

@@ -19,8 +19,9 @@ was made, its inference success rate) and this module does the arithmetic over t
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from demos_store.datasets import Part, select_ids
@@ -186,3 +187,23 @@ def effort_report(store: DemoStore, versions: Sequence[VersionInput] = ()) -> Ef
         versions=version_efforts(store, versions, episodes),
         episodes=episodes,
     )
+
+
+VersionSource = Callable[[Path], Sequence[VersionInput]]
+_sources: list[VersionSource] = []
+
+
+def set_version_source(source: VersionSource | None) -> None:
+    """Who knows a data directory's policy versions: the `avstudio` root plugs in the studio's
+    (`server.core.effort.data_dir_versions`); `demos_store` alone knows none (operators only)."""
+    _sources[:] = [source] if source is not None else []
+
+
+def versions_for(data_dir: Path) -> list[VersionInput]:
+    """The policy versions of a data directory, from the plugged-in source (none: [])."""
+    return list(_sources[0](data_dir)) if _sources else []
+
+
+def knows_versions() -> bool:
+    """Whether a version source is plugged in (else the tables say where versions show)."""
+    return bool(_sources)

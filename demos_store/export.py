@@ -5,26 +5,32 @@ Arrays are written as they are stored (float32 observations/actions/rewards, boo
 Per-step data Minari has no field for goes into step infos, following Minari's convention
 that ``infos[k]`` has T+1 rows, row 0 belonging to the reset and row t+1 to step t; row 0
 repeats step 0's value. Episode metadata (our ids, mode, operator, ...) is written next to
-the dataset as ``avstudio_episodes.json``, in Minari episode order.
+the dataset as ``avstudio_episodes.json``, in Minari episode order, and the human effort behind
+them (per operator, per policy version when `versions` are given, per exported episode) as
+``avstudio_effort.json``.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import time
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from demos_store.datasets import Part, select_ids
+from demos_store.effort_versions import VersionInput, effort_report
 from demos_store.errors import SelectionError
 from demos_store.store import DemoStore
 
 INFO_KEYS = ("label", "wall_time", "input_latency", "mj_state")
 SIDE_FILE = "avstudio_episodes.json"
+EFFORT_FILE = "avstudio_effort.json"  # beside it: who spent how much time (docs/server.md)
 
 
 def _with_reset_row(values: np.ndarray) -> np.ndarray:
@@ -39,6 +45,7 @@ def export_minari(
     ids: list[str] | None = None,
     dataset_id: str = "avstudio/demos-v0",
     description: str | None = None,
+    versions: Sequence[VersionInput] = (),
 ) -> dict[str, Any]:
     """Write the selection (default: every accepted episode) under ``out_dir``.
 
@@ -104,10 +111,27 @@ def export_minari(
     side = out.joinpath(*dataset_id.split("/")) / SIDE_FILE
     records = [dict(store.info(i).as_dict(), minari_episode=n) for n, i in enumerate(ids)]
     side.write_text(json.dumps(records, indent=1))
+    effort = side.with_name(EFFORT_FILE)
+    effort.write_text(json.dumps(effort_file(store, ids, versions), indent=1, allow_nan=False))
     return {
         "dataset_id": dataset_id,
         "path": str(out),
         "episodes": int(dataset.total_episodes),
         "steps": int(dataset.total_steps),
         "metadata_file": str(side),
+        "effort_file": str(effort),
     }
+
+
+def effort_file(
+    store: DemoStore, ids: list[str], versions: Sequence[VersionInput] = ()
+) -> dict[str, Any]:
+    """What ``avstudio_effort.json`` holds: the store's operators and policy versions
+    (`demos_store.effort_versions`) and the human cost of each exported episode."""
+    report = effort_report(store, versions)
+    out = report.as_dict()
+    exported = set(ids)
+    out["episodes"] = [asdict(e) for e in report.episodes if e.id in exported]
+    out["generated_at"] = time.time()
+    out["store"] = store.uid
+    return out
