@@ -85,6 +85,14 @@ def serve_command(
         str,
         typer.Option(envvar="AVSTUDIO_HANDOFF_FRAME", help="frame_id of the hand-off poses."),
     ] = "world",
+    tab_grace_s: Annotated[
+        float,
+        typer.Option(
+            min=1.0,
+            help="A session opened for a browser tab (close_with_tab) closes once no viser tab "
+            "or XR socket has shown it for this long; its recording is kept as pending.",
+        ),
+    ] = 60.0,
 ) -> None:
     """Start the operator studio: REST API + web pages, viser scenes, Zenoh, the store."""
     # here, not at the top: every other `avstudio` command (and --help) imports this module,
@@ -112,6 +120,7 @@ def serve_command(
         cert=cert,
         key=key,
         max_upload_mb=max_upload_mb,
+        tab_grace_s=tab_grace_s,
     )
     if (why := unwritable_reason(data_dir)) is not None:  # one line, not a traceback
         fail(
@@ -146,6 +155,7 @@ def serve_command(
         # viser has no auth and no Origin check: loopback only, whatever --host says; the API
         # port relays it behind the token cookie (server/web/viser_proxy.py)
         ViserFrontend(studio, host="127.0.0.1", port=viser_port)
+        studio.tabs.start()  # closes the sessions whose tab has gone (server.core.tab_sessions)
         app = create_app(studio)
         _banner(studio)
         uvicorn.Server(

@@ -3,3 +3,4 @@
 
 RELAY_HEADER = "X-AVStudio-Relay"  # the relay's secret: only the studio's own relay gets in
 SESSION_HEADER = "X-AVStudio-Session"  # set by the relay only: the session the tab's URL names
+OPERATOR_HEADER = "X-AVStudio-Operator"  # set by the relay only: who signed this browser in

@@ -98,7 +98,7 @@ class Session(AutopilotControls, RecordingEdits):
             fault_id=fault_id,
             control_dt=env.control_dt,
         )
-        self._claim = ClaimLease(store, claim_token)
+        self._claim = ClaimLease(store, claim_token, fault_id)
         self._episode = 0
         self._last_step = 0.0
         self._autopilot: Autopilot | None = None
@@ -341,6 +341,7 @@ class Session(AutopilotControls, RecordingEdits):
             self._obs = obs
             stored = unsaved = None
             if self._done and self._recording.status == "recording":
+                self._sync_fault()
                 try:
                     stored = self._recording.store_recording(self._start)
                 except StorageUnavailable as exc:  # the steps stay; the operator stops again
@@ -361,6 +362,7 @@ class Session(AutopilotControls, RecordingEdits):
         """``start``, ``stop``, ``accept`` or ``discard`` (docs/api.md); returns the state."""
         restarted = False
         with self._lock:
+            lost = self._sync_fault()
             if action == "start":
                 self._recording.check_can_start()
                 self._restart()
@@ -369,6 +371,8 @@ class Session(AutopilotControls, RecordingEdits):
             elif action == "stop":
                 detail = self._recording.stop_command(self._start)
             elif action in ("accept", "discard"):
+                if action == "accept":
+                    self._claim.check_accept()  # 409 after a take-over
                 verdict: Literal["accept", "discard"] = (
                     "accept" if action == "accept" else "discard"
                 )
@@ -380,6 +384,8 @@ class Session(AutopilotControls, RecordingEdits):
         if action in ("accept", "discard") and self._on_review is not None:
             self._on_review(episode_id, status)
         self._notify(SessionEvent("recording", state, detail=detail, restarted=restarted))
+        if lost:
+            self._notify(SessionEvent("recording", state, detail=self._claim.lost or ""))
         return state
 
     def reviewed_elsewhere(self, episode_id: str) -> None:
@@ -389,6 +395,28 @@ class Session(AutopilotControls, RecordingEdits):
                 return
             state = self.state()
         self._notify(SessionEvent("recording", state, detail=f"{episode_id} reviewed"))
+
+    def fault_lost(self, detail: str, taken_over_by: str | None = None) -> None:
+        """The fault was taken over or discarded elsewhere: later demos do not count for it, an
+        accept after a take-over is refused (409), and the tabs are told (``detail``)."""
+        with self._lock:
+            if not self._claim.lose(detail, taken_over_by):
+                return
+            self._recording.detach_fault()
+            state = self.state()
+        self._notify(SessionEvent("recording", state, detail=detail))
+
+    def _sync_fault(self) -> bool:
+        """Under the lock: a take-over the store knows of (maybe made by another process)."""
+        if not self._claim.sync():
+            return False
+        self._recording.detach_fault()
+        return True
+
+    @property
+    def fault_taken_over_by(self) -> str | None:
+        """Who took this AV session's fault over (None: nobody)."""
+        return self._claim.taken_over_by
 
     def toggle_recording(self, device: str | None = None) -> dict[str, Any]:
         """The R key and the XR trigger: start when not recording, stop when recording."""

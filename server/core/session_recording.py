@@ -49,6 +49,11 @@ class Recording:
         self._policy_version: str | None = None
         self._head = 0  # steps a trim drops from the start of the recording in progress
 
+    def detach_fault(self) -> None:
+        """The fault is no longer this session's (taken over, discarded): later recordings
+        are stored without it, so they do not count for it."""
+        self._fault_id = None
+
     @property
     def recorded_steps(self) -> int:
         """Steps of the recording in progress, or of the one in review; else 0."""

@@ -18,6 +18,7 @@ import secrets
 import socket
 import threading
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -28,6 +29,7 @@ from server.core.inference import InferenceRunner
 from server.core.jobs import JobStore
 from server.core.scenes import env_for_snapshot, load_snapshot
 from server.core.session import Session
+from server.core.tab_sessions import DEFAULT_GRACE_S, TabSessions
 from trainer.policies import PolicyRegistry
 from trainer.signing import PUBLIC_KEY_FILE, SigningError, load_public_key
 from twin.env import BinPickingEnv
@@ -60,6 +62,7 @@ class StudioConfig:
     webui_dir: Path = REPO / "webui"
     public_host: str | None = None  # host name put in URLs (default: host, or this machine)
     train_timeout_s: float = 10.0  # how long POST /api/train waits for the trainer service
+    tab_grace_s: float = DEFAULT_GRACE_S  # a session opened for a tab closes this long after it
 
 
 def resolve_token(data_dir: Path, given: str | None) -> tuple[str, bool]:
@@ -79,13 +82,23 @@ def resolve_token(data_dir: Path, given: str | None) -> tuple[str, bool]:
 
 
 class Studio:
-    def __init__(self, config: StudioConfig, *, store: DemoStore | None = None) -> None:
+    def __init__(
+        self,
+        config: StudioConfig,
+        *,
+        store: DemoStore | None = None,
+        clock: Callable[[], float] | None = None,  # monotonic seconds; tests move it
+    ) -> None:
         self.config = config
         self.data_dir = Path(config.data_dir)
         self.store = store or DemoStore(self.data_dir)
         self.token, self.token_is_new = resolve_token(self.data_dir, config.token)
         self.jobs = JobStore(self.data_dir / "jobs")
         self.sessions: dict[str, Session] = {}
+        # sessions opened for a browser tab close when it is gone (server.core.tab_sessions)
+        self.tabs = TabSessions(
+            self.close_session, grace_s=config.tab_grace_s, **({"clock": clock} if clock else {})
+        )
         self._lock = threading.Lock()
         self._reserved = 0  # session slots taken by creates still building their env
         self.bus = None  # zenoh.Session, set by attach_bus
@@ -242,11 +255,13 @@ class Studio:
         fault_id: str | None = None,
         claim_token: str | None = None,
         scene_id: str | None = None,
+        close_with_tab: bool = False,
     ) -> Session:
         """A VR session (random scene, or a stored one) or an AV session (a fault's scene).
 
         AV from a fault: pass the ``claim_token`` from ``POST /api/faults/{id}/claim``, or none
         and the session claims the fault for ``operator`` (409 when someone else holds it).
+        ``close_with_tab``: closed once no tab has shown it for ``tab_grace_s``.
         """
         self._reserve_slot()  # under the lock, before the slow env build (no race past the cap)
         try:
@@ -266,6 +281,8 @@ class Studio:
         with self._lock:
             self._reserved -= 1
             self.sessions[session.id] = session
+        if close_with_tab:
+            self.tabs.watch(session.id)
         return session
 
     def _reserve_slot(self) -> None:
@@ -350,6 +367,7 @@ class Studio:
             session = self.sessions.pop(session_id, None)
         if session is None:
             raise NotFound(f"no session {session_id!r}")
+        self.tabs.forget(session_id)
         self._end_session(session)
 
     def _end_session(self, session: Session) -> None:
@@ -361,9 +379,11 @@ class Studio:
         return {
             "demos": self.store.count(EpisodeFilter()) - self.store.count(mode="rollout"),
             "faults_open": len(self.store.faults.list("open")),
+            "faults_claimed": len(self.store.faults.list("claimed")),
         }
 
     def close(self) -> None:
+        self.tabs.stop()
         with self._lock:  # every session still open, taken at once: none is missed or twice
             sessions = list(self.sessions.values())
             self.sessions.clear()

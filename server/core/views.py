@@ -19,6 +19,9 @@ def session_view(studio, session) -> dict[str, Any]:
         "viser_url": studio.viser_url(session.id),
         "xr_url": studio.xr_url(session.id),
         "state": session.state(),
+        "clients": studio.tabs.clients(session.id),
+        "close_with_tab": studio.tabs.watched(session.id),
+        "fault_taken_over_by": session.fault_taken_over_by,
     }
 
 

@@ -19,6 +19,7 @@ import contextlib
 import io
 import logging
 import threading
+from collections.abc import Callable
 
 import viser
 
@@ -72,6 +73,7 @@ class ViserFrontend:
         self.views: dict[int, ClientView] = {}
         self.policy_cache = PolicyCache(studio.policies)  # shared by the tabs' previews
         self._owned: dict[int, str] = {}  # client id -> session made for that tab
+        self._detach: dict[int, Callable[[], None]] = {}  # client id -> its studio.tabs detach
         self._lock = threading.Lock()
         studio.viser, studio.viser_port = self, self.port
         self.server.on_client_connect(self._on_connect)
@@ -89,9 +91,13 @@ class ViserFrontend:
         wanted = viser_gate.session_asked(self.server, client)
         session = self.studio.sessions.get(wanted) if wanted else None
         if session is None:
+            # the signed-in operator (the login cookie, via the relay); else a name per tab
+            operator = viser_gate.operator_named(self.server, client)
             try:
                 session = self.studio.create_session(
-                    mode="vr", operator=f"viser-{client.client_id}", input_device="keyboard"
+                    mode="vr",
+                    operator=operator or f"viser-{client.client_id}",
+                    input_device="keyboard",
                 )
             except StudioError as exc:
                 client.add_notification("No session", str(exc), color="red")
@@ -101,6 +107,7 @@ class ViserFrontend:
         view = ClientView(self, client, session)
         with self._lock:
             self.views[client.client_id] = view
+            self._detach[client.client_id] = self.studio.tabs.attach(session.id)
         if wanted and session.id != wanted:
             fell_back(client, wanted, session.id)
 
@@ -108,6 +115,9 @@ class ViserFrontend:
         with self._lock:
             view = self.views.pop(client.client_id, None)
             owned = self._owned.pop(client.client_id, None)
+            detach = self._detach.pop(client.client_id, None)
+        if detach is not None:
+            detach()  # a tab-owned session (close_with_tab) closes after the grace period
         if view is not None:
             view.close()
         if owned is not None and owned in self.studio.sessions:

@@ -18,12 +18,13 @@ import asyncio
 import contextlib
 import logging
 import secrets
+import urllib.parse
 from typing import Any, NamedTuple
 
 import viser
 from viser import _messages as viser_messages
 
-from server.core.relay import RELAY_HEADER, SESSION_HEADER
+from server.core.relay import OPERATOR_HEADER, RELAY_HEADER, SESSION_HEADER
 
 log = logging.getLogger("avstudio.viser")
 REFUSED = "connect through the studio's /viser/ page (it needs the token)"
@@ -79,6 +80,15 @@ def session_asked(server: viser.ViserServer, client: viser.ClientHandle) -> str 
     if connection is None or connection.request is None:
         return None
     return connection.request.headers.get(SESSION_HEADER) or None
+
+
+def operator_named(server: viser.ViserServer, client: viser.ClientHandle) -> str | None:
+    """The operator this browser signed in as (``POST /api/login``), passed by the relay."""
+    connection = _connection(server, client)
+    if connection is None or connection.request is None:
+        return None
+    value = connection.request.headers.get(OPERATOR_HEADER)
+    return urllib.parse.unquote(value) if value else None  # the relay URL-quotes it
 
 
 def refuse(server: viser.ViserServer, client: viser.ClientHandle) -> None:

@@ -98,6 +98,7 @@ class ValidationErrorResponse(ErrorResponse):
 class Counts(BaseModel):
     demos: int
     faults_open: int
+    faults_claimed: int = 0  # active too: someone holds them
 
 
 class Health(BaseModel):
@@ -212,12 +213,36 @@ class ReleaseRequest(Strict):
 
 
 class DiscardRequest(Strict):
-    reason: str = Field(min_length=1, max_length=512, json_schema_extra=PRINTABLE)
+    """A claimed fault is its holder's: name yourself (``operator``) or pass the claim
+    ``token``; anyone else gets 409 naming the holder."""
 
-    @field_validator("reason")
+    reason: str = Field(min_length=1, max_length=512, json_schema_extra=PRINTABLE)
+    operator: str | None = Field(default=None, max_length=128, json_schema_extra=PRINTABLE)
+    token: str | None = Field(default=None, min_length=1, max_length=128)
+
+    @field_validator("reason", "operator")
     @classmethod
-    def _reason(cls, value: str) -> str:
-        return printable_text(value, "reason")
+    def _text(cls, value: str | None, info) -> str | None:
+        return None if value is None else printable_text(value, info.field_name)
+
+
+class TakeoverRequest(ClaimRequest):
+    """Who takes the fault over (its holder's sessions are told)."""
+
+
+class TakeoverModel(ClaimModel):
+    taken_from: str | None  # the previous holder (None: the fault was open)
+
+
+class LoginRequest(Strict):
+    """Who signs in: the viser tabs this browser opens record under this operator."""
+
+    operator: str | None = Field(default=None, max_length=128, json_schema_extra=PRINTABLE)
+
+    @field_validator("operator")
+    @classmethod
+    def _operator(cls, value: str | None) -> str | None:
+        return None if value is None else printable_text(value, "operator").strip() or None
 
 
 # -- training and policies --------------------------------------------------------------------

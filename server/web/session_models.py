@@ -61,6 +61,11 @@ class SessionCreate(Strict):
     fault_id: str | None = Field(default=None, pattern=ID_PATTERN)
     claim_token: str | None = Field(default=None, max_length=128)
     scene_id: str | None = Field(default=None, pattern=ID_PATTERN)
+    close_with_tab: bool = Field(
+        default=False,
+        description="a session for a browser tab: closed once no viser tab or XR socket has "
+        "shown it for the studio's grace period (a recording in progress is stored as pending)",
+    )
 
     @field_validator("operator")
     @classmethod
@@ -166,6 +171,9 @@ class SessionModel(BaseModel):
     viser_url: str | None
     xr_url: str
     state: SessionStateModel
+    clients: int = 0  # viser tabs and XR sockets showing it now
+    close_with_tab: bool = False
+    fault_taken_over_by: str | None = None  # an AV session whose fault someone took over
 
 
 class SessionReset(Strict):

@@ -38,7 +38,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
 from starlette.websockets import WebSocketDisconnect
 from websockets.asyncio.client import connect
 
-from server.core.relay import SESSION_HEADER
+from server.core.relay import OPERATOR_HEADER, SESSION_HEADER
 from server.web.auth import (
     require_token,
     viser_cookie_name,
@@ -46,7 +46,7 @@ from server.web.auth import (
     viser_cookie_value,
     websocket_origin_ok,
 )
-from server.web.models import ID_PATTERN
+from server.web.models import ID_PATTERN, LoginRequest
 from server.web.openapi_docs import GATED, errors
 
 log = logging.getLogger("avstudio.viser_proxy")
@@ -71,6 +71,21 @@ def _cookie_name(studio) -> str:
     return viser_cookie_name(studio.config.api_port)
 
 
+def _operator_cookie(studio) -> str:
+    return f"avstudio_operator_{studio.config.api_port}"
+
+
+def signed_in_operator(studio, cookies: dict[str, str]) -> str | None:
+    """Who signed this browser in (``POST /api/login`` with ``operator``), or None."""
+    value = cookies.get(_operator_cookie(studio))
+    if not value:
+        return None
+    try:
+        return LoginRequest(operator=urllib.parse.unquote(value)).operator
+    except ValueError:  # a cookie edited by hand: nobody
+        return None
+
+
 def has_viser_cookie(studio, cookies: dict[str, str]) -> bool:
     return viser_cookie_ok(cookies.get(_cookie_name(studio)), studio.token)
 
@@ -82,18 +97,19 @@ def has_viser_cookie(studio, cookies: dict[str, str]) -> bool:
     tags=["auth"],
     responses=errors(*GATED),
 )
-def login(request: Request) -> Response:
-    """Give this browser the viser cookie (HttpOnly, SameSite=Strict, ``Path=/viser``)."""
+def login(request: Request, body: LoginRequest | None = None) -> Response:
+    """Give this browser the viser cookie (HttpOnly, SameSite=Strict, ``Path=/viser``); with
+    ``operator``, a tab opened straight at ``/viser/`` records under that name."""
     studio = request.app.state.studio
     response = Response(status_code=204)
+    cookie = {"path": PREFIX, "httponly": True, "samesite": "strict"}
+    secure = bool(studio.config.tls)
     response.set_cookie(
-        _cookie_name(studio),
-        viser_cookie_value(studio.token),
-        path=PREFIX,
-        httponly=True,
-        samesite="strict",
-        secure=bool(studio.config.tls),
+        _cookie_name(studio), viser_cookie_value(studio.token), secure=secure, **cookie
     )
+    if body is not None and body.operator:
+        value = urllib.parse.quote(body.operator, safe="")
+        response.set_cookie(_operator_cookie(studio), value, secure=secure, **cookie)
     return response
 
 
@@ -108,6 +124,7 @@ def logout(request: Request) -> Response:
     """Drop this browser's viser cookie."""
     response = Response(status_code=204)
     response.delete_cookie(_cookie_name(request.app.state.studio), path=PREFIX)
+    response.delete_cookie(_operator_cookie(request.app.state.studio), path=PREFIX)
     return response
 
 
@@ -238,6 +255,9 @@ async def viser_socket(websocket: WebSocket, path: str = "") -> None:
             await _deny(websocket, 400, BAD_SESSION)
             return
         headers[SESSION_HEADER] = bound  # the tab's session, for server.viser.app to bind
+    operator = signed_in_operator(studio, websocket.cookies)
+    if operator is not None:  # header values are latin-1: the name travels URL-quoted
+        headers[OPERATOR_HEADER] = urllib.parse.quote(operator, safe="")
     try:
         upstream = await connect(
             f"ws://{UPSTREAM_HOST}:{studio.viser.port}/",

@@ -108,6 +108,7 @@ async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = N
         loop.call_soon_threadsafe(outbox.put_nowait, message)
 
     remove = session.add_listener(on_event)
+    detach = studio.tabs.attach(session.id)  # a tab-owned session lives while a client shows it
 
     async def sender() -> None:
         while True:
@@ -154,5 +155,6 @@ async def xr_socket(websocket: WebSocket, session_id: str, token: str | None = N
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:
+        detach()
         remove()
         send_task.cancel()

@@ -8,6 +8,7 @@ from fastapi import APIRouter, Depends, Query, Response
 
 from demos_store import EpisodeFilter
 from server.core.errors import Conflict
+from server.core.team import check_review
 from server.core.views import demo_view
 from server.web.auth import require_token
 from server.web.models import Accepted, DemoRecord, Replay, Review
@@ -26,11 +27,18 @@ def list_demos(
     status: Literal["pending", "accepted", "rejected"] | None = None,
     fault_id: Annotated[str | None, Query(max_length=128)] = None,
     input_device: Annotated[str | None, Query(max_length=64)] = None,
+    operator: Annotated[str | None, Query(max_length=128)] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ):
-    """Newest first."""
-    flt = EpisodeFilter(mode=mode, status=status, fault_id=fault_id, input_device=input_device)
+    """Newest first; ``operator``: who recorded them (the "My demos" page)."""
+    flt = EpisodeFilter(
+        mode=mode,
+        status=status,
+        fault_id=fault_id,
+        input_device=input_device,
+        operator=operator,
+    )
     records = studio.store.list(flt, limit=limit, offset=offset, newest_first=True)
     return [demo_view(r) for r in records]
 
@@ -60,6 +68,8 @@ def _review(studio, demo_id: str, status: str, body: Review | None) -> dict:
         raise Conflict(f"demo {demo_id} is {status} already")
     reviewer = (body.reviewer if body and body.reviewer else None) or "reviewer"
     note = body.note if body else None
+    # a demo of a fault someone holds is theirs to review: 409 naming them
+    check_review(studio, demo_id, reviewer, "accept" if status == "accepted" else "reject")
     record = studio.store.set_status(demo_id, status, reviewer=reviewer, note=note)
     for session in list(studio.sessions.values()):
         session.reviewed_elsewhere(demo_id)

@@ -6,8 +6,10 @@ from typing import Literal
 
 from fastapi import APIRouter, Depends
 
+from demos_store import ClaimError
 from server.core.errors import Conflict
 from server.core.inference import publish_fault
+from server.core.team import discard_fault, take_over_fault
 from server.core.views import fault_view
 from server.web.auth import require_token
 from server.web.models import (
@@ -17,6 +19,8 @@ from server.web.models import (
     FaultModel,
     FaultReport,
     ReleaseRequest,
+    TakeoverModel,
+    TakeoverRequest,
 )
 from server.web.openapi_docs import WRITE, errors
 from server.web.routes import Id, StudioDep
@@ -59,7 +63,8 @@ def get_fault(studio: StudioDep, fault_id: Id):
     responses=errors(*WRITE, 404, 409),
 )
 def claim(studio: StudioDep, fault_id: Id, body: ClaimRequest):
-    """409 while someone else holds it; pass the token to ``POST /api/sessions`` (mode av)."""
+    """409 naming the holder while someone else holds it (``/takeover`` takes it anyway);
+    pass the token to ``POST /api/sessions`` (mode av)."""
     held = studio.store.faults.claim(fault_id, body.operator.strip())
     fault = studio.store.faults.get(fault_id)
     return {
@@ -76,11 +81,17 @@ def claim(studio: StudioDep, fault_id: Id, body: ClaimRequest):
     responses=errors(*WRITE, 404, 409),
 )
 def release(studio: StudioDep, fault_id: Id, body: ReleaseRequest):
-    studio.store.faults.get(fault_id)  # 404 first
-    fault = studio.store.faults.get(fault_id)
+    """409 naming the holder for a token that does not hold the fault."""
+    fault = studio.store.faults.get(fault_id)  # 404 first
     if fault.status != "claimed":
         raise Conflict(f"fault {fault_id} is {fault.status}, not claimed")
-    released = studio.store.faults.release(body.token)
+    try:
+        released = studio.store.faults.release(body.token)
+    except ClaimError:
+        raise Conflict(
+            f"fault {fault_id} is claimed by {fault.claimed_by}: that token does not hold it "
+            "(taken over, or expired)"
+        ) from None
     if released.id != fault_id:
         raise Conflict(f"that token holds fault {released.id}, not {fault_id}")
     return fault_view(studio.store, released)
@@ -93,5 +104,25 @@ def release(studio: StudioDep, fault_id: Id, body: ReleaseRequest):
     responses=errors(*WRITE, 404, 409),
 )
 def discard(studio: StudioDep, fault_id: Id, body: DiscardRequest):
-    fault = studio.store.faults.discard(fault_id, body.reason.strip())
+    """A claimed fault only by its holder (``operator`` or ``token``): else 409 naming them."""
+    by = (body.operator or "").strip()  # "": named nobody, which holds no fault
+    fault = discard_fault(studio, fault_id, body.reason.strip(), by=by, token=body.token)
     return fault_view(studio.store, fault)
+
+
+@router.post(
+    "/{fault_id}/takeover",
+    response_model=TakeoverModel,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
+def takeover(studio: StudioDep, fault_id: Id, body: TakeoverRequest):
+    """Take a fault someone else holds (an open one is simply claimed). The previous holder's
+    sessions are told and stop counting their demos for it (their accept answers 409)."""
+    held = take_over_fault(studio, fault_id, body.operator.strip())
+    return {
+        "token": held.token,
+        "expires_at": held.expires_at,
+        "taken_from": held.taken_from,
+        "fault": fault_view(studio.store, studio.store.faults.get(fault_id)),
+    }

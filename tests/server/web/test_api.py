@@ -44,7 +44,7 @@ def test_mutations_need_the_token(client, method, path, body):
 def test_health_counts_what_is_stored(client, seeded):
     health = client.get("/api/health").json()
     assert health["status"] == "ok"
-    assert health["counts"] == {"demos": 0, "faults_open": 1}
+    assert health["counts"] == {"demos": 0, "faults_open": 1, "faults_claimed": 0}
     assert health["sessions"] == 0 and health["active_policy"] is None
 
 
