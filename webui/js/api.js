@@ -92,11 +92,12 @@ export async function api(path, { method = "GET", body, raw = false } = {}) {
 /**
  * Give this browser the viser cookie (`POST /api/login` with the token). viser is served under
  * `/viser/` on this origin and opens only with that cookie (HttpOnly: scripts never see it).
- * Resolves to true when the cookie was set, false without a token.
+ * Resolves to true when the cookie was set, false without a token. The operator goes with it:
+ * a tab opened straight at `/viser/` records under this operator's name.
  */
 export async function loginViser() {
   if (!getToken()) return false;
-  await api("/api/login", { method: "POST" });
+  await api("/api/login", { method: "POST", body: { operator: getOperator() } });
   return true;
 }
 

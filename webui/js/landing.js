@@ -28,11 +28,19 @@ export function healthView(health, base) {
     version: health.version ? `version ${health.version}` : "",
     sessions: orDash(health.sessions),
     demos: orDash(health.counts?.demos),
-    faults: orDash(health.counts?.faults_open),
+    faults: faultsCountText(health.counts),
     policy: health.active_policy || "none",
     // on this page's origin: the viser cookie belongs to it (see api.js viserSessionUrl)
     viserUrl: health.viser_url ? new URL(new URL(health.viser_url).pathname, base).toString() : null,
   };
+}
+
+/** The active faults: open and claimed ones, "3", or "1 (1 claimed)" while someone holds one. */
+export function faultsCountText(counts) {
+  if (!counts || counts.faults_open === undefined) return orDash(undefined);
+  const claimed = counts.faults_claimed || 0;
+  const active = counts.faults_open + claimed;
+  return claimed ? `${active} (${claimed} claimed)` : String(active);
 }
 
 /** The status panel when the server cannot be asked. */
@@ -107,7 +115,8 @@ function loginQuietly() {
 function openSession(inputDevice) {
   return api("/api/sessions", {
     method: "POST",
-    body: { mode: "vr", operator: getOperator(), input_device: inputDevice },
+    // closed by the studio once its tab has been gone for the grace period
+    body: { mode: "vr", operator: getOperator(), input_device: inputDevice, close_with_tab: true },
   });
 }
 

@@ -13,7 +13,19 @@ import {
   toast,
   xrSessionUrl,
 } from "./api.js";
-import { detailRow, discardRow, emptyQueueRow, faultRow, faultsPath, visibleFaults } from "./queue_views.js";
+import { patchRows } from "./patch.js";
+import {
+  confirmRow,
+  detailRow,
+  discardQuestion,
+  discardRow,
+  emptyQueueRow,
+  faultRow,
+  faultsPath,
+  heldByOther,
+  takeOverQuestion,
+  visibleFaults,
+} from "./queue_views.js";
 import { $, route } from "./util.js";
 
 const CLAIMS_KEY = "avstudio.claims"; // {fault_id: {token, session_id, expires_at}}
@@ -58,6 +70,23 @@ async function claim(fault) {
     method: "POST",
     body: { operator: getOperator() },
   });
+  return openAvSession(fault, c, `Claimed ${fault.id}`);
+}
+
+/** Take a fault over from its holder (who is told) and open an AV session on it. */
+async function takeOver(fault) {
+  const c = await api(route`/api/faults/${fault.id}/takeover`, {
+    method: "POST",
+    body: { operator: getOperator() },
+  });
+  return openAvSession(fault, c, `Took ${fault.id} over from ${c.taken_from || "nobody"}`);
+}
+
+/**
+ * The claim's AV session, closed with its tab (`close_with_tab`); the claim is given back if no
+ * session opens.
+ */
+async function openAvSession(fault, c, what) {
   let session;
   try {
     session = await api("/api/sessions", {
@@ -68,6 +97,7 @@ async function claim(fault) {
         input_device: "keyboard",
         fault_id: fault.id,
         claim_token: c.token,
+        close_with_tab: true,
       },
     });
   } catch (err) {
@@ -79,7 +109,7 @@ async function claim(fault) {
     throw err;
   }
   saveClaim(fault.id, { token: c.token, session_id: session.id, expires_at: c.expires_at });
-  toast(`Claimed ${fault.id}: AV session ${session.id}`, "ok");
+  toast(`${what}: AV session ${session.id}`, "ok");
   return session;
 }
 
@@ -106,8 +136,8 @@ async function release(fault) {
 /** Wire the queue page: the filter, the refresh loop and every row's actions. */
 export function main() {
   const expanded = new Set(); // fault ids whose demo list is open
-  const discarding = new Map(); // fault id → the discard reason being typed
-  let shown = ""; // the table's last HTML, to leave an unchanged table alone
+  const discarding = new Map(); // fault id → { reason, confirming }: the discard being asked
+  const takingOver = new Set(); // fault ids whose take-over question is shown
   let loading = null; // the load in flight
   let again = false; // another load was asked for meanwhile
 
@@ -130,6 +160,16 @@ export function main() {
   const faultActions = (fault) => ({
     mine: claims()[fault.id],
     expanded: expanded.has(fault.id),
+    operator: getOperator(),
+    onCopy: () =>
+      guarded("Copying the fault id", async () => {
+        await navigator.clipboard.writeText(fault.id);
+        toast(`Copied ${fault.id}`, "ok");
+      }),
+    onTakeOver: () => {
+      takingOver.add(fault.id);
+      load();
+    },
     onClaim: () =>
       guarded("Claiming the fault", async () => {
         const session = await claim(fault);
@@ -148,26 +188,70 @@ export function main() {
       load();
     },
     onDiscard: () => {
-      if (!discarding.has(fault.id)) discarding.set(fault.id, "");
+      if (!discarding.has(fault.id)) discarding.set(fault.id, { reason: "", confirming: false });
       load();
     },
   });
 
   const discardActions = (fault) => ({
-    onInput: (reason) => discarding.set(fault.id, reason),
-    onSubmit: (reason) =>
-      guarded("Discarding the fault", async () => {
-        await api(route`/api/faults/${fault.id}/discard`, { method: "POST", body: { reason } });
-        discarding.delete(fault.id);
-        saveClaim(fault.id, null);
-        toast(`Fault ${fault.id} discarded`, "ok");
-        await load();
-      }),
+    onInput: (reason) => discarding.set(fault.id, { reason, confirming: false }),
+    onSubmit: (reason) => {
+      discarding.set(fault.id, { reason, confirming: true }); // asked once more before it goes
+      load();
+    },
     onCancel: (row) => {
       discarding.delete(fault.id);
       row.remove();
     },
   });
+
+  const confirmDiscard = (fault, reason) => ({
+    kind: "discard",
+    question: discardQuestion(fault, reason),
+    yes: "Yes, discard",
+    onYes: () =>
+      guarded("Discarding the fault", async () => {
+        const body = { reason, operator: getOperator() };
+        if (claims()[fault.id]?.token) body.token = claims()[fault.id].token;
+        await api(route`/api/faults/${fault.id}/discard`, { method: "POST", body });
+        discarding.delete(fault.id);
+        saveClaim(fault.id, null);
+        toast(`Fault ${fault.id} discarded`, "ok");
+        await load();
+      }),
+    onNo: () => {
+      discarding.set(fault.id, { reason, confirming: false });
+      load();
+    },
+  });
+
+  const confirmTakeOver = (fault) => ({
+    kind: "takeover",
+    question: takeOverQuestion(fault),
+    yes: "Yes, take over",
+    onYes: () =>
+      guarded("Taking the fault over", async () => {
+        takingOver.delete(fault.id);
+        const session = await takeOver(fault);
+        expanded.add(fault.id);
+        await openViser(session, "the AV session in viser");
+        await load();
+      }),
+    onNo: () => {
+      takingOver.delete(fault.id);
+      load();
+    },
+  });
+
+  /** Tell this browser's operator, once, that a fault they held was taken over. */
+  function noticeTakeOvers(faults) {
+    for (const f of faults) {
+      const mine = claims()[f.id];
+      if (!mine || mine.told || !heldByOther(f, getOperator())) continue;
+      saveClaim(f.id, { ...mine, told: true });
+      toast(`${f.claimed_by} took fault ${f.id} over: your recordings no longer count for it`, "error", 15000);
+    }
+  }
 
   const demoActions = (fault) => (demo) => ({
     onReview: (verb) =>
@@ -214,23 +298,25 @@ export function main() {
     try {
       const filter = $("#filter").value;
       const faults = visibleFaults(await api(faultsPath(filter)), filter);
+      noticeTakeOvers(faults);
       const rows = [];
       for (const f of faults) {
         rows.push(faultRow(f, faultActions(f)));
-        if (discarding.has(f.id)) rows.push(discardRow(f, discarding.get(f.id), discardActions(f)));
+        const discard = discarding.get(f.id);
+        if (discard?.confirming) rows.push(confirmRow(f, confirmDiscard(f, discard.reason)));
+        else if (discard) rows.push(discardRow(f, discard.reason, discardActions(f)));
+        if (takingOver.has(f.id) && heldByOther(f, getOperator())) rows.push(confirmRow(f, confirmTakeOver(f)));
         if (expanded.has(f.id)) rows.push(await expandedRow(f));
       }
       const body = $("#faults tbody");
-      const html = rows.map((r) => r.outerHTML).join("");
       if (!faults.length) {
-        shown = "";
         body.replaceChildren(emptyQueueRow(filter));
-      } else if (html !== shown) {
-        // Keep the keyboard focus (a reason being typed) across the refresh.
+      } else {
+        // Patched in place (patch.js): the buttons under the pointer stay the same elements.
+        // Keep the keyboard focus (a reason being typed) when the rows are rebuilt.
         const focusOf = document.activeElement?.closest?.("tr[data-discard-of]")?.dataset.discardOf;
-        body.replaceChildren(...rows);
-        shown = html;
-        if (focusOf) {
+        patchRows(body, rows);
+        if (focusOf && !body.contains(document.activeElement)) {
           const input = body.querySelector(`tr[data-discard-of="${CSS.escape(focusOf)}"] input`);
           input?.focus({ preventScroll: true });
         }

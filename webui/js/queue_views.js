@@ -37,18 +37,44 @@ function thumbnail(fault) {
   });
 }
 
+/** Is the fault claimed by an operator other than `operator` (then it is theirs to work on)? */
+export function heldByOther(fault, operator) {
+  return fault.status === "claimed" && Boolean(fault.claimed_by) && fault.claimed_by !== operator;
+}
+
+/** The full fault id (never cut: inference faults share their first characters) and a copy. */
+function faultId(fault, onCopy) {
+  return el(
+    "td",
+    { className: "mono fault-id", title: fault.id },
+    el("span", { className: "id", text: fault.id }),
+    onCopy && el("button", { className: "copy", dataset: { act: "copy" }, title: "Copy the fault id", onclick: onCopy }, "Copy"),
+  );
+}
+
 /**
  * One fault: thumbnail, id, status, age, policy, demo counts, claimant and the buttons its state
- * allows. `mine`: this browser holds its claim; `expanded`: its demos are shown.
+ * allows. `mine`: this browser holds its claim; `expanded`: its demos are shown; `operator`: who
+ * uses this page. A fault another operator holds offers Take over, and its Discard is disabled
+ * with the reason in its tooltip (the server would answer 409).
  */
-export function faultRow(fault, { mine, expanded, onClaim, onRelease, onToggleDemos, onDiscard }) {
+export function faultRow(
+  fault,
+  { mine, expanded, operator, onClaim, onRelease, onToggleDemos, onDiscard, onTakeOver, onCopy },
+) {
   const open = fault.status === "open";
-  const releasable = fault.status === "claimed" && Boolean(mine);
+  const others = heldByOther(fault, operator);
+  const releasable = fault.status === "claimed" && Boolean(mine) && !others;
+  const discard = ACTIVE.includes(fault.status) && button("Discard…", "discard", onDiscard, "danger");
+  if (discard && others) {
+    discard.disabled = true;
+    discard.title = `${fault.claimed_by} holds this fault: only they may discard it (or take it over first)`;
+  }
   return el(
     "tr",
     { dataset: { fault: fault.id } },
     el("td", {}, thumbnail(fault)),
-    el("td", { className: "mono", text: fault.id }),
+    faultId(fault, onCopy),
     el("td", {}, badge(fault.status)),
     el("td", { className: "age", text: formatAge(fault.age_s) }),
     el("td", { text: fault.policy_version || "–" }),
@@ -63,8 +89,9 @@ export function faultRow(fault, { mine, expanded, onClaim, onRelease, onToggleDe
         { className: "row" },
         open && button("Claim", "claim", onClaim, "primary"),
         releasable && button("Release", "release", onRelease),
+        others && button("Take over", "takeover", onTakeOver),
         button(expanded ? "Hide demos" : "Demos", "demos", onToggleDemos),
-        ACTIVE.includes(fault.status) && button("Discard…", "discard", onDiscard, "danger"),
+        discard,
       ),
     ),
   );
@@ -110,6 +137,11 @@ function sessionLine(session, { onViser, onXr, onXrEmulated }) {
     el("span", { className: "mono", text: session.id }),
     ` · step ${orDash(session.state?.step)} · `,
     badge(session.state?.recording),
+    session.fault_taken_over_by &&
+      el("b", {
+        className: "warn taken-over",
+        text: ` taken over by ${session.fault_taken_over_by}: recordings here no longer count for this fault `,
+      }),
     button("Open in viser", "viser", onViser),
     button("Open the WebXR client", "xr", onXr),
     button("WebXR (emulated headset)", "xr-emulate", onXrEmulated),
@@ -137,6 +169,41 @@ export function detailRow(fault, { demos, session, sessionActions, demoActions }
     "tr",
     { className: "detail", dataset: { detailOf: fault.id } },
     el("td", { colSpan: FAULT_COLUMNS }, session && sessionLine(session, sessionActions), table),
+  );
+}
+
+/**
+ * A yes/no question under a fault (the discard's last step, a take-over): `question` is the
+ * sentence, `yes` the confirming button's text; `kind` names the row (`data-confirm-of` + kind).
+ */
+export function confirmRow(fault, { kind, question, yes, onYes, onNo }) {
+  return el(
+    "tr",
+    { className: "detail confirm", dataset: { confirmOf: fault.id, confirm: kind } },
+    el(
+      "td",
+      { colSpan: FAULT_COLUMNS },
+      el(
+        "div",
+        { className: "row" },
+        el("span", { className: "question", text: question }),
+        button(yes, "yes", onYes, "danger"),
+        button("Cancel", "no", onNo),
+      ),
+    ),
+  );
+}
+
+/** The question a discard asks before it is sent. */
+export function discardQuestion(fault, reason) {
+  return `Discard fault ${fault.id} (“${reason}”)? It leaves the queue for good and asks for no more demonstrations.`;
+}
+
+/** The question a take-over asks: the holder is told and their demos stop counting. */
+export function takeOverQuestion(fault) {
+  return (
+    `Take fault ${fault.id} over from ${fault.claimed_by}? Their session is told, and what they ` +
+    "record from now on no longer counts for this fault."
   );
 }
 

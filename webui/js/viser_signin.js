@@ -1,6 +1,6 @@
 // The viser sign-in page (401 for /viser/ without the cookie): trade the token for the cookie.
 // `notice` is the page's pure decision; `main()` (viser-signin.html) wires it.
-import { adoptTokenFromUrl, api, errorText, getToken, setToken } from "./api.js";
+import { adoptTokenFromUrl, api, errorText, getOperator, getToken, setToken } from "./api.js";
 import { $ } from "./util.js";
 
 const RELOADED_KEY = "avstudio.viser-signin"; // when this tab last reloaded after a sign-in
@@ -25,7 +25,7 @@ async function signIn(token) {
   const previous = getToken();
   setToken(token); // api() sends the saved token; a good one stays saved, as on the start page
   try {
-    await api("/api/login", { method: "POST" });
+    await api("/api/login", { method: "POST", body: { operator: getOperator() } }); // viser records as them
   } catch (err) {
     setToken(previous);
     $("#message").textContent = `Not signed in: ${errorText(err)}`;

@@ -70,6 +70,15 @@ class FakeElement {
     this.parent?.removeChild(this);
   }
 
+  replaceWith(node) {
+    const parent = this.parent;
+    if (!parent) return;
+    node.parent?.removeChild(node);
+    parent.childNodes[parent.childNodes.indexOf(this)] = node;
+    node.parent = parent;
+    this.parent = null;
+  }
+
   setAttribute(name, value) {
     this.attributes.set(name, String(value));
   }

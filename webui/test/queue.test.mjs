@@ -5,12 +5,15 @@ import { test } from "node:test";
 
 import { parseClaims } from "../js/queue.js";
 import {
+  confirmRow,
   demoRow,
   detailRow,
+  discardQuestion,
   discardRow,
   emptyQueueRow,
   faultRow,
   faultsPath,
+  takeOverQuestion,
   visibleFaults,
 } from "../js/queue_views.js";
 import { withDocument } from "./fake_dom.mjs";
@@ -29,7 +32,7 @@ const fault = {
 };
 
 const ACTIONS = ["onClaim", "onRelease", "onToggleDemos", "onDiscard", "onViser", "onXr", "onXrEmulated",
-  "onReview", "onReplay"];
+  "onReview", "onReplay", "onTakeOver", "onCopy", "onYes", "onNo"];
 
 /** Every action callback, recording its name when called. */
 function spy() {
@@ -63,21 +66,31 @@ test("faultRow: an open fault's cells and its Claim, Demos and Discard buttons",
     assert.equal(row.querySelector("td.pending").textContent, "0");
     assert.equal(row.querySelector("td.age").textContent, "10 min");
     assert.equal(row.querySelector(".badge").textContent, "open");
-    assert.deepEqual(buttonsOf(row), ["Claim", "Demos", "Discard…"]);
+    assert.deepEqual(buttonsOf(row), ["Copy", "Claim", "Demos", "Discard…"]);
+    assert.equal(row.querySelector("td.fault-id").title, "f1"); // the full id, never cut
+    assert.equal(row.querySelector("td.fault-id .id").textContent, "f1");
     for (const b of row.querySelectorAll("button")) b.click();
-    assert.deepEqual(calls, ["onClaim", "onToggleDemos", "onDiscard"]);
+    assert.deepEqual(calls, ["onCopy", "onClaim", "onToggleDemos", "onDiscard"]);
   }));
 
 test("faultRow: Release only for this browser's claim; nothing to claim or discard once resolved", () =>
   withDocument(() => {
     const { actions } = spy();
     const claimed = { ...fault, status: "claimed", claimed_by: "ada", thumbnail_url: null };
-    const theirs = faultRow(claimed, { ...actions, mine: undefined, expanded: true });
-    assert.deepEqual(buttonsOf(theirs), ["Hide demos", "Discard…"]);
+    const noCopy = { ...actions, onCopy: undefined };
+    const theirs = faultRow(claimed, { ...noCopy, mine: undefined, expanded: true, operator: "bob" });
+    assert.deepEqual(buttonsOf(theirs), ["Take over", "Hide demos", "Discard…"]);
+    const discard = theirs.querySelector('[data-act="discard"]');
+    assert.equal(discard.disabled, true);
+    assert.match(discard.title, /^ada holds this fault: only they may discard it/);
     assert.equal(theirs.querySelector("img"), null);
-    const mine = faultRow(claimed, { ...actions, mine: { token: "t" }, expanded: false });
+    const byName = faultRow(claimed, { ...noCopy, mine: undefined, expanded: false, operator: "ada" });
+    assert.deepEqual(buttonsOf(byName), ["Demos", "Discard…"]);
+    const mine = faultRow(claimed, { ...noCopy, mine: { token: "t" }, expanded: false, operator: "ada" });
     assert.deepEqual(buttonsOf(mine), ["Release", "Demos", "Discard…"]);
-    const resolved = faultRow({ ...fault, status: "resolved" }, { ...actions, expanded: false });
+    const lost = faultRow(claimed, { ...noCopy, mine: { token: "t" }, expanded: false, operator: "bob" });
+    assert.deepEqual(buttonsOf(lost), ["Take over", "Demos", "Discard…"]); // taken over: no Release
+    const resolved = faultRow({ ...fault, status: "resolved" }, { ...noCopy, expanded: false });
     assert.deepEqual(buttonsOf(resolved), ["Demos"]);
   }));
 
@@ -151,6 +164,28 @@ test("discardRow: the typed reason is kept, submitted trimmed, and Cancel remove
     row.querySelector("form").dispatch("submit");
     row.querySelector('[data-act="cancel"]').click();
     assert.deepEqual(events, [["input", "  sensor glitch "], ["submit", "sensor glitch"], ["cancel", row]]);
+  }));
+
+test("confirmRow asks before a discard or a take-over goes out", () =>
+  withDocument(() => {
+    const { calls, actions } = spy();
+    const question = discardQuestion(fault, "glare");
+    assert.match(question, /^Discard fault f1 \(“glare”\)\?/);
+    const row = confirmRow(fault, { kind: "discard", question, yes: "Yes, discard", ...actions });
+    assert.deepEqual([row.dataset.confirmOf, row.dataset.confirm], ["f1", "discard"]);
+    assert.equal(row.querySelector(".question").textContent, question);
+    assert.deepEqual(buttonsOf(row), ["Yes, discard", "Cancel"]);
+    for (const b of row.querySelectorAll("button")) b.click();
+    assert.deepEqual(calls, ["onYes", "onNo"]);
+    assert.match(takeOverQuestion({ ...fault, claimed_by: "ana" }), /^Take fault f1 over from ana\? Their session is told/);
+  }));
+
+test("the session line says when the fault was taken over", () =>
+  withDocument(() => {
+    const { actions } = spy();
+    const session = { id: "s9", state: { step: 4, recording: "idle" }, fault_taken_over_by: "bob" };
+    const row = detailRow(fault, { demos: [], session, sessionActions: actions, demoActions: () => actions });
+    assert.match(row.querySelector(".taken-over").textContent, /taken over by bob/);
   }));
 
 test("emptyQueueRow names the filter", () =>
