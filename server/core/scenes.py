@@ -27,6 +27,7 @@ CARRIERS = {KLT_4147.name: KLT_4147, KLT_6429.name: KLT_6429}
 MODEL_NAME = re.compile(r"[A-Za-z0-9_\-]{1,64}")
 MAX_MODELS = 8  # model fields of one upload
 MODEL_SUFFIXES = (".stl", ".obj", ".ply")
+UNITS = ("m", "cm", "mm", "in")
 
 
 def load_snapshot(blob: bytes) -> Snapshot:
@@ -39,23 +40,24 @@ def check_scene(snapshot: Snapshot) -> None:
     env_config_for(snapshot)
 
 
-def parse_models(items: list[str], models_dir: Path) -> dict[str, str | Path | None]:
-    """Upload ``model`` fields ``NAME=builtin``, ``NAME=<built-in part>`` or ``NAME=<file>``.
+def parse_models(items: list[str], models_dir: Path) -> dict[str, Any]:
+    """Upload ``model`` fields ``NAME=builtin``, ``NAME=<built-in part>`` or
+    ``NAME=<file>[:unit]``.
 
     A file is a path relative to ``models_dir`` (``<data-dir>/models``); absolute paths, ``..``
     and symlinks out of it are refused with the same message as a missing file, so the answer
     never tells whether some server path exists. Values: None (built-in by NAME), a built-in
-    part name, or the resolved file.
+    part name, the resolved file, or (file, unit) for ``:m``, ``:cm``, ``:mm``, ``:in``.
     """
     if len(items) > MAX_MODELS:
         raise Invalid(f"give at most {MAX_MODELS} model fields, got {len(items)}")
-    out: dict[str, str | Path | None] = {}
+    out: dict[str, Any] = {}
     for item in items:
         name, sep, source = (part.strip() for part in item.partition("="))
         if not sep or not source or not MODEL_NAME.fullmatch(name):
             raise Invalid(
                 f"model {item[:80]!r} must be NAME=builtin, NAME=<built-in part> or "
-                "NAME=<file in the studio's models folder>; NAME is 1-64 of A-Z a-z 0-9 _ -"
+                "NAME=<file in the studio's models folder>[:unit]; NAME is 1-64 of A-Z a-z 0-9 _ -"
             )
         if source == "builtin":
             if name not in BUILTIN_PARTS:
@@ -67,7 +69,11 @@ def parse_models(items: list[str], models_dir: Path) -> dict[str, str | Path | N
         elif source in BUILTIN_PARTS:
             out[name] = source
         else:
-            out[name] = _model_file(name, source, models_dir)
+            path, colon, unit = source.rpartition(":")
+            if colon and unit in UNITS:  # NAME=FILE:mm, as on the CLI
+                out[name] = (_model_file(name, path, models_dir), unit)
+            else:
+                out[name] = _model_file(name, source, models_dir)
     return out
 
 
@@ -107,27 +113,33 @@ def load_container(item: str, models_dir: Path) -> Any:
     mesh the estimator crops the scan with (frame: inner floor centre, z up)."""
     from twin.perception.container import ContainerModel
 
+    real, unit = container_file(item, models_dir)
+    return ContainerModel.from_file(real, unit)  # PerceptionError (unreadable, wrong size) → 422
+
+
+def container_file(item: str, models_dir: Path) -> tuple[Path, str]:
+    """(file, unit) of a ``bin_model`` field ``FILE[:unit]`` in the models folder."""
     path, colon, unit = item.strip().rpartition(":")
-    if not colon or unit not in ("m", "cm", "mm", "in"):
+    if not colon or unit not in UNITS:
         path, unit = item.strip(), "m"
     refusal = Invalid(
         f"bin_model {item[:80]!r} must be a {'/'.join(MODEL_SUFFIXES)} file in the studio's "
         "models folder (<data-dir>/models/, the path relative to it), optionally with :m, "
         ":cm, :mm or :in"
     )
-    real = models_folder_file(path, models_dir, refusal)
-    return ContainerModel.from_file(real, unit)  # PerceptionError (unreadable, wrong size) → 422
+    return models_folder_file(path, models_dir, refusal), unit
 
 
-def load_models(models: dict[str, str | Path | None], models_dir: Path) -> dict[str, Any]:
+def load_models(models: dict[str, Any], models_dir: Path) -> dict[str, Any]:
     """PartModels of parsed ``model`` fields; messages name files as ``models/<file>``."""
     from twin.perception.models import get_model
 
     out = {}
     for name, source in models.items():
-        if isinstance(source, Path):
-            label = f"models/{source.relative_to(models_dir.resolve()).as_posix()}"
-            out[name] = get_model(source, name, label=label)
+        if isinstance(source, Path | tuple):
+            path, unit = source if isinstance(source, tuple) else (source, "m")
+            label = f"models/{path.relative_to(models_dir.resolve()).as_posix()}"
+            out[name] = get_model(path, name, units=unit, label=label)
         else:
             out[name] = get_model(source or name, name)
     return out

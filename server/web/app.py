@@ -11,6 +11,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
+from server.core.perception_cache import PerceptionCache
 from server.core.studio import VERSION, Studio
 from server.web import errors, openapi_docs, storage_errors, viser_proxy, xr
 from server.web.gate import AuthGate
@@ -21,6 +22,7 @@ from server.web.routes import (
     health,
     inference,
     operators,
+    perceive,
     policies,
     scenes,
     sessions,
@@ -53,6 +55,7 @@ def create_app(studio: Studio) -> FastAPI:
         openapi_url="/api/openapi.json",
     )
     app.state.studio = studio
+    app.state.perception = PerceptionCache()  # models built once per app (the warm path)
     errors.install(app)
     storage_errors.install(app)  # a refused disk write: 507/503, never 500
     openapi_docs.install(app)  # our error schema in the OpenAPI; full Allow on a 405
@@ -66,6 +69,7 @@ def create_app(studio: Studio) -> FastAPI:
     app.add_exception_handler(RequestValidationError, validation)
     for module in (health, sessions, demos, scenes, faults, train, policies, inference, operators):
         app.include_router(module.router, prefix="/api")
+    app.include_router(perceive.router, prefix="/api")  # the warm perception path (issue 18)
     app.include_router(xr.router, prefix="/api")
     app.include_router(viser_proxy.router)  # /api/login and viser under /viser/
     # Outermost last: CatchAll (a JSON 500, connection kept) → AuthGate (token from the

@@ -1,8 +1,9 @@
 """Request body limits, enforced before a route reads the body (413, never a full read).
 
-``POST /api/scenes`` may carry ``max_upload_mb`` (default 200 MB); every other API body is
-capped at 4 MB. A declared ``Content-Length`` over the limit is refused at once; a chunked
-body is counted as it streams in and cut off when it passes the limit.
+``POST /api/scenes`` and ``POST /api/perceive`` (scans) may carry ``max_upload_mb`` (default
+200 MB); every other API body is capped at 4 MB. A declared ``Content-Length`` over the limit
+is refused at once; a chunked body is counted as it streams in and cut off when it passes the
+limit.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import json
 from fastapi import HTTPException
 
 JSON_LIMIT = 4 * 1024 * 1024
+UPLOAD_PATHS = ("/api/scenes", "/api/perceive")  # scans: point clouds and depth images
 
 
 class _TooLarge(HTTPException):
@@ -22,7 +24,7 @@ class _TooLarge(HTTPException):
 
 
 class BodyLimit:
-    def __init__(self, app, upload_limit: int, upload_paths: tuple[str, ...] = ("/api/scenes",)):
+    def __init__(self, app, upload_limit: int, upload_paths: tuple[str, ...] = UPLOAD_PATHS):
         self.app, self.upload_limit, self.upload_paths = app, int(upload_limit), upload_paths
 
     async def __call__(self, scope, receive, send):

@@ -4,6 +4,7 @@ from typing import Annotated
 
 from fastapi import Depends, Path, Request
 
+from server.core.perception_cache import PerceptionCache
 from server.core.studio import Studio
 from server.web.models import ID_PATTERN, VERSION_PATTERN
 
@@ -14,6 +15,14 @@ def studio(request: Request) -> Studio:
 
 
 StudioDep = Annotated[Studio, Depends(studio)]
+
+
+def perception_cache(request: Request) -> PerceptionCache:
+    """The app's part / container model cache (`server.core.perception_cache`): one per app."""
+    return request.app.state.perception
+
+
+PerceptionDep = Annotated[PerceptionCache, Depends(perception_cache)]
 
 # Path ids: a pattern (and so a length) on every one, so a malformed id is a 422 that says
 # what an id looks like, never a file-name error (OSError) or a 500.
