@@ -193,10 +193,13 @@ VersionSource = Callable[[Path], Sequence[VersionInput]]
 _sources: list[VersionSource] = []
 
 
-def set_version_source(source: VersionSource | None) -> None:
+def set_version_source(source: VersionSource | None) -> VersionSource | None:
     """Who knows a data directory's policy versions: the `avstudio` root plugs in the studio's
-    (`server.core.effort.data_dir_versions`); `demos_store` alone knows none (operators only)."""
+    (`server.core.effort.data_dir_versions`); `demos_store` alone knows none (operators only).
+    Returns the source it replaces."""
+    previous = _sources[0] if _sources else None
     _sources[:] = [source] if source is not None else []
+    return previous
 
 
 def versions_for(data_dir: Path) -> list[VersionInput]:

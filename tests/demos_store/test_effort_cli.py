@@ -39,9 +39,9 @@ def data(tmp_path: Path) -> Path:
 
 @pytest.fixture
 def with_versions() -> Iterator[None]:
-    set_version_source(two_versions)
+    previous = set_version_source(two_versions)
     yield
-    set_version_source(None)
+    set_version_source(previous)
 
 
 def test_effort_json_without_versions(data: Path) -> None:
