@@ -1,109 +1,24 @@
-// The landing page's "Training & policies" panel: start a job, its live progress (polls
-// GET /api/train) with a Cancel button per queued or running job, the policy list with
-// activate buttons, and the per-version success plot (GET /api/inference/stats.png, shown
-// only when the server answers it). `jobRow` and `policyRow` are pure views; `main()`
-// (index.html) wires the panel.
-import { api, guarded, toast } from "./api.js";
+// The landing page's "Training & policies" panel: what the chosen method's demos need before
+// submit (GET /api/train/requirements: Start stays disabled until the store has them, with an
+// explicit "Train on what there is"), the demo selection, start a job, its live progress (polls
+// GET /api/train) with a Cancel button per queued or running job and the whole error of a failed
+// one, the policy list with activate buttons, and the per-version success plot (GET
+// /api/inference/stats.png; after a failure it says so once and retries with a growing wait).
+// The views are `training_views.js`; `main()` (index.html) wires the panel.
+import { api, errorText, guarded, toast } from "./api.js";
+import { $, route } from "./util.js";
 import {
-  $,
-  badge,
-  el,
-  emptyRow,
-  formatEta,
-  formatNumber,
-  formatPercent,
-  formatSteps,
-  route,
-} from "./util.js";
+  jobRows,
+  policyRows,
+  statsDelay,
+  statsNote,
+  submitState,
+  trainRequest,
+} from "./training_views.js";
 
 const POLL_MS = 1000;
-const STATS_POLL_MS = 10000;
+const NEEDS_POLL_MS = 10000; // demos recorded meanwhile (another tab, another operator) count
 const STATS_URL = "/api/inference/stats.png";
-const CANCELLABLE = ["queued", "running"];
-const JOB_COLUMNS = 9;
-const POLICY_COLUMNS = 6;
-
-/** How far a job is: steps done, the total, and the progress bar's value (full once done). */
-export function jobProgress(job) {
-  const p = job.progress || {};
-  const total = p.total || job.steps || 0;
-  const step = p.step || 0;
-  return { step, total, value: job.status === "done" ? total || 1 : step };
-}
-
-/** One training job; `onCancel(job, button)` is offered while it is queued or running. */
-export function jobRow(job, { onCancel }) {
-  const p = job.progress || {};
-  const { step, total, value } = jobProgress(job);
-  const status = badge(job.status);
-  if (job.error) status.title = job.error;
-  let cancel = null;
-  if (CANCELLABLE.includes(job.status)) {
-    cancel = el("button", { dataset: { act: "cancel" } }, "Cancel");
-    cancel.onclick = () => onCancel(job, cancel);
-  }
-  return el(
-    "tr",
-    { dataset: { job: job.job_id, status: job.status } },
-    el("td", { className: "mono", text: job.job_id }),
-    el("td", { text: job.method }),
-    el("td", {}, status),
-    el(
-      "td",
-      {},
-      el("progress", { max: total || 1, value }),
-      " ",
-      el("span", { className: "step", text: formatSteps(step, total) }),
-    ),
-    el("td", { className: "num", text: formatNumber(p.mean_reward) }),
-    el("td", { className: "num", text: formatPercent(p.success) }),
-    el("td", { className: "num", text: formatEta(p.eta_s, job.status) }),
-    el("td", { className: "mono", text: job.policy_version || (job.error ? job.error.slice(0, 60) : "") }),
-    el("td", {}, cancel),
-  );
-}
-
-/** One registered policy: the active one says so, the others offer `onActivate(policy)`. */
-export function policyRow(policy, { onActivate }) {
-  const m = policy.metrics || {};
-  const state = policy.active
-    ? badge("ok", "active")
-    : el("button", { dataset: { act: "activate" }, onclick: () => onActivate(policy) }, "Activate");
-  return el(
-    "tr",
-    { dataset: { version: policy.version } },
-    el("td", { className: "mono", text: policy.version }),
-    el("td", { text: policy.method }),
-    el("td", { text: policy.created_at }),
-    el("td", { className: "num", text: formatPercent(m.final_success) }),
-    el("td", { className: "num", text: formatNumber(m.final_reward) }),
-    el("td", {}, state),
-  );
-}
-
-/** The jobs table, newest first. */
-export function jobRows(jobs, actions) {
-  if (!jobs.length) return [emptyRow(JOB_COLUMNS, "No training jobs yet.")];
-  return jobs
-    .slice()
-    .reverse()
-    .map((job) => jobRow(job, actions));
-}
-
-/** The policies table, newest first. */
-export function policyRows(policies, actions) {
-  if (!policies.length) return [emptyRow(POLICY_COLUMNS, "No policies yet: train one above.")];
-  return policies
-    .slice()
-    .reverse()
-    .map((p) => policyRow(p, actions));
-}
-
-/** The body of a `POST /api/train` from the form's values (no steps: the server's default). */
-export function trainRequest(method, stepsText) {
-  const steps = Number.parseInt(stepsText, 10);
-  return Number.isFinite(steps) ? { method, steps } : { method };
-}
 
 /** Poll `GET path` and redraw `tbody` with `rows(answer)` only when the answer changed. */
 function tableRefresher(path, tbody, rows) {
@@ -122,21 +37,43 @@ function tableRefresher(path, tbody, rows) {
   };
 }
 
-/** The success plot, shown exactly when the server answers it with an image. */
-function statsRefresher() {
+/** Why a chart fetch failed, in the server's words when it sent some. */
+async function statsFailure(res) {
+  if (!res) return "the studio did not answer";
+  try {
+    const body = await res.json();
+    if (body?.detail) return typeof body.detail === "string" ? body.detail : JSON.stringify(body.detail);
+  } catch {
+    // not JSON: say the status
+  }
+  return `HTTP ${res.status}`;
+}
+
+/** The success plot: fetched every 10 s; after a failure the last image stays, one line says
+ * why, and the next try waits longer (`statsDelay`). */
+function startStats() {
   let version = "";
-  return async () => {
-    let res;
+  let failures = 0;
+  const tick = async () => {
+    let res = null;
     try {
       res = await fetch(STATS_URL, { method: "GET", cache: "no-store" });
     } catch {
       res = null;
     }
-    const figure = $("#stats-figure");
+    const note = $("#stats-note");
     if (!res || !res.ok || !(res.headers.get("content-type") || "").startsWith("image/")) {
-      figure.hidden = true;
+      note.textContent = statsNote(await statsFailure(res), failures);
+      note.hidden = false;
+      $("#stats-plot").hidden = !$("#stats-plot").src; // the last image stays, if there was one
+      $("#stats-figure").hidden = false;
+      window.setTimeout(tick, statsDelay(failures));
+      failures += 1;
       return;
     }
+    failures = 0;
+    note.hidden = true;
+    note.textContent = "";
     const blob = await res.blob();
     const seen = `${blob.size}:${res.headers.get("etag") || res.headers.get("last-modified") || ""}`;
     if (seen !== version) {
@@ -145,11 +82,41 @@ function statsRefresher() {
       if (img.src.startsWith("blob:")) URL.revokeObjectURL(img.src);
       img.src = URL.createObjectURL(blob);
     }
-    figure.hidden = false;
+    $("#stats-plot").hidden = false;
+    $("#stats-figure").hidden = false;
+    window.setTimeout(tick, statsDelay(0));
+  };
+  tick();
+}
+
+/** The demos check under the start form: asked again whenever method or selection change. */
+function needsChecker() {
+  let asked = 0;
+  const show = (needs) => {
+    const state = submitState(needs);
+    const line = $("#train-needs");
+    line.textContent = state.text;
+    line.className = `needs ${state.kind}`;
+    line.dataset.ready = needs && !needs.error ? String(Boolean(needs.ready)) : "";
+    $("#train-start").disabled = state.disabled;
+    $("#train-available").hidden = !state.offerAvailable;
+  };
+  return async () => {
+    const mine = ++asked;
+    const method = $("#train-method").value;
+    const selection = $("#train-selection").value;
+    const query = new URLSearchParams({ method, selection });
+    let needs;
+    try {
+      needs = await api(`/api/train/requirements?${query}`);
+    } catch (err) {
+      needs = { error: errorText(err) };
+    }
+    if (mine === asked) show(needs); // a slower, older answer never overwrites a newer one
   };
 }
 
-/** Wire the training panel: the start form, the job and policy tables, the plot. */
+/** Wire the training panel: the demos check, the start form, the job and policy tables, the plot. */
 export function main() {
   const jobActions = {
     onCancel: (job, button) => {
@@ -172,27 +139,38 @@ export function main() {
   const refreshPolicies = tableRefresher("/api/policies", "#policies tbody", (policies) =>
     policyRows(policies, policyActions),
   );
-  const refreshStats = statsRefresher();
+  const checkNeeds = needsChecker();
   const refresh = () => {
     refreshJobs();
     refreshPolicies();
   };
 
+  $("#train-method").addEventListener("change", checkNeeds);
+  $("#train-selection").addEventListener("change", checkNeeds);
+  $("#train-available").addEventListener("click", () => {
+    $("#train-selection").value = "available";
+    checkNeeds();
+  });
   $("#train-form").addEventListener("submit", (ev) => {
     ev.preventDefault();
     const button = $("#train-start");
     button.disabled = true;
     guarded("Starting training", async () => {
-      const body = trainRequest($("#train-method").value, $("#train-steps").value);
+      const body = trainRequest(
+        $("#train-method").value,
+        $("#train-steps").value,
+        $("#train-selection").value,
+      );
       const job = await api("/api/train", { method: "POST", body });
       toast(`Training job ${job.job_id} is ${job.status}`, "ok");
     }).finally(() => {
-      button.disabled = false;
+      checkNeeds(); // enables Start again exactly when the demos allow it
       refresh();
     });
   });
+  checkNeeds();
   refresh();
-  refreshStats();
+  startStats();
   window.setInterval(refresh, POLL_MS);
-  window.setInterval(refreshStats, STATS_POLL_MS);
+  window.setInterval(checkNeeds, NEEDS_POLL_MS);
 }

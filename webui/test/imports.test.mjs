@@ -5,7 +5,7 @@ import { test } from "node:test";
 
 const JS = new URL("../js/", import.meta.url);
 const MODULES = readdirSync(JS).filter((name) => name.endsWith(".js"));
-const PAGES = ["landing.js", "training.js", "queue.js", "xr.js", "viser_signin.js"];
+const PAGES = ["landing.js", "training.js", "inference.js", "queue.js", "xr.js", "viser_signin.js"];
 
 test("every module imports without a document or window and defines no globals", async () => {
   assert.equal(typeof globalThis.document, "undefined");

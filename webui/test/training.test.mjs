@@ -2,7 +2,18 @@
 import assert from "node:assert/strict";
 import { test } from "node:test";
 
-import { jobProgress, jobRow, jobRows, policyRow, policyRows, trainRequest } from "../js/training.js";
+import {
+  jobNoteRow,
+  jobProgress,
+  jobRow,
+  jobRows,
+  policyRow,
+  policyRows,
+  statsDelay,
+  statsNote,
+  submitState,
+  trainRequest,
+} from "../js/training_views.js";
 import { withDocument } from "./fake_dom.mjs";
 
 const running = {
@@ -39,12 +50,25 @@ test("jobRow: cells, progress bar and a Cancel button while the job can be cance
     assert.deepEqual(cancelled, [["j1", button]]);
   }));
 
-test("jobRow: a failed job says why in the badge's title and the last cell, without Cancel", () =>
+test("jobRow: a failed job says why in the badge's title and, whole, in a row beneath", () =>
   withDocument(() => {
     const error = "no trainer service is reachable on the bus <script>alert(1)</script>".repeat(2);
-    const row = jobRow({ job_id: "j2", method: "ref", status: "failed", error }, { onCancel: () => {} });
+    const failed = { job_id: "j2", method: "ref", status: "failed", error };
+    const row = jobRow(failed, { onCancel: () => {} });
     assert.equal(row.querySelector(".badge").title, error);
-    assert.equal(row.children[7].textContent, error.slice(0, 60));
+    assert.equal(row.children[7].textContent, "");
+    const note = jobNoteRow(failed);
+    assert.equal(note.textContent, error, "the whole error, not cut");
+    assert.equal(note.children[0].colSpan, 9);
+    assert.equal(note.children[0].className, "note error");
+    assert.equal(note.dataset.noteFor, "j2");
+    assert.equal(note.querySelector("script"), null);
+    assert.equal(jobNoteRow(running), null);
+    const rows = jobRows([running, failed], { onCancel() {} });
+    assert.deepEqual(
+      rows.map((r) => r.dataset.job || `note:${r.dataset.noteFor}`),
+      ["j2", "note:j2", "j1"],
+    );
     assert.equal(row.querySelector("button"), null);
     assert.equal(row.querySelector("script"), null, "the error text is text, not markup");
     assert.equal(row.children[4].textContent, "–");
@@ -83,8 +107,53 @@ test("jobRows and policyRows list the newest first, or say the table is empty", 
     assert.equal(policyRows([], {})[0].textContent, "No policies yet: train one above.");
   }));
 
-test("trainRequest sends steps only when the field holds a number", () => {
-  assert.deepEqual(trainRequest("rl", "4096"), { method: "rl", steps: 4096 });
-  assert.deepEqual(trainRequest("ref", ""), { method: "ref" });
-  assert.deepEqual(trainRequest("ref", "many"), { method: "ref" });
+test("trainRequest sends the selection, and steps only when the field holds a number", () => {
+  assert.deepEqual(trainRequest("rl", "4096"), { method: "rl", selection: "config", steps: 4096 });
+  assert.deepEqual(trainRequest("ref", "", "available"), { method: "ref", selection: "available" });
+  assert.deepEqual(trainRequest("ref", "many", "faults"), { method: "ref", selection: "faults" });
+});
+
+const dayOne = {
+  method: "ref",
+  selection: "config",
+  uses_demos: true,
+  strict: true,
+  ready: false,
+  total: 1,
+  message: "REF needs 100 accepted random-scene VR demos (you have 1: record 99 more).",
+};
+
+test("submitState: Start waits for the demos; too few but some offers what there is", () => {
+  assert.deepEqual(submitState(dayOne), {
+    disabled: true,
+    kind: "warn",
+    text: dayOne.message,
+    offerAvailable: true,
+  });
+  const none = submitState({ ...dayOne, total: 0 });
+  assert.equal(none.disabled, true);
+  assert.equal(none.offerAvailable, false, "nothing to take");
+  const nothingAtAll = submitState({ ...dayOne, strict: false, total: 0, selection: "faults" });
+  assert.deepEqual([nothingAtAll.disabled, nothingAtAll.offerAvailable], [true, false]);
+  const ready = submitState({ ...dayOne, ready: true, message: "REF trains on what there is: 1" });
+  assert.deepEqual(ready, {
+    disabled: false,
+    kind: "ok",
+    text: "REF trains on what there is: 1",
+    offerAvailable: false,
+  });
+  assert.equal(submitState(null).disabled, false, "no answer yet: the server decides");
+  const failed = submitState({ error: "HTTP 500" });
+  assert.deepEqual([failed.disabled, failed.text], [false, "Could not check the demos: HTTP 500"]);
+});
+
+test("statsDelay and statsNote: one line after a failure, the wait doubling up to 5 min", () => {
+  assert.deepEqual([0, 1, 2, 3, 4, 5, 6, 50].map(statsDelay), [
+    10000, 20000, 40000, 80000, 160000, 300000, 300000, 300000,
+  ]);
+  assert.equal(statsNote("", 3), "");
+  assert.equal(
+    statsNote("'yerr' must not contain negative values", 1),
+    "The success chart is unavailable: 'yerr' must not contain negative values (next try in 20 s).",
+  );
 });
