@@ -2,7 +2,8 @@
 
 import typer
 
-from demos_store.cli import demos_app, faults_app
+from demos_store.cli import faults_app
+from server.demos_cli import demos_app  # + the studio's policy versions (effort)
 from server.bus_cli import bus_app
 from server.serve import serve_command
 from trainer.cli import experiment_command, train_command
