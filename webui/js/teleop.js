@@ -64,10 +64,15 @@ export class TeleopSocket {
     return this.ws?.readyState === WebSocket.OPEN;
   }
 
-  /** One pose message; dropped (not queued) when the socket is down or backed up. */
-  sendPose(t, position, xyzw, squeeze, trigger) {
+  /**
+   * One pose message; dropped (not queued) when the socket is down or backed up. `device`
+   * (gamepad, spacemouse, keyboard; default webxr) labels the steps and the recording.
+   */
+  sendPose(t, position, xyzw, squeeze, trigger, device = undefined) {
     if (!this.open || this.ws.bufferedAmount > 64 * 1024) return false;
-    this.ws.send(JSON.stringify({ type: "pose", t, position, xyzw, squeeze, trigger }));
+    const msg = { type: "pose", t, position, xyzw, squeeze, trigger };
+    if (device) msg.device = device;
+    this.ws.send(JSON.stringify(msg));
     this.sent += 1;
     return true;
   }

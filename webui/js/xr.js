@@ -4,10 +4,12 @@
 // session streams the right controller's grip pose, squeeze (clutch) and trigger (recording) to
 // the server once per XR frame over the teleop WebSocket; the gripper follows the server's
 // `state` answers, never the controller directly, so what the operator sees is what the env did.
+// Without a headset a gamepad, a 3D mouse or held keys drive it from the page (desk_drive.js).
 // `pageOptions` and `controllerReading` are pure; `main()` (xr.html) builds and runs the client.
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { adoptTokenFromUrl, api, errorText, getOperator, guarded, toast } from "./api.js";
+import { DeskDriver } from "./desk_drive.js";
 import { Hud } from "./hud.js";
 import { StudioScene } from "./scene3d.js";
 import { TeleopSocket } from "./teleop.js";
@@ -131,6 +133,7 @@ export async function main() {
   const view = createView();
   const { renderer, studio, hud, marker } = view;
   let socket = null;
+  let driver = null; // the desktop drive panel (gamepad, 3D mouse, keys), once the socket is up
   let episode = null;
   const notes = new Map(); // HUD lines below the state: connection, emulation help
 
@@ -144,6 +147,7 @@ export async function main() {
     status.session = { ...status.session, state };
     episode = state.episode;
     studio.setTcp(state.tcp);
+    driver?.onState(state);
     redrawHud();
     // A reset (VR: a new random scene) changes the geometry: fetch it again.
     if (newEpisode) loadScene();
@@ -213,16 +217,21 @@ export async function main() {
 
   renderer.setAnimationLoop((time, frame) => {
     if (frame) streamController(time, frame);
-    else view.orbit.update();
+    else {
+      view.orbit.update();
+      driver?.frame(time);
+    }
     renderer.render(view.scene, view.camera);
   });
   renderer.xr.addEventListener("sessionstart", () => {
     status.presenting = true;
+    if (driver) driver.active = false;
     view.placeScene(true);
     $("#enter-vr").textContent = "Exit VR";
   });
   renderer.xr.addEventListener("sessionend", () => {
     status.presenting = false;
+    if (driver) driver.active = true;
     marker.visible = false;
     view.placeScene(false);
     $("#enter-vr").textContent = "Enter VR";
@@ -288,6 +297,16 @@ export async function main() {
   }
   redrawHud();
   connectSocket();
+  driver = new DeskDriver({
+    root: $("#drive"),
+    sessionId: status.sessionId,
+    socket,
+    getGamepads: () => (navigator.getGamepads ? navigator.getGamepads() : []),
+    onState: applyState,
+  });
+  driver.attachKeys(window);
+  driver.onState(status.session.state);
+  status.drive = driver.stats;
   window.setInterval(poll, POLL_MS);
   status.ready = true;
 }
