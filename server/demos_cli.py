@@ -8,10 +8,20 @@ which this module points at `server.core.effort.data_dir_versions`: the versions
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from pathlib import Path
+
 from demos_store.cli import demos_app
-from demos_store.effort_versions import set_version_source
-from server.core.effort import data_dir_versions
+from demos_store.effort_versions import VersionInput, set_version_source
 
-set_version_source(data_dir_versions)
 
-__all__ = ["demos_app"]
+def studio_versions(data_dir: Path) -> Sequence[VersionInput]:
+    """Imported when effort or export runs, so `demos list` stays as quick as before."""
+    from server.core.effort import data_dir_versions
+
+    return data_dir_versions(data_dir)
+
+
+set_version_source(studio_versions)
+
+__all__ = ["demos_app", "studio_versions"]
