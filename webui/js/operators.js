@@ -46,7 +46,12 @@ export function operatorRow(o, { onSelect, me = false, selected = false } = {}) 
     el(
       "td",
       {},
-      el("button", { text: name, attrs: { title: "show this operator's demos" }, on: { click: () => onSelect?.(o.operator) } }),
+      el("button", {
+        text: name,
+        disabled: !o.operator, // episodes stored without a name have no page of their own
+        attrs: { title: "show this operator's demos" },
+        on: { click: () => onSelect?.(o.operator) },
+      }),
       me && el("span", { className: "badge ok", text: "you" }),
     ),
     cell(String(o.demos_recorded), true),

@@ -60,6 +60,9 @@ test("operatorRows: one row each, the name opens the demos, 'you' marks this bro
     assert.match(a.querySelectorAll("td")[5].getAttribute("title"), /1 by first → last step/);
     a.querySelector("button").click();
     assert.deepEqual(opened, ["ana"]);
+    const [nameless] = operatorRows([{ ...ana, operator: "" }]);
+    assert.equal(nameless.querySelector("button").disabled, true);
+    assert.equal(nameless.querySelector("button").textContent, "(no name)");
     const [empty] = operatorRows([]);
     assert.match(empty.textContent, /No demos recorded/);
   }));
