@@ -36,6 +36,7 @@ from twin.perception.icp import icp_batch
 from twin.perception.models import PartModel
 from twin.perception.register import DepthGrid, _interior, hypotheses, render, score
 from twin.perception.roi import part_mask
+from twin.perception.turns import resolve_turn
 
 
 def face_dims(model: PartModel) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float, float]]:
@@ -284,9 +285,12 @@ class RgbdEstimator(PoseEstimator):
     min_confidence: float = 0.35
     min_score: float = 30.0
     icp_points: int = 300
+    icp_iterations: int = 8
+    icp_prune: tuple[int, float] | None = None  # (iteration, share of the best's inliers)
     score_top: int = 2  # per segment and model, by ICP inliers
     slack: float = 0.008  # m a segment may exceed a face (noise, flying pixels)
     max_splits: int = 3  # parts explained one after another in one segment
+    resolve_turns: bool = True  # near-square sections: the face up from the top's width
     name: str = "rgbd"
 
     def estimate(self, observation: Observation, models: list[PartModel]) -> PerceptionResult:
@@ -338,9 +342,10 @@ class RgbdEstimator(PoseEstimator):
                     nrm[sub],
                     model,
                     np.array(poses),
-                    iterations=8,
+                    iterations=self.icp_iterations,
                     max_distance=(0.01, 0.003),
                     return_inliers=True,
+                    prune=self.icp_prune,
                 )
                 for k in np.argsort(-inliers)[: self.score_top]:
                     s = score(grid, model, refined[k], cells)
@@ -353,6 +358,8 @@ class RgbdEstimator(PoseEstimator):
                         best = (rank, s, model, refined[k])
             if best is not None:
                 _, s, model, pose = best
+                if self.resolve_turns and model.faces:
+                    pose, _ = resolve_turn(pose, model, region, obs.intrinsics)
                 found.append((Estimate(model.name, s.confidence, pose, len(seg), s.value), model))
                 rest = seg[~_near_surface(pts, pose, model, 0.004)]
                 if depth < self.max_splits and len(rest) >= max(250, 0.25 * len(seg)):
