@@ -11,10 +11,19 @@ from __future__ import annotations
 
 import contextlib
 from typing import Any
+from urllib.parse import quote
 
 from server.core.session_events import SessionEvent
 
 UNDO_DEFAULT = 5  # steps: about 0.2 s of robot time, a typical overshoot
+
+
+def desktop_client_note(session_id: str) -> str:
+    """Where a gamepad or 3D mouse can drive this session: viser cannot read them."""
+    return (
+        "Gamepad, 3D mouse or hold-to-move keys: this page cannot read them (viser runs no "
+        f"custom JS); drive from the [desktop client](/xr.html?session={quote(session_id)})."
+    )
 
 
 class EditControls:
@@ -39,6 +48,7 @@ class EditControls:
             )  # fmt: skip
             self._trim = gui.add_button("Trim take", disabled=True)
             self._trim.on_click(lambda _: view.guard(self._do_trim))
+            gui.add_markdown(desktop_client_note(self.session.id))
         self._shown: tuple[Any, ...] | None = None
         self._registered = False  # the frontend has listed this tab (it does after building)
         self._refresh(self.session.state())

@@ -23,6 +23,12 @@ def test_undo_and_trim_buttons_edit_the_take(studio, frontend):  # noqa: F811
             lambda x: x["type"] == "GuiButtonMessage" and x["props"]["label"] == "Undo steps"
         )
         assert undo["props"]["disabled"]  # nothing to undo while idle
+        client.wait_for(  # the page says where a gamepad can drive this session
+            lambda x: (
+                x["type"] == "GuiMarkdownMessage"
+                and f"/xr.html?session={session.id}" in x["props"].get("_markdown", "")
+            )
+        )
         mark = client.mark()
         session.recording_command("start")
         for key in ("U", "I", "J", "U", "N"):
