@@ -43,12 +43,13 @@ class Studio:
     log_path: Path
     process: subprocess.Popen
     viser_port: int = 0  # viser's internal port (127.0.0.1 only; browsers use /viser/)
+    link: str = ""  # the studio link with #token=... it printed (only when it made the token)
     client: httpx.Client = field(init=False)
 
     def __post_init__(self) -> None:
         self.client = httpx.Client(
             base_url=self.base_url,
-            headers={"Authorization": f"Bearer {self.token}"},
+            headers={"Authorization": f"Bearer {self.token}"} if self.token else {},
             timeout=scaled(30.0),
         )
 
@@ -104,12 +105,19 @@ class Studio:
             return "(no log)"
 
 
-def start_studio(tmp: Path, token: str = "e2e-token", host: str = "127.0.0.1") -> Studio:
-    """Start `avstudio serve` and wait until `GET /api/health` answers (on 127.0.0.1)."""
+def start_studio(tmp: Path, token: str | None = "e2e-token", host: str = "127.0.0.1") -> Studio:
+    """Start `avstudio serve` and wait until `GET /api/health` answers (on 127.0.0.1).
+
+    ``token=None`` starts it as `make run` does on a fresh data directory: the studio makes
+    its own token and prints it once in the studio link, which ``studio.link`` then holds.
+    """
     api_port, viser_port = free_port(), free_port()
     data_dir = tmp / "data"
     log_path = tmp / "serve.log"
-    env = {**os.environ, "AVSTUDIO_TOKEN": token, "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env.pop("AVSTUDIO_TOKEN", None)
+    if token is not None:
+        env["AVSTUDIO_TOKEN"] = token
     env.setdefault("OMP_NUM_THREADS", "1")
     cmd = [
         sys.executable,
@@ -124,8 +132,7 @@ def start_studio(tmp: Path, token: str = "e2e-token", host: str = "127.0.0.1") -
         str(viser_port),
         "--data-dir",
         str(data_dir),
-        "--token",
-        token,
+        *(["--token", token] if token is not None else []),
         "--zenoh-listen",
         f"tcp/127.0.0.1:{free_port()}",
     ]
@@ -133,7 +140,9 @@ def start_studio(tmp: Path, token: str = "e2e-token", host: str = "127.0.0.1") -
     process = subprocess.Popen(
         cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
     )
-    studio = Studio(f"http://127.0.0.1:{api_port}", token, data_dir, log_path, process, viser_port)
+    studio = Studio(
+        f"http://127.0.0.1:{api_port}", token or "", data_dir, log_path, process, viser_port
+    )
 
     def healthy() -> bool:
         if process.poll() is not None:
@@ -150,7 +159,19 @@ def start_studio(tmp: Path, token: str = "e2e-token", host: str = "127.0.0.1") -
     except AssertionError as late:
         stop_studio(studio)
         raise RuntimeError(f"{late}:\n{studio.log_tail()}") from None
+    if token is None:
+        studio.link = wait_for(lambda: _printed_link(studio), 30, 0.1, "the studio link")
+        studio.token = studio.link.split("#token=", 1)[1]
+        studio.client.headers["Authorization"] = f"Bearer {studio.token}"
     return studio
+
+
+def _printed_link(studio: Studio) -> str | None:
+    """The `studio (web UI): URL#token=...` line of the start banner, once it is printed."""
+    for line in studio.log_path.read_text(errors="replace").splitlines():
+        if "studio (web UI):" in line and "#token=" in line:
+            return line.split("studio (web UI):", 1)[1].strip()
+    return None
 
 
 def stop_studio(studio: Studio) -> None:
