@@ -52,6 +52,8 @@ PROCESS_MODULES = {
     "demos_store/test_stream_processes.py", "demos_store/test_crash.py",
     "demos_store/test_faults.py", "demos_store/test_outbox.py", "demos_store/test_read_only.py",
     "server/core/test_seeding.py", "server/test_bus_router.py", "twin/test_cli.py",
+    # `avstudio perceive --studio` against a real `avstudio serve`; the root's lazy imports
+    "twin/perception/test_studio_client.py", "server/test_cli.py",
 }  # fmt: skip
 
 

@@ -6,12 +6,21 @@ held grasp, collision along the motion, potential-based shaping; :mod:`twin.env_
 What a version id fixes, and when a change needs a new one: :mod:`twin.versions`.
 """
 
+import importlib
+from typing import Any
+
 import gymnasium
 
-from twin.env import BinPickingEnv
-from twin.env_config import EnvConfig, EnvConfigError
-from twin.env_v2 import BinPickingEnvV2
-from twin.scene import SceneConfig
+# Loaded on first use (PEP 562): `import twin` is also what every `twin.*` import runs, and the
+# env modules pull in MuJoCo and trimesh (≈ 3 s on a busy machine); `avstudio perceive
+# --studio`, `--help` and the perception core need none of them.
+_LAZY = {
+    "BinPickingEnv": "twin.env",
+    "BinPickingEnvV2": "twin.env_v2",
+    "EnvConfig": "twin.env_config",
+    "EnvConfigError": "twin.env_config",
+    "SceneConfig": "twin.scene",
+}
 
 ENV_ID = "avstudio/BinPicking-v1"
 ENV_ID_V2 = "avstudio/BinPicking-v2"
@@ -34,3 +43,12 @@ __all__ = [
     "EnvConfigError",
     "SceneConfig",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'twin' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value

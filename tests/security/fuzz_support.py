@@ -12,9 +12,10 @@ Expected answers that are not failures, each for a reason a schema cannot carry:
 - ``POST /api/train`` and ``POST /api/train/{job_id}/cancel`` answer their documented 503
   while no trainer service is on the bus; the fuzz studio runs without one, since a real
   one would train on every accepted request.
-- ``POST /api/scenes``: a form that matches the schema can still hold a file that is not a
-  readable cloud, depth image or snapshot (or a depth PNG without ``depth_scale`` and
-  ``intrinsics``); the documented 422 says so, and valid-data acceptance allows it.
+- ``POST /api/scenes`` and ``POST /api/perceive``: a form that matches the schema can still
+  hold a file that is not a readable cloud, depth image or snapshot (or a depth PNG without
+  ``depth_scale`` and ``intrinsics``); the documented 422 says so, and valid-data acceptance
+  allows it.
 
 Nothing is excluded: the OpenAPI holds no long-poll or WebSocket operation (the XR socket and
 the viser proxy are not in it), and what the fuzzer creates or deletes is its own studio's.
@@ -42,7 +43,7 @@ include-name = ["POST /api/train", "POST /api/train/{job_id}/cancel"]
 checks.not_a_server_error.expected-statuses = ["2xx", "3xx", "4xx", "503"]
 
 [[operations]]
-include-name = "POST /api/scenes"
+include-name = ["POST /api/scenes", "POST /api/perceive"]
 checks.positive_data_acceptance.expected-statuses = ["2xx", "401", "403", "409", "422"]
 """
 

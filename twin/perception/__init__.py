@@ -31,7 +31,8 @@ Adapters to the twin (they may import its env, sensor and snapshots):
 - ``thumbnail``: a top-view PNG of a snapshot
 - ``synthetic``, ``packed``, ``structured_light``: the twin's scenes as BOP sets (packed
   boxes in a foreign tote, a structured-light sensor with colour)
-- ``cli``: ``avstudio perceive``
+- ``cli``: ``avstudio perceive``; ``studio_client``: its ``--studio URL`` mode (stdlib HTTP to
+  a running studio's ``POST /api/perceive``)
 """
 
 from twin.perception.errors import PerceptionError

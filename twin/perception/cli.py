@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Annotated
 
 import numpy as np
@@ -10,7 +11,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from demos_store.cli_exit import fail  # the house CLI failure (stdlib + typer only)
+from demos_store.cli_exit import RUNTIME, fail  # the house CLI failure (stdlib + typer only)
 from twin.perception.errors import PerceptionError
 
 console = Console()
@@ -89,14 +90,43 @@ def perceive_command(
         str | None, typer.Option(help="Colour PNG aligned with --depth (splits touching parts).")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    studio: Annotated[
+        str | None,
+        typer.Option(
+            help="A running studio's URL (http://host:8000): it perceives the scan with its "
+            "models built once; --model/--bin-model FILEs are in its <data-dir>/models/."
+        ),
+    ] = None,
+    token: Annotated[
+        str | None,
+        typer.Option(envvar="AVSTUDIO_TOKEN", help="The studio's token (--studio)."),
+    ] = None,
+    data_dir: Annotated[
+        Path,
+        typer.Option(envvar="AVSTUDIO_DATA", help="The studio's data folder: its token file."),
+    ] = Path("data"),
 ) -> None:
     """Detect known parts and print class, confidence and pose (model → camera frame).
 
     Give either --cloud FILE or --depth PNG --depth-scale S --intrinsics fx,fy,cx,cy. The bin
     is found and removed from the scan itself (floor, walls and rims as large planes).
-    `perceive eval --bop DIR` scores the estimator on a BOP-format dataset.
+    `perceive eval --bop DIR` scores the estimator on a BOP-format dataset. With --studio URL
+    a running `avstudio serve` does the work (POST /api/perceive) and this prints its answer.
     """
     if ctx.invoked_subcommand is not None:
+        return
+    if studio is not None:
+        options = {
+            "depth_scale": depth_scale,
+            "intrinsics": intrinsics,
+            "units": units,
+            "drop_invalid": drop_invalid,
+            "min_confidence": min_confidence,
+            "bin": bin_mode,
+            "bin_model": bin_model,
+            "roi": roi,
+        }
+        _perceive_on_studio(studio, token, data_dir, cloud, depth, color, model, options, as_json)
         return
     from twin.perception.generate import load_observation
     from twin.perception.pipeline import perceive, resolve_models
@@ -123,29 +153,62 @@ def perceive_command(
         result = perceive(observation, part_models, estimator)
     except (PerceptionError, OSError) as exc:
         fail(exc)
+    out = {
+        "n_points": result.n_points,
+        "timings_s": {k: round(v, 4) for k, v in result.timings.items()},
+        "parts": [e.to_dict() for e in result.estimates],
+    }
+    rows = [(e.name, e.confidence, e.rotation, e.translation) for e in result.estimates]
+    _print_result(out, rows, result.total_time, as_json)
+
+
+def _print_result(out: dict, rows: list, total_s: float, as_json: bool) -> None:
+    """The `--json` object or the table; one printer for the local and the --studio path."""
     if as_json:
-        out = {
-            "n_points": result.n_points,
-            "timings_s": {k: round(v, 4) for k, v in result.timings.items()},
-            "parts": [e.to_dict() for e in result.estimates],
-        }
         typer.echo(json.dumps(out))
         return
-    if not result.estimates:
-        console.print(f"no known part found in {result.n_points} points")
+    if not rows:
+        console.print(f"no known part found in {out['n_points']} points")
         return
-    table = Table(title=f"{len(result.estimates)} parts ({result.total_time:.2f} s)")
+    table = Table(title=f"{len(rows)} parts ({total_s:.2f} s)")
     for col in ("class", "confidence", "rotation (model → camera)", "translation (m)"):
         table.add_column(col)
-    for e in result.estimates:
-        rot = "\n".join(" ".join(f"{v:+.4f}" for v in row) for row in e.rotation)
+    for name, confidence, rotation, translation in rows:
+        rot = "\n".join(" ".join(f"{v:+.4f}" for v in row) for row in np.asarray(rotation))
         table.add_row(
-            e.name,
-            f"{e.confidence:.2f}",
+            name,
+            f"{confidence:.2f}",
             rot,
-            " ".join(f"{v:+.4f}" for v in np.asarray(e.translation)),
+            " ".join(f"{v:+.4f}" for v in np.asarray(translation)),
         )
     console.print(table)
+
+
+def _perceive_on_studio(url, token, data_dir, cloud, depth, color, model, options, as_json):
+    """``--studio URL``: the scan's estimates from a running studio (stdlib HTTP only)."""
+    from twin.perception.studio_client import (
+        StudioUnreachable,
+        model_fields,
+        perceive_remote,
+        studio_token,
+    )
+
+    try:
+        form = {**options, "model": model_fields(model)}
+        reply = perceive_remote(
+            url, studio_token(token, data_dir), cloud=cloud, depth=depth, color=color, form=form
+        )
+        parts = reply["parts"]
+        out = {"n_points": reply["n_points"], "timings_s": reply["timings_s"], "parts": parts}
+        rows = [(p["class"], p["confidence"], p["rotation"], p["translation"]) for p in parts]
+        total = float(reply.get("total_s", sum(reply["timings_s"].values())))
+    except PerceptionError as exc:
+        fail(exc)
+    except StudioUnreachable as exc:
+        fail(exc, RUNTIME)
+    except (KeyError, TypeError, ValueError) as exc:
+        fail(f"the studio at {url} sent an answer this CLI cannot read ({exc})", RUNTIME)
+    _print_result(out, rows, total, as_json)
 
 
 def eval_command(
