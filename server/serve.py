@@ -93,6 +93,15 @@ def serve_command(
             "or XR socket has shown it for this long; its recording is kept as pending.",
         ),
     ] = 60.0,
+    warm_perception: Annotated[
+        bool,
+        typer.Option(
+            "--warm-perception/--no-warm-perception",
+            envvar="AVSTUDIO_WARM_PERCEPTION",
+            help="Build the built-in part models in a background thread at start, so the first "
+            "scan (POST /api/perceive, /api/scenes) does not pay them; default: on first use.",
+        ),
+    ] = False,
 ) -> None:
     """Start the operator studio: REST API + web pages, viser scenes, Zenoh, the store."""
     # here, not at the top: every other `avstudio` command (and --help) imports this module,
@@ -157,6 +166,8 @@ def serve_command(
         ViserFrontend(studio, host="127.0.0.1", port=viser_port)
         studio.tabs.start()  # closes the sessions whose tab has gone (server.core.tab_sessions)
         app = create_app(studio)
+        if warm_perception:  # a daemon thread: the API answers while it builds
+            app.state.perception.warm_in_background()
         _banner(studio)
         uvicorn.Server(
             uvicorn.Config(app, host=host, port=api_port, log_level="warning", **ssl)
