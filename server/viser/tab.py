@@ -36,7 +36,6 @@ from server.core.teleop import KEY_SCALE_RANGE, KEYMAP, RECORD_KEY, TeleopError,
 from server.viser.av_view import AvView
 from server.viser.camera import CameraControls
 from server.viser.edit_controls import EditControls
-from server.viser.edit_controls import EditControls
 from server.viser.panel import Panel
 from server.viser.scene import (
     GRIPPER_COLOUR,
@@ -53,6 +52,7 @@ from server.viser.training import TrainingPanel
 
 log = logging.getLogger("avstudio.viser")
 REPLAY_COLOUR = (120, 160, 255)
+PANEL_PERIOD_S = 0.05  # the panel redraws at most 20 times a second while steps stream in
 
 
 def keymap_markdown() -> str:
@@ -76,12 +76,14 @@ class ClientView:
         self._lit = False
         self._noted_episode = 0  # the episode whose "keys are ignored" note was shown
         self._last_panel = 0.0
+        self._flush_pending = False
         self.av_view: AvView | None = None
         scheduler = getattr(frontend, "scheduler", None) or ThreadScheduler()
         self.countdown = Countdown(scheduler, self._on_countdown, self._countdown_done)
         self._build_gui()
         self._build_scene()
         self._remove_listener = session.add_listener(self._on_event)
+        self._catch_up()  # a key pressed while the tab was built stepped unseen
         self.training = TrainingPanel(self)  # training progress and the policy-preview ghost
 
     # -- scene ---------------------------------------------------------------------------
@@ -157,9 +159,6 @@ class ClientView:
         self.camera = CameraControls(self.client, session.state()["tcp"]["position"])
         self.policy_controls = PolicyControls(self)  # "Policy drives" / "Hand back"
         self.edit_controls = EditControls(self)  # "Fix the take": undo, re-record, trim
-        self.edit_controls = EditControls(self)  # "Fix the take": undo, re-record, trim
-        self.edit_controls = EditControls(self)  # "Fix the take": undo, re-record, trim
-        # undo / trim / re-record before accepting: server.viser.edit_controls mounts here
         with gui.add_folder("Keyboard teleop", expand_by_default=False):
             gui.add_markdown(keymap_markdown())
         self._commands = []
@@ -257,13 +256,28 @@ class ClientView:
             self._lit = bool(state["success"])
             show_success(self._area, self._target, self._lit)  # the band and the part light up
         now = time.monotonic()
-        if kind != "step" or now - self._last_panel > 0.05 or state["done"]:
+        if kind != "step" or now - self._last_panel > PANEL_PERIOD_S or state["done"]:
             self._last_panel = now
             self.panel.update(state, self.countdown.remaining)
             self.camera.follow(tcp["position"])
+        elif not self._flush_pending:  # throttled: the last step of a burst still shows
+            self._flush_pending = True
+            timer = threading.Timer(PANEL_PERIOD_S, self._catch_up)
+            timer.daemon = True
+            timer.start()
         # a start shows in the panel; a stored, accepted or refused demo is worth a toast
         if kind in ("recording", "stored") and event.detail and not event.restarted:
             self.notify("Recording", event.detail, "blue")
+
+    def _catch_up(self) -> None:
+        """Show the session as it is now (after a throttled step, or once the tab is built)."""
+        self._flush_pending = False
+        with contextlib.suppress(Exception):  # the tab may have gone meanwhile
+            state = self.session.state()
+            self._last_panel = time.monotonic()
+            self.panel.update(state, self.countdown.remaining)
+            self.camera.follow(state["tcp"]["position"])
+            self._tcp.position, self._tcp.wxyz = state["tcp"]["position"], state["tcp"]["wxyz"]
 
     # -- replay --------------------------------------------------------------------------
     def replay(self, episode, geo: dict[str, Any] | None, speed: float) -> None:
