@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import uuid
+from typing import Any
 
 from demos_store import Episode
 from server.core.errors import Invalid
@@ -35,7 +36,7 @@ def trim_episode(episode: Episode, start: int, end: int, *, episode_id: str) -> 
     """
     n = episode.n_steps
     check_bounds(start, end, n)
-    arrays = {
+    arrays: dict[str, Any] = {
         name: (value[start : end + 1] if name == "observations" else value[start:end]).copy()
         for name, value in episode.arrays().items()
     }
