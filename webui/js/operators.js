@@ -11,7 +11,7 @@ const TIMING_NAMES = { recording: "recorder's clock", wall_time: "first → last
 export function formatDuration(seconds) {
   if (seconds === null || seconds === undefined) return DASH;
   const s = Math.round(seconds);
-  if (s < 60) return seconds < 10 ? `${seconds.toFixed(1)} s` : `${s} s`;
+  if (s < 60) return seconds < 10 && seconds > 0 ? `${seconds.toFixed(1)} s` : `${s} s`;
   if (s < 3600) return `${Math.floor(s / 60)} min ${String(s % 60).padStart(2, "0")} s`;
   return `${Math.floor(s / 3600)} h ${String(Math.floor((s % 3600) / 60)).padStart(2, "0")} min`;
 }
@@ -107,7 +107,7 @@ export function totalsText(t) {
   return (
     `${t.operators} operator${t.operators === 1 ? "" : "s"} · ${t.demos_recorded} demos ` +
     `(${t.demos_accepted} accepted, ${t.demos_rejected} rejected, ${t.demos_pending} pending) · ` +
-    `${formatDuration(t.human_s)} of human time · ${t.faults_cleared} faults cleared`
+    `${formatDuration(t.human_s)} of human time · ${t.faults_cleared} fault${t.faults_cleared === 1 ? "" : "s"} cleared`
   );
 }
 

@@ -35,6 +35,7 @@ test("formatDuration: seconds, minutes and hours as a person reads them", () => 
   assert.equal(formatDuration(42), "42 s");
   assert.equal(formatDuration(185), "3 min 05 s");
   assert.equal(formatDuration(3720), "1 h 02 min");
+  assert.equal(formatDuration(0), "0 s");
   assert.equal(formatDuration(null), "–");
 });
 
