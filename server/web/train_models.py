@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from server.web import models
 
@@ -17,11 +17,28 @@ DemoSelectionName = Literal["config", "available", "accepted", "faults"]
 
 
 class TrainRequest(models.TrainRequest):
+    """A job: ``demos`` (explicit parts) or a ``selection``, not both."""
+
+    model_config = ConfigDict(  # the rule of `_demos_or_selection`, for the OpenAPI
+        json_schema_extra={
+            "not": {
+                "required": ["demos", "selection"],
+                "properties": {"demos": {"type": "array"}, "selection": {"type": "string"}},
+            }
+        }
+    )
+
     selection: DemoSelectionName | None = Field(
         default=None,
         description="config: the method's parts in full; available: its parts, whatever the "
         "store has; accepted: every accepted demo; faults: every accepted AV fault demo",
     )
+
+    @model_validator(mode="after")
+    def _demos_or_selection(self):
+        if self.demos is not None and self.selection is not None:
+            raise ValueError("give either demos (explicit parts) or selection, not both")
+        return self
 
 
 class TrainJob(models.TrainJob):
