@@ -152,7 +152,7 @@ export class DeskDriver {
       this.device = padMoves ? picked.mapping.name : "keyboard"; // one device per motion
     }
     this.stats.moving = padMoves || keysMove;
-    const msg = this.controller.step(dt, velocity, Number(this.speed.value), this.state?.tcp?.position);
+    const msg = this.controller.step(dt, velocity, Number(this.speed.value), this.state?.tcp);
     if (!msg) return;
     if (this.socket?.sendPose(time, msg.position, msg.xyzw, msg.squeeze, msg.trigger, this.device)) {
       this.stats.sent += 1;

@@ -6,11 +6,13 @@
 // WebXR controller would send them: squeeze held while moving, the pose relative to where the
 // motion began, in XR axes (the server maps XR x -> world x, XR y -> world z, XR z -> world -y).
 // The server's clutch servos the TCP toward it within the env's action limits, so a stick held
-// at full speed cannot outrun the twin: the controller stays at most `maxLead` ahead of the TCP.
+// at full speed cannot outrun the twin: the controller stays at most `maxLead` (and
+// `maxLeadAngle`) ahead of the TCP, so reversing at a wall or at the tilt limit acts at once.
 
 export const MAX_LINEAR = 0.25; // m/s at speed 1: the env's 1 cm per step at 25 steps a second
 export const MAX_ANGULAR = 1.5; // rad/s at speed 1 (the env allows 0.1 rad per step)
 export const MAX_LEAD = 0.03; // m the virtual controller may run ahead of the TCP
+export const MAX_LEAD_ANGLE = 0.2; // rad it may turn ahead (the env refuses tilts past 75°)
 export const MAX_FRAME_S = 0.1; // a longer frame (a hidden tab) integrates as this long
 export const SPEED_RANGE = Object.freeze({ min: 0.05, max: 1, step: 0.05, initial: 0.4 });
 
@@ -88,6 +90,13 @@ export function quatMul([aw, ax, ay, az], [bw, bx, by, bz]) {
   ];
 }
 
+const conj = ([w, x, y, z]) => [w, -x, -y, -z];
+
+/** The rotation angle of a unit quaternion (wxyz), in [0, π]. */
+export function quatAngle(q) {
+  return 2 * Math.atan2(Math.hypot(q[1], q[2], q[3]), Math.abs(q[0]));
+}
+
 /** A world-frame displacement and rotation (wxyz) as an XR-frame pose message part. */
 export function worldToXr(d, q) {
   return { position: [d[0], d[2], -d[1]], xyzw: [q[1], q[3], -q[2], q[0]] };
@@ -95,12 +104,13 @@ export function worldToXr(d, q) {
 
 /** Velocity in, pose messages out (see the module comment). */
 export class VirtualController {
-  constructor({ maxLead = MAX_LEAD } = {}) {
+  constructor({ maxLead = MAX_LEAD, maxLeadAngle = MAX_LEAD_ANGLE } = {}) {
     this.maxLead = maxLead;
+    this.maxLeadAngle = maxLeadAngle;
     this.engaged = false;
     this.d = [0, 0, 0]; // world displacement since the motion began
     this.q = [1, 0, 0, 0]; // world rotation since the motion began (wxyz)
-    this.tcp0 = null;
+    this.tcp0 = null; // the TCP pose {position, wxyz} when the motion began
     this.trigger = 0; // 1: send a trigger press next, 2: then its release
   }
 
@@ -111,7 +121,7 @@ export class VirtualController {
 
   /**
    * One frame: `dt` seconds, a velocity `{translation, rotation}` in [-1, 1] (world frame),
-   * `speed` in (0, 1], the TCP position now (metres, world; null when unknown). Returns the
+   * `speed` in (0, 1], the TCP pose now ({position, wxyz}, world; null when unknown). Returns the
    * message body to send ({position, xyzw, squeeze, trigger}), or null when there is nothing to say.
    */
   step(dt, velocity, speed, tcp = null) {
@@ -122,7 +132,7 @@ export class VirtualController {
       this.engaged = true;
       this.d = [0, 0, 0];
       this.q = [1, 0, 0, 0];
-      this.tcp0 = tcp ? [...tcp] : null;
+      this.tcp0 = tcp ? { position: [...tcp.position], wxyz: [...tcp.wxyz] } : null;
     } else if (!moving) {
       this.engaged = false;
     }
@@ -139,12 +149,20 @@ export class VirtualController {
     return { ...worldToXr(this.d, this.q), squeeze: this.engaged, trigger };
   }
 
-  /** Keep the controller within `maxLead` of where the TCP has got to since the motion began. */
+  /** Keep the controller within the leads of where the TCP has got to since the motion began. */
   _holdLead(tcp) {
     if (!tcp || !this.tcp0) return;
-    const moved = [0, 1, 2].map((i) => tcp[i] - this.tcp0[i]);
+    const moved = [0, 1, 2].map((i) => tcp.position[i] - this.tcp0.position[i]);
     const lead = [0, 1, 2].map((i) => this.d[i] - moved[i]);
     const n = Math.hypot(...lead);
     if (n > this.maxLead) this.d = [0, 1, 2].map((i) => moved[i] + (lead[i] * this.maxLead) / n);
+    const turned = quatMul(tcp.wxyz, conj(this.tcp0.wxyz)); // world rotation since the start
+    let ahead = quatMul(this.q, conj(turned));
+    if (ahead[0] < 0) ahead = ahead.map((v) => -v); // the short way round
+    const angle = quatAngle(ahead);
+    if (angle > this.maxLeadAngle) {
+      const k = this.maxLeadAngle / Math.hypot(ahead[1], ahead[2], ahead[3]);
+      this.q = quatMul(rotvecQuat([ahead[1] * k, ahead[2] * k, ahead[3] * k]), turned);
+    }
   }
 }

@@ -7,6 +7,8 @@ import {
   HeldKeys,
   MAX_LEAD,
   MAX_LINEAR,
+  MAX_LEAD_ANGLE,
+  quatAngle,
   quatMul,
   rotvecQuat,
   VirtualController,
@@ -66,12 +68,12 @@ test("a held velocity moves the controller at speed x MAX_LINEAR, the first mess
 
 test("the controller stays within MAX_LEAD of a TCP that cannot follow", () => {
   const c = new VirtualController();
-  const tcp = [0, 0, 0.2];
+  const tcp = { position: [0, 0, 0.2], wxyz: [1, 0, 0, 0] };
   c.step(0, { translation: [1, 0, 0], rotation: [0, 0, 0] }, 1, tcp);
   let msg;
   for (let i = 0; i < 50; i++) msg = c.step(0.1, { translation: [1, 0, 0], rotation: [0, 0, 0] }, 1, tcp);
   near(xrToWorld(msg.position), [MAX_LEAD, 0, 0], 1e-12); // the TCP is stuck: the lead is capped
-  const moved = [0.05, 0, 0.2]; // now it got 5 cm on: the controller may be 3 cm past that
+  const moved = { position: [0.05, 0, 0.2], wxyz: [1, 0, 0, 0] }; // 5 cm on: 3 cm past that
   for (let i = 0; i < 10; i++) msg = c.step(0.1, { translation: [1, 0, 0], rotation: [0, 0, 0] }, 1, moved);
   near(xrToWorld(msg.position), [0.05 + MAX_LEAD, 0, 0], 1e-12);
 });
@@ -88,4 +90,18 @@ test("rotation integrates in the world frame; the trigger pulses down then up on
   assert.equal(down.squeeze, false);
   assert.equal(c.step(0.016, still, 1).trigger, false); // the release, so the next press is an edge
   assert.equal(c.step(0.016, still, 1), null);
+});
+
+test("the controller turns at most MAX_LEAD_ANGLE ahead of a TCP that cannot turn", () => {
+  const c = new VirtualController();
+  const yawed = rotvecQuat([0, 0, 0.3]); // the TCP starts yawed: leads are relative to it
+  const tcp = { position: [0, 0, 0.2], wxyz: yawed };
+  const spin = { translation: [0, 0, 0], rotation: [1, 0, 0] };
+  c.step(0, spin, 1, tcp);
+  for (let i = 0; i < 40; i++) c.step(0.1, spin, 1, tcp);
+  assert.ok(Math.abs(quatAngle(c.q) - MAX_LEAD_ANGLE) < 1e-9); // stuck TCP: capped lead
+  near(c.q, rotvecQuat([MAX_LEAD_ANGLE, 0, 0]), 1e-9); // about the axis it was turned
+  const turned = { position: tcp.position, wxyz: quatMul(rotvecQuat([0.5, 0, 0]), yawed) };
+  for (let i = 0; i < 40; i++) c.step(0.1, spin, 1, turned); // it turned 0.5 rad meanwhile
+  near(c.q, rotvecQuat([0.5 + MAX_LEAD_ANGLE, 0, 0]), 1e-9);
 });
