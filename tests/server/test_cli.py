@@ -23,6 +23,7 @@ def test_every_sub_command_is_listed_and_loads():
     assert {"--depth", "--studio", "--token"} <= {
         p.opts[0] for p in root.commands["perceive"].params
     }
+    assert "--warm-perception" in {p.opts[0] for p in root.commands["serve"].params}
     assert root.get_command(None, "nothing") is None
 
 
