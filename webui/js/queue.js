@@ -249,7 +249,8 @@ export function main() {
       const mine = claims()[f.id];
       if (!mine || mine.told || !heldByOther(f, getOperator())) continue;
       saveClaim(f.id, { ...mine, told: true });
-      toast(`${f.claimed_by} took fault ${f.id} over: your recordings no longer count for it`, "error", 15000);
+      // stays until clicked away (10 min at most): it may come while the operator looks elsewhere
+      toast(`${f.claimed_by} took fault ${f.id} over: your recordings no longer count for it`, "error", 600000);
     }
   }
 
