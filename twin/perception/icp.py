@@ -7,6 +7,7 @@ of the model), with Cauchy weights; one batched 6×6 solve per iteration for all
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -46,6 +47,7 @@ def icp_batch(
     min_normal_cos: float = 0.5,
     return_inliers: bool = False,
     prune: tuple[int, float] | None = None,
+    which: np.ndarray | None = None,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Point-to-plane ICP for H starting poses at once: (H, 4, 4) refined poses (model →
     camera).
@@ -55,16 +57,20 @@ def icp_batch(
     With ``return_inliers``, also each one's share of points with a compatible match within
     the last distance. ``prune`` = (iteration, ratio): after that many iterations the
     hypotheses under ratio × the best share stop where they are, with a share of -1.
+
+    ``model`` may be a list of models with ``which`` (H,) naming each hypothesis's model:
+    hypotheses of several part types then share one pass (their tables stacked), so the
+    per-call cost of the small array operations is paid once per segment, not per model.
     """
     poses = np.asarray(poses, float)
     h, n = len(poses), len(points)
     final = poses.copy()
     alive = np.arange(h)  # which hypotheses the arrays below hold
     rot, t = poses[:, :3, :3].copy(), poses[:, :3, 3].copy()
-    lookup = model.lookup
-    cols = lookup.columns  # (6, M): sample x, y, z, normal x, y, z
-    sx, sy, sz = lookup.shape
-    lo, inv = lookup.origin / lookup.cell, 1.0 / lookup.cell
+    table = stacked(model if isinstance(model, list | tuple) else [model])
+    pick = np.zeros(h, np.int64) if which is None else np.asarray(which, np.int64)
+    cols, inv = table.columns, 1.0 / table.cell
+    lo, dims, base = table.origins[pick], table.shapes[pick], table.offsets[pick]
     both = np.concatenate([points, normals]).T  # (3, 2n): one product moves both
     active = np.ones(h, bool)
     inliers = np.zeros(h)
@@ -75,16 +81,18 @@ def icp_batch(
             final[gone, :3, :3], final[gone, :3, 3] = rot[~keep], t[~keep]
             sel = np.flatnonzero(keep)
             alive, rot, t, active, inliers = alive[sel], rot[sel], t[sel], active[sel], inliers[sel]
+            lo, dims, base = lo[sel], dims[sel], base[sel]
         rt = np.transpose(rot, (0, 2, 1))
         moved = rt @ both  # (h, 3, 2n) in the model frame, coordinates as rows
         q = moved[:, :, :n] - rt @ t[:, :, None]
         qn = moved[:, :, n:]
         # nearest sample from the table; outside the grid clips to its border, whose samples
         # are farther than the grid margin (> any dmax), so the distance test rejects them
-        i = np.minimum(np.maximum((q[:, 0] * inv - lo[0]).astype(np.int64), 0), sx - 1)
-        j = np.minimum(np.maximum((q[:, 1] * inv - lo[1]).astype(np.int64), 0), sy - 1)
-        k = np.minimum(np.maximum((q[:, 2] * inv - lo[2]).astype(np.int64), 0), sz - 1)
-        m = cols[:, lookup.index[(i * sy + j) * sz + k]]  # (6, h, n)
+        i = np.minimum(np.maximum((q[:, 0] * inv - lo[:, :1]).astype(np.int64), 0), dims[:, :1])
+        j = np.minimum(np.maximum((q[:, 1] * inv - lo[:, 1:2]).astype(np.int64), 0), dims[:, 1:2])
+        k = np.minimum(np.maximum((q[:, 2] * inv - lo[:, 2:]).astype(np.int64), 0), dims[:, 2:])
+        sy, sz = dims[:, 1:2] + 1, dims[:, 2:] + 1
+        m = cols[:, table.index[base + (i * sy + j) * sz + k]]  # (6, h, n)
         dx, dy, dz = q[:, 0] - m[0], q[:, 1] - m[1], q[:, 2] - m[2]
         ok = (dx * dx + dy * dy + dz * dz <= dmax * dmax) & (
             m[3] * qn[:, 0] + m[4] * qn[:, 1] + m[5] * qn[:, 2] > min_normal_cos
@@ -113,3 +121,52 @@ def icp_batch(
     shares = np.full(h, -1.0)  # -1: pruned
     shares[alive] = inliers
     return (final, shares) if return_inliers else final
+
+
+@dataclass(frozen=True)
+class StackedLookup:
+    """Several models' nearest-sample tables end to end: per model its grid origin (in
+    cells), its shape less one (the clip limits) and its offset in the stacked index; the
+    sample indices point into the stacked columns."""
+
+    cell: float
+    origins: np.ndarray  # (K, 3)
+    shapes: np.ndarray  # (K, 3) int64, shape - 1
+    offsets: np.ndarray  # (K, 1) int64
+    index: np.ndarray
+    columns: np.ndarray  # (6, sum M)
+
+
+_STACKS: dict[tuple[int, ...], tuple[list, StackedLookup]] = {}
+
+
+def stacked(models) -> StackedLookup:
+    """The stacked table of ``models``, built once per set of tables (kept with them, so an
+    id is never reused while its entry lives)."""
+    lookups = [m.lookup for m in models]
+    key = tuple(id(lk) for lk in lookups)
+    hit = _STACKS.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], lookups, strict=True)):
+        return hit[1]
+    cells = {lk.cell for lk in lookups}
+    if len(cells) != 1:
+        raise ValueError("stacked ICP needs one table cell size for all models")
+    offsets, index, columns, start, samples = [], [], [], 0, 0
+    for lk in lookups:
+        offsets.append([start])
+        index.append(lk.index.astype(np.int64) + samples)
+        columns.append(lk.columns)
+        start += len(lk.index)
+        samples += lk.columns.shape[1]
+    table = StackedLookup(
+        cells.pop(),
+        np.array([lk.origin / lk.cell for lk in lookups]),
+        np.array([lk.shape for lk in lookups], np.int64) - 1,
+        np.array(offsets, np.int64),
+        np.concatenate(index),
+        np.ascontiguousarray(np.concatenate(columns, axis=1)),
+    )
+    if len(_STACKS) > 32:
+        _STACKS.clear()
+    _STACKS[key] = (lookups, table)
+    return table

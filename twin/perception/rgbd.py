@@ -28,101 +28,15 @@ from twin.perception.data import Estimate, Observation, PerceptionResult
 from twin.perception.estimator import (
     ClassicalEstimator,
     PoseEstimator,
-    _distinct,
     _near_surface,
     select,
 )
+from twin.perception.faces import face_dims, face_hypotheses, plane_patch
 from twin.perception.icp import icp_batch
 from twin.perception.models import PartModel
 from twin.perception.register import DepthGrid, _interior, hypotheses, render, score
 from twin.perception.roi import part_mask
 from twin.perception.turns import resolve_turn
-
-
-def face_dims(model: PartModel) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float, float]]:
-    """Per large face: (normal, main axis, centre, length, width), model frame (cached)."""
-
-    def build():
-        out = []
-        for normal, offset, axis in model.faces:
-            on = (np.abs(model.points @ normal - offset) < 0.0015) & (model.normals @ normal > 0.95)
-            pts = model.points[on]
-            other = np.cross(normal, axis)
-            a, b = pts @ axis, pts @ other
-            centre = (
-                (a.min() + a.max()) / 2 * axis + (b.min() + b.max()) / 2 * other + offset * normal
-            )
-            out.append((normal, axis, centre, float(np.ptp(a)), float(np.ptp(b))))
-        return out
-
-    return model.memo("face_dims", build)
-
-
-def _frame(n: np.ndarray, u: np.ndarray) -> np.ndarray:
-    return np.column_stack([u, np.cross(n, u), n])
-
-
-def face_hypotheses(points: np.ndarray, normal: np.ndarray, model: PartModel, slack: float):
-    """Poses that put one of the model's faces on the segment's plane patch."""
-    centroid = points.mean(axis=0)
-    flat = points - centroid
-    flat -= np.outer(flat @ normal, normal)
-    _, _, vt = np.linalg.svd(flat[:: max(1, len(flat) // 2000)], full_matrices=False)
-    u = vt[0] - (vt[0] @ normal) * normal
-    u /= np.linalg.norm(u)
-    v = np.cross(normal, u)
-    a, b = flat @ u, flat @ v
-    lo_a, hi_a = np.percentile(a, (1, 99))
-    lo_b, hi_b = np.percentile(b, (1, 99))
-    length, width = hi_a - lo_a, hi_b - lo_b
-    centre = centroid + (lo_a + hi_a) / 2 * u + (lo_b + hi_b) / 2 * v
-    poses = []
-    obs_frames = {1.0: np.column_stack([u, v, normal]), -1.0: np.column_stack([-u, -v, normal])}
-    for (_, _, fc, fl, fw), frames in zip(face_dims(model), _model_frames(model), strict=True):
-        for swap in (False, True):
-            ml, mw = (fw, fl) if swap else (fl, fw)
-            if length < 0.5 * ml and width < 0.5 * mw:
-                continue  # a scrap: other faces explain it better
-            # a segment larger than the face (two parts of one colour, merged) is explained
-            # one part at a time: the face anchored in each corner of the segment
-            da = max(length - ml, 0.0) / 2 if length > ml + slack else 0.0
-            db = max(width - mw, 0.0) / 2 if width > mw + slack else 0.0
-            anchors = {(sa * da, sb * db) for sa in (-1, 1) for sb in (-1, 1)}
-            for sign in (1.0, -1.0):
-                rot = obs_frames[sign] @ frames[swap].T
-                for oa, ob in anchors:
-                    pose = np.eye(4)
-                    pose[:3, :3] = rot
-                    pose[:3, 3] = centre + oa * u + ob * v - rot @ fc
-                    poses.append(pose)
-    return _distinct_under_symmetry(poses, model)
-
-
-def _model_frames(model: PartModel) -> list[dict[bool, np.ndarray]]:
-    """Per face, its frame (main axis, other axis, normal) and the swapped one (cached)."""
-
-    def build():
-        out = []
-        for fn, fu, *_ in face_dims(model):
-            fv = np.cross(fn, fu)
-            out.append({False: _frame(fn, fu), True: _frame(fn, fv)})
-        return out
-
-    return model.memo("face_frames_rgbd", build)
-
-
-def _distinct_under_symmetry(poses: list, model: PartModel) -> list:
-    """Drop poses equal to an earlier one up to the model's discrete symmetries (a box's top
-    seen one way round and its bottom the other are one pose)."""
-    if len(poses) < 2:
-        return poses
-    arr = np.array(poses)
-    group = model.symmetry.group(steps=8)
-    # canonical twin of each pose: the symmetric copy whose rotation is nearest identity
-    cand = np.einsum("hij,gjk->hgik", arr, group)  # (H, G, 4, 4)
-    best = np.argmax(np.trace(cand[..., :3, :3], axis1=-2, axis2=-1), axis=1)
-    canon = cand[np.arange(len(arr)), best]
-    return [poses[i] for i in _distinct(canon, 0.003, 8.0)]
 
 
 def segment_image(
@@ -287,6 +201,9 @@ class RgbdEstimator(PoseEstimator):
     icp_points: int = 300
     icp_iterations: int = 8
     icp_prune: tuple[int, float] | None = None  # (iteration, share of the best's inliers)
+    refine_top: int | None = None  # coarse-to-fine ICP: hypotheses refined on all points
+    coarse_iterations: int = 4
+    coarse_stride: int = 3  # every n-th ICP point in the coarse pass
     score_top: int = 2  # per segment and model, by ICP inliers
     slack: float = 0.008  # m a segment may exceed a face (noise, flying pixels)
     max_splits: int = 3  # parts explained one after another in one segment
@@ -331,31 +248,33 @@ class RgbdEstimator(PoseEstimator):
             cells = cells[cells >= 0]
             region = _colour_region(seg, obs.color)
             best = None
-            for model in models:
-                poses = face_hypotheses(pts, n_mean, model, self.slack) if model.faces else []
+            starts, which = [], []
+            patch = plane_patch(pts, n_mean)
+            for i, model in enumerate(models):
+                poses = (
+                    face_hypotheses(pts, n_mean, model, self.slack, patch) if model.faces else []
+                )
                 if not poses or len(model.faces) < 2:
                     poses += hypotheses(pts, model)
-                if not poses:
-                    continue
-                refined, inliers = icp_batch(
-                    pts[sub],
-                    nrm[sub],
-                    model,
-                    np.array(poses),
-                    iterations=self.icp_iterations,
-                    max_distance=(0.01, 0.003),
-                    return_inliers=True,
-                    prune=self.icp_prune,
+                starts += poses
+                which += [i] * len(poses)
+            if starts:
+                which_arr = np.array(which)
+                refined, inliers = self._register(
+                    pts, nrm, sub, models, np.array(starts), which_arr
                 )
-                for k in np.argsort(-inliers)[: self.score_top]:
-                    s = score(grid, model, refined[k], cells)
-                    foreign, unseen = _foreign_cells(grid, model, refined[k], owner, k_seg)
-                    penalty = FOREIGN_WEIGHT * foreign + UNSEEN_WEIGHT * unseen
-                    rank = max(s.value - penalty, 0.0) * s.confidence
-                    if region is not None and model.faces:
-                        rank *= _top_iou(model, refined[k], obs.intrinsics, region) ** IOU_POWER
-                    if best is None or rank > best[0]:
-                        best = (rank, s, model, refined[k])
+                for i, model in enumerate(models):
+                    mine = np.flatnonzero(which_arr == i)
+                    for k in mine[np.argsort(-inliers[mine])][: self.score_top]:
+                        s = score(grid, model, refined[k], cells)
+                        foreign, unseen = _foreign_cells(grid, model, refined[k], owner, k_seg)
+                        penalty = FOREIGN_WEIGHT * foreign + UNSEEN_WEIGHT * unseen
+                        rank = max(s.value - penalty, 0.0) * s.confidence
+                        if region is not None and model.faces:
+                            iou = _top_iou(model, refined[k], obs.intrinsics, region)
+                            rank *= iou**IOU_POWER
+                        if best is None or rank > best[0]:
+                            best = (rank, s, model, refined[k])
             if best is not None:
                 _, s, model, pose = best
                 if self.resolve_turns and model.faces:
@@ -371,3 +290,54 @@ class RgbdEstimator(PoseEstimator):
         return PerceptionResult(
             estimates, timings, len(obs.points), int(mask.sum()), len(segments), self.name
         )
+
+    def _register(self, pts, nrm, sub, models, poses, which):
+        """Batched ICP of every model's hypotheses in one pass (tables stacked); coarse to
+        fine with ``refine_top``: all of them on a third of the points for a few iterations,
+        then per model the ``refine_top`` with most inliers on all the points.
+
+        The face hypotheses already lie on the segment's plane, so the coarse pass mostly
+        slides them into place; only the few ICP keeps are worth the full point set."""
+        if self.refine_top is None:
+            return icp_batch(
+                pts[sub],
+                nrm[sub],
+                models,
+                poses,
+                iterations=self.icp_iterations,
+                max_distance=(0.01, 0.003),
+                return_inliers=True,
+                prune=self.icp_prune,
+                which=which,
+            )
+        coarse = sub[:: self.coarse_stride]
+        moved, shares = icp_batch(
+            pts[coarse],
+            nrm[coarse],
+            models,
+            poses,
+            iterations=self.coarse_iterations,
+            max_distance=(0.01, 0.004),
+            return_inliers=True,
+            which=which,
+        )
+        keep = np.concatenate(
+            [
+                (mine := np.flatnonzero(which == i))[np.argsort(-shares[mine])][: self.refine_top]
+                for i in range(len(models))
+            ]
+        )
+        fine, fine_shares = icp_batch(
+            pts[sub],
+            nrm[sub],
+            models,
+            moved[keep],
+            iterations=self.icp_iterations - self.coarse_iterations,
+            max_distance=(0.005, 0.003),
+            return_inliers=True,
+            which=which[keep],
+        )
+        shares = np.full(len(poses), -1.0)
+        shares[keep] = fine_shares
+        moved[keep] = fine
+        return moved, shares
