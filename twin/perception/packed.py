@@ -61,8 +61,13 @@ class PackedScene:
         scene = Scene(SceneConfig(parts=parts, carrier=tote))
         return cls(scene, mujoco.MjData(scene.model))
 
-    def pack(self, seed: int) -> int:
-        """Place boxes in rows across the tote (seeded); the number placed."""
+    def pack(self, seed: int, rolled: float = 0.0) -> int:
+        """Place boxes in rows across the tote (seeded); the number placed.
+
+        ``rolled``: the share of near-square boxes laid on their other long side (turned 90°
+        about the long axis: a 110 × 40 top, 42 mm high), so that a set can check that the
+        face-up decision is not biased towards the usual one (0 leaves the draws unchanged).
+        """
         rng = np.random.default_rng(seed)
         scene, data = self.scene, self.data
         mujoco.mj_resetData(scene.model, data)
@@ -74,6 +79,7 @@ class PackedScene:
         hx, hy = scene.config.carrier.half_inner
         free = {k: list(range(k * SLOTS_PER_TYPE, (k + 1) * SLOTS_PER_TYPE)) for k in range(3)}
         placed: list[tuple[int, float, float, float, float]] = []  # slot, x, y, z, yaw
+        on_side: set[int] = set()  # slots laid on their other long side
         y = -hy + 0.002
         while True:
             kind = int(rng.choice(3, p=(0.45, 0.35, 0.2)))
@@ -92,9 +98,12 @@ class PackedScene:
                 yaw = (np.pi / 2 if across else 0.0) + rng.choice([0.0, np.pi])
                 yaw += np.deg2rad(rng.uniform(-2.0, 2.0))
                 if rng.random() > 0.08:  # now and then a box is missing from the row
-                    placed.append(
-                        (free[kind].pop(), x + length / 2, y + row_depth / 2, lz / 2, yaw)
-                    )
+                    roll = rolled > 0 and kind != 2 and rng.random() < rolled
+                    slot = free[kind].pop()
+                    if roll:
+                        on_side.add(slot)
+                    z = (ly if roll else lz) / 2
+                    placed.append((slot, x + length / 2, y + row_depth / 2, z, yaw))
                 x += length + gap
             y += row_depth + rng.uniform(0.001, 0.004)
         # a few boxes on a second layer, each on its own first-layer box of at least its size
@@ -115,10 +124,27 @@ class PackedScene:
         for slot, px, py, pz, yaw in placed:
             a = scene.part_qpos[slot]
             data.qpos[a : a + 3] = (px, py, pz)
-            data.qpos[a + 3 : a + 7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+            quat = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+            if slot in on_side:  # then 90° about the box's own long (x) axis
+                quat = _quat_mul(quat, np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]))
+            data.qpos[a + 3 : a + 7] = quat
         mujoco.mj_forward(scene.model, data)
         return len(placed)
 
 
 def _kind(slot: int) -> int:
     return slot // SLOTS_PER_TYPE
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of (w, x, y, z) quaternions: rotation ``a`` after ``b`` (body)."""
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )

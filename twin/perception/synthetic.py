@@ -98,11 +98,13 @@ def write_twin_set(
     return out
 
 
-def write_packed_set(out: str | Path, n_scenes: int, *, seed: int = 0) -> Path:
+def write_packed_set(out: str | Path, n_scenes: int, *, seed: int = 0, rolled: float = 0.0) -> Path:
     """The "packed boxes in a foreign tote" set: structured-light depth + colour, BOP format.
 
     Part colours vary per scene (each box gets its own shade), so colour separates touching
     boxes of one size as it does on real products; the tote's dark floor returns no depth.
+    ``rolled``: the share of near-square boxes on their other long side (see
+    :meth:`PackedScene.pack`).
     """
     from twin.perception.packed import PackedScene
     from twin.perception.structured_light import StructuredLight, StructuredLightSensor
@@ -114,7 +116,7 @@ def write_packed_set(out: str | Path, n_scenes: int, *, seed: int = 0) -> Path:
     _write_tote(out, packed.scene.config.carrier)
     for i in range(n_scenes):
         rng = np.random.default_rng(10_000 + seed + i)
-        packed.pack(seed + i)
+        packed.pack(seed + i, rolled=rolled)
         colours = {}
         for slot, spec in enumerate(packed.scene.specs):
             base = np.array(spec.rgba[:3]) * 255
