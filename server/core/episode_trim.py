@@ -1,7 +1,9 @@
 """A take cut to steps [start, end): the pure part of a trim (`server.core.recording_edit`).
 
 Its own module because both the recording (which stores trimmed takes) and the session's edit
-controls use it, and neither may import the other's module for it.
+controls use it, and neither may import the other's module for it. `trim_pending` is the store
+side: a pending episode replaced by its trimmed copy (the session's take in review, or any
+pending demo through ``POST /api/demos/{id}/trim``).
 """
 
 from __future__ import annotations
@@ -10,8 +12,9 @@ import dataclasses
 import uuid
 from typing import Any
 
-from demos_store import Episode
-from server.core.errors import Invalid
+from demos_store import DemoStore, Episode
+from server.core.errors import Conflict, Invalid
+from server.core.storage import storing
 
 
 class EditError(Invalid, ValueError):
@@ -54,3 +57,19 @@ def trim_episode(episode: Episode, start: int, end: int, *, episode_id: str) -> 
 
 def new_episode_id() -> str:
     return uuid.uuid4().hex
+
+
+def trim_pending(store: DemoStore, episode_id: str, start: int, end: int) -> Episode:
+    """Replace the pending episode `episode_id` by its steps [start, end) under a new id.
+
+    The untrimmed one is deleted (it was never accepted, so nothing learnt from it or synced
+    it); Conflict (409) for an episode that is reviewed already, EditError (422) for bounds.
+    """
+    episode = store.get(episode_id)
+    if episode.status != "pending":
+        raise Conflict(f"episode {episode_id} is {episode.status} already: only pending takes trim")
+    trimmed = trim_episode(episode, start, end, episode_id=new_episode_id())
+    with storing(f"store the trimmed {episode_id}", keep="the untrimmed take stays pending"):
+        store.put(trimmed)
+        store.delete(episode_id)
+    return trimmed

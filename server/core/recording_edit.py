@@ -147,6 +147,14 @@ class RecordingEdits:
         self._notify(SessionEvent("recording", state, detail=detail, restarted=True))
         return state
 
+    def trimmed_elsewhere(self, old: str, new: str, steps: int) -> None:
+        """`POST /api/demos/{old}/trim` replaced this session's take in review by `new`."""
+        with self._lock:
+            if not self._recording.trimmed_elsewhere(old, new, steps):
+                return
+            state = self.state()
+        self._notify(SessionEvent("recording", state, detail=f"{old} trimmed: now {new}"))
+
     def trim(self, start: int, end: int) -> dict[str, Any]:
         """Keep steps [start, end) of the take (recording or in review); returns the state."""
         with self._lock:

@@ -15,7 +15,7 @@ from typing import Any, Literal
 import numpy as np
 
 from demos_store import DemoStore
-from server.core.episode_trim import new_episode_id, trim_episode
+from server.core.episode_trim import trim_episode, trim_pending
 from server.core.errors import Conflict
 from server.core.recorder import Recorder
 from server.core.storage import storing
@@ -120,16 +120,18 @@ class Recording:
         old = self.last_episode_id
         if self.status != "review" or old is None:
             raise Conflict(f"no stored take to trim (recording state {self.status})")
-        episode = self.store.get(old)
-        if episode.status != "pending":
-            self.status = "idle"
-            raise Conflict(f"episode {old} is {episode.status} already: only pending takes trim")
-        trimmed = trim_episode(episode, start, end, episode_id=new_episode_id())
-        with storing(f"store the trimmed {old}", keep="the untrimmed take stays in review"):
-            self.store.put(trimmed)
-            self.store.delete(old)
+        if self.store.info(old).status != "pending":
+            self.status = "idle"  # reviewed elsewhere meanwhile: nothing left to review here
+        trimmed = trim_pending(self.store, old, start, end)
         self.last_episode_id, self._last_recorded = trimmed.id, trimmed.n_steps
         return trimmed.id
+
+    def trimmed_elsewhere(self, old: str, new: str, steps: int) -> bool:
+        """The take in review was trimmed through the demos API: review the new episode."""
+        if self.status == "review" and self.last_episode_id == old:
+            self.last_episode_id, self._last_recorded = new, steps
+            return True
+        return False
 
     def stop_command(self, start_snapshot) -> str:
         """The operator's stop: store the recording; the line that says what happened."""

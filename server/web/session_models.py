@@ -200,6 +200,17 @@ class RecordingTrim(Strict):
     end: int = Field(ge=1, le=MAX_EDIT_STEPS)
 
 
+class DemoTrim(RecordingTrim):
+    """``POST /api/demos/{id}/trim``: a pending demo's steps [start, end), by whom."""
+
+    reviewer: str | None = Field(default=None, max_length=128, json_schema_extra=PRINTABLE)
+
+    @field_validator("reviewer")
+    @classmethod
+    def _reviewer(cls, value: str | None) -> str | None:
+        return None if value is None else printable_text(value, "reviewer")
+
+
 def _exactly_one(*names: str) -> dict[str, Any]:
     """JSON Schema for "exactly one of these fields is given (not null)", for the OpenAPI."""
     return {

@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Depends, Query, Response
 
 from demos_store import EpisodeFilter
+from server.core.episode_trim import trim_pending
 from server.core.errors import Conflict
 from server.core.team import check_review
 from server.core.views import demo_view
@@ -14,6 +15,7 @@ from server.web.auth import require_token
 from server.web.models import Accepted, DemoRecord, Replay, Review
 from server.web.openapi_docs import WRITE, errors
 from server.web.routes import Id, StudioDep
+from server.web.session_models import DemoTrim
 
 router = APIRouter(prefix="/demos", tags=["demos"])
 auth = [Depends(require_token)]
@@ -95,6 +97,21 @@ def accept(studio: StudioDep, demo_id: Id, body: Review | None = None):
 )
 def reject(studio: StudioDep, demo_id: Id, body: Review | None = None):
     return _review(studio, demo_id, "rejected", body)
+
+
+@router.post(
+    "/{demo_id}/trim",
+    response_model=DemoRecord,
+    dependencies=auth,
+    responses=errors(*WRITE, 404, 409),
+)
+def trim(studio: StudioDep, demo_id: Id, body: DemoTrim):
+    """Replace a pending demo by its steps [start, end) under a new id (the answer's ``id``)."""
+    check_review(studio, demo_id, body.reviewer or "reviewer", "trim")
+    trimmed = trim_pending(studio.store, demo_id, body.start, body.end)
+    for session in list(studio.sessions.values()):
+        session.trimmed_elsewhere(demo_id, trimmed.id, trimmed.n_steps)
+    return demo_view(studio.store.info(trimmed.id))
 
 
 @router.post(

@@ -72,3 +72,27 @@ def test_rerecord_starts_over_from_the_episode_start(client, auth):
     state = r.json()["state"]
     assert state["recording"] == "recording" and state["step"] == 0
     assert state["tcp"] == start["tcp"]
+
+
+def test_a_pending_demo_trims_through_the_demos_api_and_its_session_follows(client, auth):
+    sid = _session(client, auth)
+    _record(client, auth, sid, 5)
+    client.post(f"/api/sessions/{sid}/recording", json={"action": "stop"}, headers=auth)
+    old = client.get(f"/api/sessions/{sid}", headers=auth).json()["state"]["last_episode_id"]
+    url = f"/api/demos/{old}/trim"
+    r = client.post(url, json={"start": 0, "end": 6}, headers=auth)
+    assert r.status_code == 422 and "the take has 5 steps" in r.json()["detail"]
+    r = client.post(url, json={"start": 0, "end": 3, "reviewer": "ana"}, headers=auth)
+    assert r.status_code == 200, r.text
+    demo = r.json()
+    assert demo["id"] != old and demo["n_steps"] == 3 and demo["status"] == "pending"
+    assert client.get(f"/api/demos/{old}", headers=auth).status_code == 404
+    state = client.get(f"/api/sessions/{sid}", headers=auth).json()["state"]
+    assert state["last_episode_id"] == demo["id"] and state["recorded_steps"] == 3
+    client.post(f"/api/sessions/{sid}/recording", json={"action": "accept"}, headers=auth)
+    again = client.post(f"/api/demos/{demo['id']}/trim", json={"start": 0, "end": 1}, headers=auth)
+    assert again.status_code == 409 and "accepted already" in again.json()["detail"]
+    assert (
+        client.post("/api/demos/nope/trim", json={"start": 0, "end": 1}, headers=auth).status_code
+        == 404
+    )
