@@ -349,8 +349,8 @@ class FaultQueue:
             if fault.status not in ("open", "claimed"):
                 raise InvalidTransitionError(f"fault {fault_id} is {fault.status}: cannot discard")
             fault_holds.check_holder(conn, fault_id, by=by, token=token, what="discard it")
-            token = conn.execute("SELECT claim_token FROM faults WHERE id=?", (fault_id,))
-            held = token.fetchone()[0]
+            row = conn.execute("SELECT claim_token FROM faults WHERE id=?", (fault_id,))
+            held = row.fetchone()[0]
             if held:
                 _end_claim(conn, held, now, "discarded")
             conn.execute(
