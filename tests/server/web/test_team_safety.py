@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 from server.core.session_events import SessionEvent
+from server.web.viser_proxy import signed_in_operator
 
 UP = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]  # a full-scale step up: away from the parts
 
@@ -109,3 +110,16 @@ def test_my_demos_filter_and_claimed_count(client, auth, held):
     mine = client.get("/api/demos", params={"operator": "ana", "status": "pending"}).json()
     assert [d["id"] for d in mine] == [demo_id]
     assert client.get("/api/demos", params={"operator": "bob"}).json() == []
+
+
+def test_login_names_the_operator_a_viser_tab_records_as(client, auth, studio):
+    r = client.post("/api/login", json={"operator": "ana b"}, headers=auth)
+    assert r.status_code == 204
+    name = f"avstudio_operator_{studio.config.api_port}"
+    cookie = r.cookies.get(name)
+    assert cookie == "ana%20b"  # URL-quoted: cookies and header values are not free text
+    assert signed_in_operator(studio, {name: cookie}) == "ana b"
+    assert signed_in_operator(studio, {name: "%0Aevil"}) is None  # edited by hand: nobody
+    assert signed_in_operator(studio, {}) is None
+    assert client.post("/api/login", json={"operator": "a\u0000"}, headers=auth).status_code == 422
+    assert client.post("/api/login", headers=auth).status_code == 204  # no body: as before
