@@ -10,8 +10,8 @@ rate (``InferenceStats.per_version``: every inference episode of the version, al
 from __future__ import annotations
 
 import logging
-import math
 import sqlite3
+import time
 from collections.abc import Iterable
 from datetime import datetime
 from pathlib import Path
@@ -28,12 +28,15 @@ from trainer.policy_errors import PolicyError
 log = logging.getLogger("avstudio.effort")
 
 
-def _timestamp(text: str) -> float:
-    """meta.json's ISO time as unix seconds; unknown: +inf (the replay then takes every demo)."""
+def _created_at(registry: PolicyRegistry, info: Any) -> float:
+    """meta.json's ISO ``created_at`` as unix seconds; unreadable: the file's own mtime."""
     try:
-        return datetime.fromisoformat(text).timestamp()
+        return datetime.fromisoformat(info.created_at).timestamp()
     except (TypeError, ValueError):
-        return math.inf
+        try:
+            return (registry.path(info.version) / "meta.json").stat().st_mtime
+        except (OSError, PolicyError):
+            return time.time()
 
 
 def _selection(registry: PolicyRegistry, version: str) -> tuple[dict[str, Any], ...]:
@@ -60,7 +63,7 @@ def version_inputs(
         out.append(
             VersionInput(
                 version=info.version,
-                created_at=_timestamp(info.created_at),
+                created_at=_created_at(registry, info),
                 method=info.method,
                 selection=_selection(registry, info.version),
                 demo_ids=tuple(str(i) for i in ids) if isinstance(ids, list) else None,

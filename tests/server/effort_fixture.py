@@ -31,21 +31,25 @@ def _iso(ts: float) -> str:
     return datetime.fromtimestamp(ts, UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
 
 
-def add_versions(data_dir: Path) -> list[str]:
+def register(data_dir: Path, version: str, created_at: str, demos: list[dict]) -> None:
+    """The tiny policy under `version`, trained (its config says) on the selection `demos`."""
     run = tiny_run()
-    registry = PolicyRegistry(data_dir / "policies")
     config = yaml.safe_load((run / "config.yaml").read_text())
+    PolicyRegistry(data_dir / "policies").add_files(
+        (run / "policy.safetensors").read_bytes(),
+        (run / "policy.json").read_text(),
+        yaml.safe_dump({**config, "demos": demos, "behavioral_cloning": {"strength": 0.5}}),
+        json.loads((run / "metrics.json").read_text()),
+        {"created_at": created_at, "source": {"job": f"job-{version[:5]}"}},
+        version,
+    )
+
+
+def add_versions(data_dir: Path) -> list[str]:
     stats = InferenceStats(data_dir / "inference.sqlite")
     try:
         for version, created, demos, wins in VERSIONS:
-            registry.add_files(
-                (run / "policy.safetensors").read_bytes(),
-                (run / "policy.json").read_text(),
-                yaml.safe_dump({**config, "demos": demos, "behavioral_cloning": {"strength": 0.5}}),
-                json.loads((run / "metrics.json").read_text()),
-                {"created_at": _iso(created), "source": {"job": f"job-{version[:5]}"}},
-                version,
-            )
+            register(data_dir, version, _iso(created), demos)
             for seed in range(10):
                 result = {"success": seed < wins, "length": 50, "return": 0.0}
                 stats.add("run-effort", version, seed, result)

@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from server.web.app import create_app
 from tests.demos_store.effort_store import build_history
 from tests.server.conftest import make_studio
-from tests.server.effort_fixture import add_versions
+from tests.server.effort_fixture import VR, add_versions, register
 
 
 @pytest.fixture
@@ -51,3 +51,17 @@ def test_one_operator_and_an_unknown_one(effort_client: TestClient) -> None:
     missing = effort_client.get("/api/operators/nobody")
     assert missing.status_code == 404 and "nobody" in missing.json()["detail"]
     assert effort_client.get("/api/operators/" + "x" * 129).status_code == 422
+
+
+def test_a_version_with_an_unreadable_date_is_placed_by_its_file(tmp_path: Path) -> None:
+    data = build_history(tmp_path / "data")
+    register(data, "v0001-odd-effort09", "last tuesday", [VR])
+    studio = make_studio(data)
+    try:
+        with TestClient(create_app(studio)) as c:
+            [version] = c.get("/api/operators").json()["versions"]
+    finally:
+        studio.close()
+    meta = data / "policies" / "v0001-odd-effort09" / "meta.json"
+    assert version["created_at"] == meta.stat().st_mtime  # not +inf: the answer stays JSON
+    assert version["demos"] == 1  # every VR demo of the history was made before the file
