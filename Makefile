@@ -12,7 +12,7 @@ WEBUI_TEST := node --test webui/test/*.test.mjs
 APT_PACKAGES ?= libusb-1.0-0 chromium
 NPM_PACKAGES := $(shell command -v npm >/dev/null 2>&1 || echo nodejs npm)
 
-.PHONY: run test test-fast install lint format bench fuzz clean system-deps
+.PHONY: run test test-fast install lint format bench fuzz screenshots clean system-deps
 
 run: install
 	$(BIN)/avstudio serve --data-dir data
@@ -69,6 +69,10 @@ bench: install
 # schemathesis against a fresh `avstudio serve`: all checks, with and without the token.
 fuzz: install
 	$(BIN)/python bench/fuzz_api.py --examples $(or $(EXAMPLES),50)
+
+# The docs' screenshots (docs/screenshots/*.png): a fresh seeded studio in headless Chromium.
+screenshots: install
+	$(BIN)/python docs/screenshots/take.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache
