@@ -142,6 +142,14 @@ class Panel:
         for key, on in enabled.to_dict().items():
             self.buttons[key].disabled = not on
 
+    def closed(self, session_id: str) -> None:
+        """The session is gone: say so where the outcome goes, and offer nothing."""
+        self._line.content = (
+            f"### ⛔ Session `{session_id}` was closed: nothing more is recorded here. "
+            "Open a session from the studio page."
+        )
+        self.enable(EnabledControls(False, False, False, False, False))
+
     @property
     def enabled(self) -> EnabledControls | None:
         return self._enabled

@@ -64,7 +64,8 @@ class ViserProtocolClient:
     ) -> None:
         """``path="/viser"`` and ``headers`` (``Cookie``, ``Origin``) speak through the studio's
         proxy on the API port (server.web.viser_proxy); the defaults speak to viser itself.
-        ``search`` is the page's query (``?session=ID``); ``timeout`` is `wait_for`'s default."""
+        ``search`` is the page's query (``?session=ID``); ``timeout`` is `wait_for`'s default
+        and the opening handshake's limit."""
         self.search, self.timeout = search, timeout
         session = urllib.parse.parse_qs(search.lstrip("?")).get("session", [None])[0]
         if session and path:
@@ -77,6 +78,7 @@ class ViserProtocolClient:
             additional_headers=headers,
             max_size=None,
             compression=None,
+            open_timeout=timeout,  # websockets' own 10 s is too short on a loaded machine
         )
         self.messages: list[dict[str, Any]] = []
         self.frames = 0

@@ -77,6 +77,7 @@ class ClientView:
         self._noted_episode = 0  # the episode whose "keys are ignored" note was shown
         self._last_panel = 0.0
         self._flush_pending = False
+        self._session_closed = False
         self.av_view: AvView | None = None
         scheduler = getattr(frontend, "scheduler", None) or ThreadScheduler()
         self.countdown = Countdown(scheduler, self._on_countdown, self._countdown_done)
@@ -245,6 +246,9 @@ class ClientView:
         kind, state = event.kind, event.state
         if kind == "closed":
             self.notify("Session closed", f"session {self.session.id} was closed", "red")
+            self._session_closed = True
+            with contextlib.suppress(Exception):
+                self.panel.closed(self.session.id)
             return
         tcp = state["tcp"]
         self._tcp.position, self._tcp.wxyz = tcp["position"], tcp["wxyz"]
@@ -272,6 +276,8 @@ class ClientView:
     def _catch_up(self) -> None:
         """Show the session as it is now (after a throttled step, or once the tab is built)."""
         self._flush_pending = False
+        if self._session_closed:
+            return
         with contextlib.suppress(Exception):  # the tab may have gone meanwhile
             state = self.session.state()
             self._last_panel = time.monotonic()

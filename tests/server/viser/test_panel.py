@@ -345,3 +345,17 @@ def test_a_vr_tab_has_no_av_view(studio, frontend):  # noqa: F811
         assert "AV view" not in folders and "Camera" in folders
     finally:
         client.close()
+
+
+def test_a_closed_session_says_so_in_the_panel_and_offers_nothing(studio, frontend):  # noqa: F811
+    session = studio.create_session(mode="vr", operator="ann")
+    client = frontend.tab(search=f"?session={session.id}")
+    try:
+        tab_of(frontend, session)
+        wait_enabled(client, "start", "new_scene")
+        studio.close_session(session.id)
+        line = wait_markdown(client, lambda t: "was closed" in t, "the closed line")
+        assert session.id in line and "studio page" in line
+        wait_enabled(client)
+    finally:
+        client.close()
