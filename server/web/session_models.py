@@ -11,7 +11,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from server.core.teleop import KEYMAP, MAX_COORDINATE_M, RECORD_KEY
-from server.web.models import ID_PATTERN, PRINTABLE, Seed, Strict, Vec3, printable_text
+from server.web.models import ID_PATTERN, PRINTABLE, Seed, Strict, Vec3, json_int, printable_text
 
 MIN_QUATERNION = 1e-6  # the largest wxyz component must be over this (else: no rotation)
 
@@ -185,19 +185,21 @@ class RecordingCommand(Strict):
 
 
 MAX_EDIT_STEPS = 100_000  # far over any episode's max_steps: the take's own length is checked
+EditCount = json_int(1, MAX_EDIT_STEPS)
+EditIndex = json_int(0, MAX_EDIT_STEPS)
 
 
 class RecordingUndo(Strict):
     """Undo the last ``steps`` steps of the recording in progress (at most what it has)."""
 
-    steps: int = Field(default=1, ge=1, le=MAX_EDIT_STEPS)
+    steps: EditCount = 1
 
 
 class RecordingTrim(Strict):
     """Keep steps [start, end) of the take; ``end`` past the take's length is a 422."""
 
-    start: int = Field(ge=0, le=MAX_EDIT_STEPS)
-    end: int = Field(ge=1, le=MAX_EDIT_STEPS)
+    start: EditIndex
+    end: EditCount
 
 
 class DemoTrim(RecordingTrim):

@@ -47,7 +47,7 @@ from server.web.auth import (
     websocket_origin_ok,
 )
 from server.web.models import ID_PATTERN, LoginRequest
-from server.web.openapi_docs import GATED, errors
+from server.web.openapi_docs import GATED, WRITE, errors
 
 log = logging.getLogger("avstudio.viser_proxy")
 PREFIX = "/viser"
@@ -95,7 +95,7 @@ def has_viser_cookie(studio, cookies: dict[str, str]) -> bool:
     status_code=204,
     dependencies=[Depends(require_token)],
     tags=["auth"],
-    responses=errors(*GATED),
+    responses=errors(*WRITE),  # its optional body: unparseable 400, a bad operator 422
 )
 def login(request: Request, body: LoginRequest | None = None) -> Response:
     """Give this browser the viser cookie (HttpOnly, SameSite=Strict, ``Path=/viser``); with
