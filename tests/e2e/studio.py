@@ -105,7 +105,9 @@ class Studio:
             return "(no log)"
 
 
-def start_studio(tmp: Path, token: str | None = "e2e-token", host: str = "127.0.0.1") -> Studio:
+def start_studio(
+    tmp: Path, token: str | None = "e2e-token", host: str = "127.0.0.1", extra: tuple[str, ...] = ()
+) -> Studio:
     """Start `avstudio serve` and wait until `GET /api/health` answers (on 127.0.0.1).
 
     ``token=None`` starts it as `make run` does on a fresh data directory: the studio makes
@@ -135,6 +137,7 @@ def start_studio(tmp: Path, token: str | None = "e2e-token", host: str = "127.0.
         *(["--token", token] if token is not None else []),
         "--zenoh-listen",
         f"tcp/127.0.0.1:{free_port()}",
+        *extra,  # more `avstudio serve` options
     ]
     log = log_path.open("wb")
     process = subprocess.Popen(
