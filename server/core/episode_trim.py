@@ -13,12 +13,14 @@ import uuid
 from typing import Any
 
 from demos_store import DemoStore, Episode
-from server.core.errors import Conflict, Invalid
+from server.core.errors import Conflict
 from server.core.storage import storing
 
 
-class EditError(Invalid, ValueError):
-    """An undo or trim the take cannot do (bounds); 422 with what would be accepted."""
+class EditError(Conflict, ValueError):
+    """An undo or trim this take cannot do (bounds past its length, or keeping no step): 409
+    with what would be accepted. A conflict with the take, not a malformed body: the same
+    request fits a longer take, and the OpenAPI can only bound each number alone."""
 
 
 def check_bounds(start: int, end: int, steps: int) -> None:

@@ -34,7 +34,7 @@ def test_undo_goes_back_and_says_what_it_cannot(client, auth):
     assert state["step"] == 2 and state["recorded_steps"] == 2
     assert state["tcp"] == after[1]["tcp"]
     r = client.post(url, json={"steps": 9}, headers=auth)
-    assert r.status_code == 422 and "can undo 1..2 steps" in r.json()["detail"]
+    assert r.status_code == 409 and "can undo 1..2 steps" in r.json()["detail"]
     assert client.post(url, json={"steps": 0}, headers=auth).status_code == 422  # the model's
     assert client.post(url, headers=auth).json()["state"]["step"] == 1  # default: one step
     assert client.post(url, json={"steps": 1}).status_code == 401
@@ -46,7 +46,7 @@ def test_trim_in_review_then_accept_stores_the_trimmed_take(client, auth, studio
     client.post(f"/api/sessions/{sid}/recording", json={"action": "stop"}, headers=auth)
     url = f"/api/sessions/{sid}/recording/trim"
     r = client.post(url, json={"start": 2, "end": 9}, headers=auth)
-    assert r.status_code == 422
+    assert r.status_code == 409
     assert r.json()["detail"] == (
         "trim keeps steps [start, end) with 0 <= start < end <= 6 (the take has 6 steps), "
         "got start=2 end=9"
@@ -81,7 +81,7 @@ def test_a_pending_demo_trims_through_the_demos_api_and_its_session_follows(clie
     old = client.get(f"/api/sessions/{sid}", headers=auth).json()["state"]["last_episode_id"]
     url = f"/api/demos/{old}/trim"
     r = client.post(url, json={"start": 0, "end": 6}, headers=auth)
-    assert r.status_code == 422 and "the take has 5 steps" in r.json()["detail"]
+    assert r.status_code == 409 and "the take has 5 steps" in r.json()["detail"]
     r = client.post(url, json={"start": 0, "end": 3, "reviewer": "ana"}, headers=auth)
     assert r.status_code == 200, r.text
     demo = r.json()
