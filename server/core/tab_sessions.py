@@ -2,8 +2,10 @@
 
 A page that opens a session for a tab (the start page's VR buttons, the queue's Claim) asks for
 ``close_with_tab``; every client that shows the session (a viser tab, an XR socket) attaches
-while it is connected. A watched session with no client for ``grace_s`` seconds (counted from
-its creation until a first client comes) is closed by `sweep`, which closes it as
+while it is connected. A watched session with no client for ``grace_s`` seconds is closed by
+`sweep`; before its first client ever came it waits ``first_grace_s`` (10 min at least) from
+its creation, since a tab opened on a busy machine can take minutes to connect and must not
+find its session gone. `sweep` closes it as
 ``DELETE /api/sessions/{id}`` would: a recording in progress is stored as pending, an AV
 session's claim is given back. A reload, or a socket that drops and reconnects within the grace,
 keeps the session. The clock is injected, so tests move time instead of sleeping.
@@ -21,6 +23,7 @@ from server.core.errors import NotFound
 
 log = logging.getLogger("avstudio.sessions")
 DEFAULT_GRACE_S = 60.0
+FIRST_TAB_GRACE_S = 600.0  # the least a new session waits for its first tab
 SWEEP_EVERY_S = 5.0
 
 
@@ -32,11 +35,16 @@ class TabSessions:
         close: Callable[[str], None],
         *,
         grace_s: float = DEFAULT_GRACE_S,
+        first_grace_s: float | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if grace_s <= 0:
             raise ValueError("grace_s must be positive")
         self._close, self.grace_s, self._clock = close, float(grace_s), clock
+        self.first_grace_s = max(
+            self.grace_s, FIRST_TAB_GRACE_S if first_grace_s is None else first_grace_s
+        )
+        self._never_attached: set[str] = set()
         self._lock = threading.Lock()
         self._clients: dict[str, int] = {}  # session id -> clients attached now
         self._alone_since: dict[str, float] = {}  # watched session id -> nobody since (clock)
@@ -50,6 +58,7 @@ class TabSessions:
             self._watched.add(session_id)
             if not self._clients.get(session_id):
                 self._alone_since[session_id] = self._clock()
+                self._never_attached.add(session_id)
 
     def watched(self, session_id: str) -> bool:
         with self._lock:
@@ -60,6 +69,7 @@ class TabSessions:
         with self._lock:
             self._clients[session_id] = self._clients.get(session_id, 0) + 1
             self._alone_since.pop(session_id, None)
+            self._never_attached.discard(session_id)
         done = threading.Event()
 
         def detach() -> None:
@@ -87,13 +97,19 @@ class TabSessions:
         with self._lock:
             self._watched.discard(session_id)
             self._alone_since.pop(session_id, None)
+            self._never_attached.discard(session_id)
 
     def due(self) -> list[str]:
-        """The watched sessions alone for at least the grace period, longest alone first."""
+        """The watched sessions alone for at least their grace period, longest alone first."""
         now = self._clock()
         with self._lock:
             alone = sorted(self._alone_since.items(), key=lambda item: item[1])
-        return [sid for sid, since in alone if now - since >= self.grace_s]
+            first = set(self._never_attached)
+        return [
+            sid
+            for sid, since in alone
+            if now - since >= (self.first_grace_s if sid in first else self.grace_s)
+        ]
 
     def sweep(self) -> list[str]:
         """Close every session that is due; returns their ids."""

@@ -78,7 +78,9 @@ def test_a_tab_that_never_comes_and_an_av_session_give_the_claim_back(studio, cl
         mode="av", operator="ana", fault_id=fault_id, close_with_tab=True
     )
     assert studio.store.faults.get(fault_id).claimed_by == "ana"
-    clock.now += 60  # counted from its creation: no tab ever attached
+    clock.now += 60  # a tab on a busy machine may take minutes to come: the session waits
+    assert studio.tabs.sweep() == [] and studio.tabs.first_grace_s == 600
+    clock.now += 540  # counted from its creation: no tab ever attached in 10 min
     assert studio.tabs.sweep() == [session.id]
     assert studio.store.faults.get(fault_id).status == "open"
     other = studio.create_session(mode="vr", operator="ana", close_with_tab=True)
