@@ -60,7 +60,7 @@ export function operatorRow(o, { onSelect, me = false, selected = false } = {}) 
     cell(String(o.demos_pending), true),
     cell(formatDuration(o.teleop_s), true, timing ? `timed: ${timing}` : undefined),
     cell(claims, true),
-    cell(o.fault_claims ? formatDuration(o.claim_to_accept_s) : DASH, true),
+    cell(o.faults_cleared ? formatDuration(o.claim_to_accept_s) : DASH, true),  // no resolved claim: no time
     cell(String(o.faults_cleared), true),
     cell(formatDuration(o.human_s), true),
     cell(o.accepted_per_hour === null || o.accepted_per_hour === undefined ? DASH : o.accepted_per_hour.toFixed(1), true),
