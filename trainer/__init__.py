@@ -7,8 +7,10 @@ Modules, one concept each (docs/trainer.md; the layering: docs/architecture.md):
   (behavioral cloning), `gail` (discriminator reward), `qfilter` (Q-filtered / advantage-weighted
   BC), `anchor` (the demo anchor, a floor under log σ), `guide` (a frozen BC policy), `jsrl`
   (guide roll-ins), `rlpd` / `rlpd_buffer` / `ensemble_critic` (SAC in the RLPD recipe).
-- Data and configs: `demos` (demonstration arrays and their weights), `recording` (twin
-  rollouts as store episodes), `config` (method YAML files), `algorithm_config`,
+- Data and configs: `demos` (demonstration arrays and their weights), `demo_requirements`
+  (how many demos a method's selection needs and has: the trainer's refusal and the start
+  page's check), `recording` (twin rollouts as store episodes), `config` (method YAML
+  files), `algorithm_config`,
   `guidance_config` and `rlpd_config` (their sections), `errors` (`TrainerError`, the
   package's one error root).
 - A run: `train` (one training run), `callbacks` (dense schedule, checkpoints, metrics),
