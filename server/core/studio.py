@@ -17,6 +17,7 @@ import os
 import secrets
 import socket
 import threading
+import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -97,7 +98,7 @@ class Studio:
         self.sessions: dict[str, Session] = {}
         # sessions opened for a browser tab close when it is gone (server.core.tab_sessions)
         self.tabs = TabSessions(
-            self.close_session, grace_s=config.tab_grace_s, **({"clock": clock} if clock else {})
+            self.close_session, grace_s=config.tab_grace_s, clock=clock or time.monotonic
         )
         self._lock = threading.Lock()
         self._reserved = 0  # session slots taken by creates still building their env
