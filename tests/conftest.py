@@ -48,6 +48,7 @@ PROCESS_MODULES = {
     "trainer/test_service.py", "trainer/test_worker_process.py", "trainer/test_train_run.py",
     "trainer/test_hybrid.py", "trainer/test_experiment.py", "trainer/test_twin_training.py",
     "server/web/test_train_api.py", "server/web/test_train_status.py",
+    "server/web/test_train_requirements.py",
     # store writers, readers and racers in their own processes; kill -9 trials
     "demos_store/test_stream_processes.py", "demos_store/test_crash.py",
     "demos_store/test_faults.py", "demos_store/test_outbox.py", "demos_store/test_read_only.py",

@@ -66,6 +66,7 @@ def test_a_scan_gives_its_estimates_and_nothing_is_stored(client, auth, studio, 
     assert strict.status_code == 200 and len(strict.json()["parts"]) < len(body["parts"])
 
 
+@pytest.mark.slow  # builds every model of the set twice over (≈ 15 s)
 def test_models_are_built_once_and_reused(client, auth, studio, packed_set):
     files, data, _ = _form(packed_set, studio)
     cache = client.app.state.perception
