@@ -209,10 +209,7 @@ class FaultQueue:
 
     def claim(self, fault_id: str, operator: str, *, lease_s: float = DEFAULT_LEASE_S) -> Claim:
         """Take a fault for ``lease_s`` seconds; ClaimError if someone else holds it."""
-        if not operator or not operator.strip():
-            raise ClaimError("a claim needs an operator name")
-        if lease_s <= 0:
-            raise ValueError("lease_s must be positive")
+        _check_claimant(operator, lease_s, "a claim")
         with self._store._tx() as conn:
             now = self._store.clock()
             self._expire(conn, now)
@@ -302,10 +299,7 @@ class FaultQueue:
         The old claim ends as ``taken_over`` (`taken_over_by` tells its holder who has it now);
         the returned claim names the previous holder in ``taken_from``.
         """
-        if not operator or not operator.strip():
-            raise ClaimError("a take-over needs an operator name")
-        if lease_s <= 0:
-            raise ValueError("lease_s must be positive")
+        _check_claimant(operator, lease_s, "a take-over")
         with self._store._tx() as conn:
             now = self._store.clock()
             self._expire(conn, now)
@@ -391,3 +385,11 @@ class FaultQueue:
             "accepted_per_hour": accepted / (claim_s / 3600.0) if claim_s > 0 else None,
             "operator_seconds": per_operator,
         }
+
+
+def _check_claimant(operator: str, lease_s: float, what: str) -> None:
+    """What a claim and a take-over both refuse before touching the store."""
+    if not operator or not operator.strip():
+        raise ClaimError(f"{what} needs an operator name")
+    if lease_s <= 0:
+        raise ValueError("lease_s must be positive")
