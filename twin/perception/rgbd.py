@@ -34,6 +34,7 @@ from twin.perception.estimator import (
 from twin.perception.faces import face_dims, face_hypotheses, plane_patch
 from twin.perception.icp import icp_batch
 from twin.perception.models import PartModel
+from twin.perception.prefilter import footprint_rank, footprints, keep_best
 from twin.perception.register import DepthGrid, _interior, hypotheses, render, score
 from twin.perception.roi import part_mask
 from twin.perception.turns import resolve_turn
@@ -49,34 +50,66 @@ def segment_image(
     max_turn_deg: float = 30.0,
     min_pixels: int = 80,
 ) -> tuple[list[np.ndarray], np.ndarray]:
-    """Flat pixel indices of each segment (largest first) and the per-pixel normals."""
+    """Flat pixel indices of each segment (largest first) and the per-pixel normals.
+
+    Only the bounding box of the valid pixels (the container's content, a fifth of the
+    frame) is worked on; links are tested only between valid pixels."""
     h, w = valid.shape
-    normals = _image_normals(points_img, valid)
-    z = points_img[..., 2]
-    col = color.astype(np.float32)
+    normals = np.zeros((h, w, 3))
+    rows_any, cols_any = np.flatnonzero(valid.any(axis=1)), np.flatnonzero(valid.any(axis=0))
+    if len(rows_any) == 0:
+        return [], normals
+    pad = 8  # the normals' 5 × 5 filter and ±3 px differences reach this far
+    r0, r1 = max(rows_any[0] - pad, 0), min(rows_any[-1] + pad + 1, h)
+    c0, c1 = max(cols_any[0] - pad, 0), min(cols_any[-1] + pad + 1, w)
+    box = (slice(r0, r1), slice(c0, c1))
+    p, ok_px, col = points_img[box], valid[box], color[box].astype(np.float32)
+    hh, ww = ok_px.shape
+    nrm = _image_normals(p, ok_px)
+    normals[box] = nrm
+    z = p[..., 2]
     cos = np.cos(np.deg2rad(max_turn_deg))
+    idx = np.arange(hh * ww).reshape(hh, ww)
+    zf, cf, nf = z.ravel(), col.reshape(-1, 3), nrm.reshape(-1, 3)
     rows, cols = [], []
-    idx = np.arange(h * w).reshape(h, w)
-    for da, db in ((0, 1), (1, 0)):
-        a = (slice(0, h - da), slice(0, w - db))
-        b = (slice(da, h), slice(db, w))
-        ok = valid[a] & valid[b]
-        ok &= np.abs(z[a] - z[b]) < max_step + 0.002 * z[a]
-        ok &= np.abs(col[a] - col[b]).max(axis=-1) < max_color
-        ok &= np.sum(normals[a] * normals[b], axis=-1) > cos
-        rows.append(idx[a][ok])
-        cols.append(idx[b][ok])
+    for da, db in ((0, 1), (1, 0), (0, 2), (2, 0), (1, 1), (1, -1)):
+        a = (slice(0, hh - da), slice(max(-db, 0), ww - max(db, 0)))
+        b = (slice(da, hh), slice(max(db, 0), ww + min(db, 0)))
+        ok = ok_px[a] & ok_px[b]
+        if abs(da) + abs(db) > 1:  # across a pixel with no depth (a glossy top's speckle)
+            ok &= _gap_between(ok_px, da, db)
+        ia, ib = idx[a][ok], idx[b][ok]
+        good = np.abs(zf[ia] - zf[ib]) < max_step + 0.002 * zf[ia]
+        good &= np.abs(cf[ia] - cf[ib]).max(axis=-1) < max_color
+        good &= np.einsum("ij,ij->i", nf[ia], nf[ib]) > cos
+        rows.append(ia[good])
+        cols.append(ib[good])
     r, c = np.concatenate(rows), np.concatenate(cols)
-    graph = coo_matrix((np.ones(len(r), np.int8), (r, c)), shape=(h * w, h * w))
+    graph = coo_matrix((np.ones(len(r), np.int8), (r, c)), shape=(hh * ww, hh * ww))
     _, labels = connected_components(graph, directed=False)
-    labels = np.where(valid.ravel(), labels, -1)
+    labels = np.where(ok_px.ravel(), labels, -1)
     counts = np.bincount(labels[labels >= 0])
     order = np.argsort(-counts)
     keep = order[counts[order] >= min_pixels]
-    flat = labels
-    sorter = np.argsort(flat, kind="stable")
-    starts = np.searchsorted(flat[sorter], keep)
-    return [sorter[s : s + counts[k]] for s, k in zip(starts, keep, strict=True)], normals
+    sorter = np.argsort(labels, kind="stable")
+    starts = np.searchsorted(labels[sorter], keep)
+    vv, uu = np.divmod(sorter, ww)
+    full = (vv + r0) * w + (uu + c0)  # crop → frame pixel index
+    return [full[s : s + counts[k]] for s, k in zip(starts, keep, strict=True)], normals
+
+
+def _gap_between(valid: np.ndarray, da: int, db: int) -> np.ndarray:
+    """For the links (da, db) apart: is a pixel between the two ends without depth?
+
+    Specular tops return depth on a scatter of pixels only; their valid pixels rarely touch,
+    so links skip one missing pixel (the depth, colour and normal tests still apply)."""
+    h, w = valid.shape
+    lo, hi = max(-db, 0), w - max(db, 0)
+    if da == 0 or db == 0:  # straight: the pixel in the middle
+        ma, mb = da // 2, db // 2
+        return ~valid[ma : h - da + ma, lo + mb : hi + mb]
+    # diagonal: either of the two pixels at the corners
+    return ~valid[0 : h - 1, lo + db : hi + db] | ~valid[1:h, lo:hi]
 
 
 def _image_normals(p: np.ndarray, valid: np.ndarray, step: int = 3) -> np.ndarray:
@@ -208,6 +241,8 @@ class RgbdEstimator(PoseEstimator):
     slack: float = 0.008  # m a segment may exceed a face (noise, flying pixels)
     max_splits: int = 3  # parts explained one after another in one segment
     resolve_turns: bool = True  # near-square sections: the face up from the top's width
+    max_color: float = 16.0  # colour step that separates neighbouring pixels
+    prefilter_top: int | None = 4  # face hypotheses per model and segment that go to ICP
     name: str = "rgbd"
 
     def estimate(self, observation: Observation, models: list[PartModel]) -> PerceptionResult:
@@ -227,7 +262,9 @@ class RgbdEstimator(PoseEstimator):
         img[obs.pixels] = obs.points
         valid = np.zeros(h * w, bool)
         valid[obs.pixels[mask]] = True
-        segments, normals = segment_image(img.reshape(h, w, 3), valid.reshape(h, w), obs.color)
+        segments, normals = segment_image(
+            img.reshape(h, w, 3), valid.reshape(h, w), obs.color, max_color=self.max_color
+        )
         normals = normals.reshape(-1, 3)
         grid = DepthGrid.from_points(obs.points, obs.intrinsics, obs.image_size)
         owner = np.full(grid.width * grid.height, -1)  # which segment each grid cell shows
@@ -259,10 +296,11 @@ class RgbdEstimator(PoseEstimator):
                 starts += poses
                 which += [i] * len(poses)
             if starts:
-                which_arr = np.array(which)
-                refined, inliers = self._register(
-                    pts, nrm, sub, models, np.array(starts), which_arr
-                )
+                which_arr, starts_arr = np.array(which), np.array(starts)
+                if self.prefilter_top is not None:
+                    keep = self._prefilter(patch, pts, models, starts_arr, which_arr)
+                    which_arr, starts_arr = which_arr[keep], starts_arr[keep]
+                refined, inliers = self._register(pts, nrm, sub, models, starts_arr, which_arr)
                 for i, model in enumerate(models):
                     mine = np.flatnonzero(which_arr == i)
                     for k in mine[np.argsort(-inliers[mine])][: self.score_top]:
@@ -290,6 +328,17 @@ class RgbdEstimator(PoseEstimator):
         return PerceptionResult(
             estimates, timings, len(obs.points), int(mask.sum()), len(segments), self.name
         )
+
+    def _prefilter(self, patch, pts, models, poses, which) -> np.ndarray:
+        """Indices of the hypotheses worth ICP: of the face-driven ones (models with faces),
+        the ``prefilter_top`` per model whose footprint best covers the patch; the rest all."""
+        faced = np.array([bool(models[i].faces) for i in which])
+        keep = np.flatnonzero(~faced)
+        if faced.any():
+            idx = np.flatnonzero(faced)
+            rank = footprint_rank(patch, pts, footprints(patch, models, poses[idx], which[idx]))
+            keep = np.concatenate([keep, idx[keep_best(rank, which[idx], self.prefilter_top)]])
+        return np.sort(keep)
 
     def _register(self, pts, nrm, sub, models, poses, which):
         """Batched ICP of every model's hypotheses in one pass (tables stacked); coarse to
