@@ -1,9 +1,10 @@
 """Training jobs: what a job asks for (`JobSpec`) and where its state lives (`JobQueue`).
 
-A job names a method config (`rl`, `rl_il`, `ref`: a YAML file of the service's configs
-folder) and may change its length, seed, any config key (`overrides`, dotted keys as in
-`TrainerConfig.with_overrides`) and the demo selection. `resolve_config` turns it into the
-exact `TrainerConfig` the worker will run, so a bad job is refused before it is queued.
+A job names a method config (`rl`, `rl_il`, `ref`, `rlpd`, ...: a YAML file of the service's
+configs folder, `trainer.methods`) and may change its length, seed, any config key
+(`overrides`, dotted keys as in `TrainerConfig.with_overrides`) and the demo selection.
+`resolve_config` turns it into the exact `TrainerConfig` the worker will run, so a bad job is
+refused before it is queued.
 
 `JobQueue` is one SQLite file (WAL) in the service's data folder; a job's row is written before
 its status is published, so a crash can leave a job `running` but never lose it. Statuses:
@@ -29,9 +30,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from trainer.config import ConfigError, DemoSelection, TrainerConfig, load_config
 from trainer.errors import TrainerError
+from trainer.methods import METHOD_RE, unknown_method_message
 
 JOB_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
-METHOD_RE = re.compile(r"^[a-z0-9_]{1,32}$")
 STATUSES = ("queued", "running", "done", "failed", "cancelled")
 # Fields of the studio's own job record (server/jobs.py) that may ride along on a put:
 # `job_id` is the id, the others are the studio's bookkeeping and are ignored here.
@@ -49,7 +50,9 @@ class JobSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     id: str | None = Field(None, description="job id; default: the last chunk of the key")
-    method: str = Field(description="config name: rl, rl_il, ref (a YAML in the configs folder)")
+    method: str = Field(
+        description="config name: rl, rl_il, ref, rlpd, ... (a YAML in the configs folder)"
+    )
     steps: int | None = Field(None, ge=1, le=MAX_STEPS, description="env steps (max_steps)")
     seed: int | None = Field(None, ge=0, le=2**31 - 1)
     overrides: dict[str, Any] = Field(default_factory=dict, description="dotted config keys")
@@ -98,9 +101,9 @@ def parse_job(payload: bytes | str | dict[str, Any], job_id: str | None = None) 
 def resolve_config(spec: JobSpec, configs_dir: str | Path) -> TrainerConfig:
     """The config a job runs: `<configs>/<method>.yaml` with the job's changes, validated."""
     path = Path(configs_dir) / f"{spec.method}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in Path(configs_dir).glob("*.yaml"))
-        raise JobError(f"unknown method {spec.method!r}: configs are {known}")
+    unknown = unknown_method_message(spec.method, configs_dir)
+    if unknown is not None or not path.is_file():
+        raise JobError(unknown or f"unknown method {spec.method!r}")
     try:
         config = load_config(path, steps=spec.steps, seed=spec.seed)
         changes = dict(spec.overrides)

@@ -1,7 +1,9 @@
 """A training job's demos, checked before it is submitted: what the method needs, what there is.
 
-``GET /api/train/requirements`` answers from here, and ``POST /api/train`` turns a request's
-``selection`` into the job's ``demos`` and ``strict_demos`` here. Both use the trainer's own
+``GET /api/train/requirements`` answers from here, ``GET /api/train/methods`` lists the
+methods (`trainer.methods`: every ``configs/*.yaml`` with its description), and ``POST
+/api/train`` refuses an unknown method and turns a request's ``selection`` into the job's
+``demos`` and ``strict_demos`` here. They use the trainer's own
 code (`trainer.jobs.resolve_config` on the method configs, `trainer.demo_requirements` on the
 studio's store), the same the trainer service runs before it builds the dataset, so the start
 page and the trainer cannot disagree about the counts. The configs are this install's
@@ -18,8 +20,25 @@ from server.core.errors import Invalid
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
+def methods(configs_dir: Path = CONFIGS) -> list[dict[str, Any]]:
+    """Every method this install's configs offer: name, one-line description, algorithm."""
+    from trainer.methods import list_methods
+
+    return [m.view() for m in list_methods(configs_dir)]
+
+
+def check_method(method: str, configs_dir: Path = CONFIGS) -> None:
+    """`Invalid`, naming the valid methods, unless `configs_dir` has a config for `method`."""
+    from trainer.methods import unknown_method_message
+
+    unknown = unknown_method_message(method, configs_dir)
+    if unknown is not None:
+        raise Invalid(unknown)
+
+
 def method_config(method: str, configs_dir: Path = CONFIGS) -> Any:
     """The `TrainerConfig` a job of `method` runs with no changes; `Invalid` if unknown."""
+    check_method(method, configs_dir)  # before torch, with the valid names
     from trainer.jobs import JobError, JobSpec, resolve_config  # here: torch (seconds)
 
     try:
@@ -62,8 +81,10 @@ def resolve_request(request: dict[str, Any], configs_dir: Path = CONFIGS) -> dic
     """A train request with its ``selection`` made concrete: ``demos`` and ``strict_demos``.
 
     ``config`` leaves the method's own selection (strict); the others replace it. A method
-    without demos (RL) ignores the selection. ``demos`` and ``selection`` together: `Invalid`.
+    without demos (RL) ignores the selection. ``demos`` and ``selection`` together, or a
+    method this install has no config for: `Invalid`.
     """
+    check_method(request["method"], configs_dir)
     selection = request.get("selection")
     if selection is None:
         return request

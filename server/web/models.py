@@ -256,7 +256,7 @@ class DemoSelectionModel(Strict):
 
 
 class TrainRequest(Strict):
-    method: Literal["rl", "rl_il", "ref"]
+    method: str  # its documented field: `server.web.train_models.TrainRequest`
     steps: Count | None = None
     seed: Seed | None = None
     overrides: dict[str, Any] = Field(

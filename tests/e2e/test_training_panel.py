@@ -1,6 +1,7 @@
 """The start page's "Training & policies" and "Inference" panels: a refused start, policies and
-activation; on a fresh studio, what each method's demos need before submit, the whole error of a
-failed job, the inference trigger (a run, its progress, Stop) and the success chart at 0 %."""
+activation; on a fresh studio, every shipped method offered, what each method's demos need
+before submit, the whole error of a failed job, the inference trigger (a run, its progress,
+Stop) and the success chart at 0 %."""
 
 from __future__ import annotations
 
@@ -83,6 +84,16 @@ def test_day_one_the_start_page_says_what_each_method_needs_before_submit(fresh,
     with fresh.store() as store:  # the issue's day one: one accepted VR demo
         store.put(synthetic_episode(5, seed=0, mode="vr"), status="accepted")
     needs, start = page.locator("#train-needs"), page.locator("#train-start")
+    # Every method the install ships is offered (GET /api/train/methods), REF still first.
+    methods = fresh.get("/api/train/methods")
+    expect(page.locator("#train-method option")).to_have_count(len(methods))
+    expect(page.locator("#train-method")).to_have_value("ref")
+    rlpd = page.locator('#train-method option[value="rlpd"]')
+    expect(rlpd).to_have_attribute(
+        "title", next(m for m in methods if m["name"] == "rlpd")["description"]
+    )
+    page.locator("#train-method").select_option("rlpd")
+    expect(needs).to_contain_text("rlpd needs 100 accepted random-scene VR demos (you have 1")
     page.locator("#train-method").select_option("ref")
     expect(needs).to_have_text(
         "REF needs 100 accepted random-scene VR demos (you have 1: record 99 more); "

@@ -1,5 +1,6 @@
-// The landing page's "Training & policies" panel: what the chosen method's demos need before
-// submit (GET /api/train/requirements: Start stays disabled until the store has them, with an
+// The landing page's "Training & policies" panel: the methods (every config the install
+// ships, GET /api/train/methods; the page's own three stay if that fails), what the chosen
+// method's demos need before submit (GET /api/train/requirements: Start stays disabled until the store has them, with an
 // explicit "Train on what there is"), the demo selection, start a job, its live progress (polls
 // GET /api/train) with a Cancel button per queued or running job and the whole error of a failed
 // one, the policy list with activate buttons, and the per-version success plot (GET
@@ -9,6 +10,7 @@ import { api, errorText, guarded, toast } from "./api.js";
 import { $, route } from "./util.js";
 import {
   jobRows,
+  methodOptions,
   policyRows,
   statsDelay,
   statsNote,
@@ -116,6 +118,22 @@ function needsChecker() {
   };
 }
 
+/** Fill the method list from the install's configs, keeping the chosen one; then `then()`. */
+async function loadMethods(then) {
+  try {
+    const methods = await api("/api/train/methods");
+    if (methods.length) {
+      const select = $("#train-method");
+      const chosen = select.value;
+      select.replaceChildren(...methodOptions(methods));
+      if (methods.some((m) => m.name === chosen)) select.value = chosen;
+    }
+  } catch {
+    // the page's own three options stay
+  }
+  then();
+}
+
 /** Wire the training panel: the demos check, the start form, the job and policy tables, the plot. */
 export function main() {
   const jobActions = {
@@ -168,7 +186,7 @@ export function main() {
       refresh();
     });
   });
-  checkNeeds();
+  loadMethods(checkNeeds);
   refresh();
   startStats();
   window.setInterval(refresh, POLL_MS);

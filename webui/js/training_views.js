@@ -1,5 +1,5 @@
 // The training panel's pure views: a job's row (and its whole error beneath it), a policy's row,
-// the start request, what the demos check says before submit (GET /api/train/requirements) and
+// the method choices (GET /api/train/methods), the start request, what the demos check says before submit (GET /api/train/requirements) and
 // how long the success chart waits after a failure. `training.js` wires them into the page.
 import { badge, el, emptyRow, formatEta, formatNumber, formatPercent, formatSteps } from "./util.js";
 
@@ -94,6 +94,20 @@ export function policyRows(policies, actions) {
     .slice()
     .reverse()
     .map((p) => policyRow(p, actions));
+}
+
+// The paper's three keep the names the start page always gave them; the others show their config.
+const METHOD_LABELS = { ref: "REF (RL-IL + fault demos)", rl_il: "RL-IL", rl: "RL (PPO)" };
+const METHOD_TEXT_MAX = 72;
+
+/** One `<option>` per method of `GET /api/train/methods`, in its order: the label (the name and
+ * the start of its description) and the whole description as the tooltip. */
+export function methodOptions(methods) {
+  return methods.map(({ name, description }) => {
+    let text = METHOD_LABELS[name] ?? (description ? `${name}: ${description}` : name);
+    if (text.length > METHOD_TEXT_MAX) text = `${text.slice(0, METHOD_TEXT_MAX - 1)}…`;
+    return el("option", { value: name, text, title: description || name });
+  });
 }
 
 /** The body of a `POST /api/train` from the form's values (no steps: the server's default). */

@@ -7,6 +7,7 @@ import {
   jobProgress,
   jobRow,
   jobRows,
+  methodOptions,
   policyRow,
   policyRows,
   statsDelay,
@@ -157,3 +158,25 @@ test("statsDelay and statsNote: one line after a failure, the wait doubling up t
     "The success chart is unavailable: 'yerr' must not contain negative values (next try in 20 s).",
   );
 });
+
+test("methodOptions: one option per served method, paper names kept, long text cut, tooltip whole", () =>
+  withDocument(() => {
+    const long = "PPO + Q-filtered BC (constant, no schedule end) + GAIL on 350 VR demos, log sigma floored";
+    const options = methodOptions([
+      { name: "ref", description: "PPO + BC + GAIL on REF demos", trainer_type: "ppo" },
+      { name: "rlpd", description: "SAC in the RLPD recipe", trainer_type: "sac" },
+      { name: "rl_il_qfilter", description: long, trainer_type: "ppo" },
+      { name: "bare", description: "", trainer_type: "ppo" },
+    ]);
+    assert.deepEqual(
+      options.map((o) => o.value),
+      ["ref", "rlpd", "rl_il_qfilter", "bare"],
+    );
+    assert.equal(options[0].textContent, "REF (RL-IL + fault demos)");
+    assert.equal(options[0].title, "PPO + BC + GAIL on REF demos");
+    assert.equal(options[1].textContent, "rlpd: SAC in the RLPD recipe");
+    assert.equal(options[2].textContent.length, 72);
+    assert.ok(options[2].textContent.endsWith("…") && options[2].title === long);
+    assert.equal(options[3].textContent, "bare");
+    assert.deepEqual(methodOptions([]), []);
+  }));
