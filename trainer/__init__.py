@@ -25,6 +25,7 @@ Modules, one concept each (docs/trainer.md; the layering: docs/architecture.md):
 - The trainer service: `service` (demos in, jobs, progress and policies out), `service_bus`
   (its Zenoh keys' handlers and puts), `service_cli` (`avstudio trainer-service`),
   `service_worker` / `worker_process` (a job's process), `ray_service` (jobs as Ray tasks),
-  `jobs` (`JobSpec`, `JobQueue`), `service_wire` (key space and messages), `service_client`
-  (the studio's side).
+  `jobs` (`JobSpec`, `JobQueue`), `methods` (the method configs a job may name, with their
+  descriptions), `service_wire` (key space and messages), `service_client` (the studio's
+  side).
 """
