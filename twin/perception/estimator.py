@@ -253,15 +253,19 @@ class ClassicalEstimator(PoseEstimator):
 
 
 def select(
-    found: list[tuple[Estimate, PartModel]], min_confidence: float, min_score: float
+    found: list[tuple[Estimate, PartModel]],
+    min_confidence: float,
+    min_score: float,
+    stride: int = 1,
 ) -> list[Estimate]:
     """Non-maximum suppression: best score first; estimates under the thresholds go, and so
-    does one with > 30 % of its surface inside a better one (one part, one estimate)."""
+    does one with > 30 % of its surface inside a better one (one part, one estimate).
+    ``stride``: every n-th surface sample measures the share (a share needs few)."""
     kept: list[tuple[Estimate, PartModel, float]] = []
     for est, model in sorted(found, key=lambda f: -f[0].score):
         if est.confidence < min_confidence or est.score < min_score:
             continue
-        pts = apply(est.pose, model.points)
+        pts = apply(est.pose, model.points[::stride])
         box = pts.min(axis=0), pts.max(axis=0)
         if any(_overlap(pts, box, other, om, reach) > 0.3 for other, om, reach in kept):
             continue

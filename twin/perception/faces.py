@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.perception.estimator import _distinct
 from twin.perception.models import PartModel
 
 
@@ -132,4 +131,13 @@ def _distinct_under_symmetry(poses: np.ndarray, model: PartModel) -> list[np.nda
     cand = np.einsum("hij,gjk->hgik", poses, group)  # (H, G, 4, 4)
     best = np.argmax(np.trace(cand[..., :3, :3], axis1=-2, axis2=-1), axis=1)
     canon = cand[np.arange(len(poses)), best]
-    return list(poses[_distinct(canon, 0.003, 8.0)])
+    # equal twins come out of the same arithmetic: equal up to rounding, so a grid key finds
+    # them (O(H log H), not the pairwise test; a twin split by a cell border only stays)
+    key = np.round(
+        np.concatenate(
+            [canon[:, :3, :3].reshape(len(poses), -1) * 8.0, canon[:, :3, 3] / 0.003], axis=1
+        )
+    ).astype(np.int64)
+    mix = np.random.default_rng(0).integers(1, 2**61, key.shape[1], dtype=np.int64)
+    _, first = np.unique(key @ mix, return_index=True)  # one int per row (wraps: a hash)
+    return list(poses[np.sort(first)])

@@ -231,18 +231,18 @@ class RgbdEstimator(PoseEstimator):
     container: ContainerModel | None = None
     min_confidence: float = 0.35
     min_score: float = 30.0
-    icp_points: int = 300
-    icp_iterations: int = 8
+    icp_points: int = 200
+    icp_iterations: int = 6
     icp_prune: tuple[int, float] | None = None  # (iteration, share of the best's inliers)
     refine_top: int | None = None  # coarse-to-fine ICP: hypotheses refined on all points
     coarse_iterations: int = 4
     coarse_stride: int = 3  # every n-th ICP point in the coarse pass
-    score_top: int = 2  # per segment and model, by ICP inliers
+    score_top: int = 1  # per segment and model, by ICP inliers
     slack: float = 0.008  # m a segment may exceed a face (noise, flying pixels)
     max_splits: int = 3  # parts explained one after another in one segment
     resolve_turns: bool = True  # near-square sections: the face up from the top's width
     max_color: float = 16.0  # colour step that separates neighbouring pixels
-    prefilter_top: int | None = 4  # face hypotheses per model and segment that go to ICP
+    prefilter_top: int | None = 3  # face hypotheses per model and segment that go to ICP
     name: str = "rgbd"
 
     def estimate(self, observation: Observation, models: list[PartModel]) -> PerceptionResult:
@@ -323,7 +323,7 @@ class RgbdEstimator(PoseEstimator):
                     queue.append((k_seg, rest, depth + 1))  # another part in this segment
         timings["register"] = time.perf_counter() - t
         t = time.perf_counter()
-        estimates = select(found, self.min_confidence, self.min_score)
+        estimates = select(found, self.min_confidence, self.min_score, stride=4)
         timings["select"] = time.perf_counter() - t
         return PerceptionResult(
             estimates, timings, len(obs.points), int(mask.sum()), len(segments), self.name

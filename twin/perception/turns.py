@@ -58,16 +58,61 @@ def exact_faces(model: PartModel) -> list[tuple[np.ndarray, np.ndarray, np.ndarr
     return model.memo("exact_faces", build)
 
 
+def _face_table(model: PartModel) -> tuple[np.ndarray, np.ndarray]:
+    """(F, 3) normals and (F, 3) centres of the exact faces (cached, for :func:`_facing`)."""
+    return model.memo(
+        "exact_face_table",
+        lambda: (
+            np.array([f[0] for f in exact_faces(model)]).reshape(-1, 3),
+            np.array([f[2] for f in exact_faces(model)]).reshape(-1, 3),
+        ),
+    )
+
+
 def _facing(model: PartModel, pose: np.ndarray) -> int:
     """Index of the large face that faces the camera most squarely under ``pose``."""
+    normals, centres = _face_table(model)
+    if len(normals) == 0:
+        return -1
     rot, t = pose[:3, :3], pose[:3, 3]
-    best, best_cos = -1, 0.0
-    for i, (n, _, c, _, _) in enumerate(exact_faces(model)):
-        pc = rot @ c + t
-        cos = -float((rot @ n) @ pc) / float(np.linalg.norm(pc))
-        if cos > best_cos:
-            best, best_cos = i, cos
-    return best
+    pc = centres @ rot.T + t
+    cos = -np.einsum("ij,ij->i", normals @ rot.T, pc) / np.linalg.norm(pc, axis=1)
+    best = int(np.argmax(cos))
+    return best if cos[best] > 0.0 else -1
+
+
+def _turns_from(model: PartModel, k: int) -> list[tuple[np.ndarray, float, float]]:
+    """(model-frame transform X, width, length) per confusable face with face ``k`` up: the
+    candidate pose is ``pose @ X`` (the same face place, whatever the pose; cached)."""
+
+    def build():
+        faces = exact_faces(model)
+        fn, fu, fc, fl, fw = faces[k]
+        frame = np.column_stack([fu, np.cross(fn, fu), fn])
+        out = [(np.eye(4), fw, fl)]
+        for i, (gn, gu, gc, gl, gw) in enumerate(faces):
+            if i == k:
+                continue
+            gv = np.cross(gn, gu)
+            for axis_to, length, width in ((gu, gl, gw), (gv, gw, gl)):  # either way round
+                if abs(length - fl) > CONFUSABLE or abs(width - fw) > CONFUSABLE:
+                    continue
+                if any(abs(width - w) < 3e-4 and abs(length - ln) < 3e-4 for _, w, ln in out):
+                    continue  # a size already there (the opposite face): nothing more to decide
+                best = None
+                for s in (1.0, -1.0):  # the nearer of the two 180° choices about the normal
+                    src = np.column_stack([s * axis_to, np.cross(gn, s * axis_to), gn])
+                    turn = frame @ src.T  # model frame: face i's place taken by face k's
+                    closeness = float(np.trace(turn))
+                    if best is None or closeness > best[0]:
+                        best = (closeness, turn)
+                x = np.eye(4)
+                x[:3, :3] = best[1]
+                x[:3, 3] = fc - best[1] @ gc
+                out.append((x, width, length))
+        return out
+
+    return model.memo(f"turns_from_{k}", build)
 
 
 def turn_candidates(model: PartModel, pose: np.ndarray) -> list[tuple[np.ndarray, float, float]]:
@@ -76,33 +121,9 @@ def turn_candidates(model: PartModel, pose: np.ndarray) -> list[tuple[np.ndarray
     k = _facing(model, pose)
     if k < 0:
         return []
-    faces = exact_faces(model)
-    fn, fu, fc, fl, fw = faces[k]
-    rot, t = pose[:3, :3], pose[:3, 3]
-    n_cam, u_cam, c_cam = rot @ fn, rot @ fu, rot @ fc + t
-    v_cam = np.cross(n_cam, u_cam)
-    out = [(pose, fw, fl)]
-    for i, (gn, gu, gc, gl, gw) in enumerate(faces):
-        if i == k:
-            continue
-        gv = np.cross(gn, gu)
-        for axis_to, length, width in ((gu, gl, gw), (gv, gw, gl)):  # either way round
-            if abs(length - fl) > CONFUSABLE or abs(width - fw) > CONFUSABLE:
-                continue
-            if any(abs(width - w) < 3e-4 and abs(length - ln) < 3e-4 for _, w, ln in out):
-                continue  # a size already there (the opposite face): nothing more to decide
-            best = None
-            for s in (1.0, -1.0):  # the nearer of the two 180° choices about the normal
-                src = np.column_stack([s * axis_to, np.cross(gn, s * axis_to), gn])
-                alt = np.column_stack([u_cam, v_cam, n_cam]) @ src.T
-                closeness = float(np.trace(alt @ rot.T))
-                if best is None or closeness > best[0]:
-                    best = (closeness, alt)
-            cand = np.eye(4)
-            cand[:3, :3] = best[1]
-            cand[:3, 3] = c_cam - best[1] @ gc
-            out.append((cand, width, length))
-    return out
+    return [
+        (pose if j == 0 else pose @ x, w, ln) for j, (x, w, ln) in enumerate(_turns_from(model, k))
+    ]
 
 
 def measure_top(
