@@ -8,6 +8,7 @@ train` and `avstudio experiment`; this module's own `app` also runs stand-alone:
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -139,6 +140,25 @@ def train_command(
         )
 
 
+def parse_budgets(text: str | None) -> tuple[int, ...]:
+    """``"2e5,1e6"`` → ``(200000, 1000000)``; ValueError for anything but whole counts ≥ 1
+    (``inf``, ``nan``, ``1.5``, ``0`` and ``-5`` would crash the run or shrink it silently)."""
+    counts = []
+    for part in (text or "").split(","):
+        if not part.strip():
+            continue
+        try:
+            value = float(part)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value >= 1 and value == int(value)):
+            raise ValueError(
+                f"{part.strip()!r} is no env step count: give whole counts such as 2e5,1e6"
+            )
+        counts.append(int(value))
+    return tuple(counts)
+
+
 @app.command("experiment")
 def experiment_command(
     methods: Annotated[
@@ -241,9 +261,9 @@ def experiment_command(
     from trainer.experiment import ExperimentError, ExperimentOptions, run_experiment
 
     try:
-        budget_steps = tuple(int(float(b)) for b in (budgets or "").split(",") if b.strip())
-    except ValueError:
-        fail(f"--budgets {budgets!r}: give env step counts such as 2e5,1e6")
+        budget_steps = parse_budgets(budgets)
+    except ValueError as exc:
+        fail(f"--budgets {budgets!r}: {exc}")
     options = ExperimentOptions(
         out=out,
         methods=tuple(m.strip() for m in methods.split(",") if m.strip()),

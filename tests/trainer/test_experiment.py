@@ -132,3 +132,18 @@ def test_cli_mounts_train_and_experiment_and_refuses_unknown_methods(tmp_path):
         "--out", str(tmp_path / "o"), cwd=tmp_path,
     )  # fmt: skip
     assert bad.returncode == 2 and "method 'nope': no config" in bad.stderr
+
+
+def test_budgets_are_whole_env_step_counts_or_an_error_line(tmp_path):
+    from trainer.cli import parse_budgets
+
+    assert parse_budgets("2e5,1e6") == (200_000, 1_000_000)
+    assert parse_budgets(" 1024 , 2048,") == (1024, 2048) and parse_budgets(None) == ()
+    for bad in ("inf", "nan", "1.5", "0", "-5", "lots"):
+        with pytest.raises(ValueError, match="is no env step count"):
+            parse_budgets(f"1024,{bad}")
+    out = tmp_path / "o"
+    refused = avstudio("experiment", "--budgets", "2e5,inf", "--out", str(out), cwd=tmp_path)
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr  # was an OverflowError
+    assert "error: --budgets '2e5,inf': 'inf' is no env step count" in refused.stderr
+    assert not out.exists()  # refused before anything was recorded
