@@ -6,6 +6,13 @@ whose approach is clear of neighbours and walls, moves over it at a safe height 
 the gripper, descends to a pre-grasp pose and approaches along the grasp axis. Human-like
 imperfection comes from a per-episode speed, Gaussian action noise that shrinks near the part,
 and hesitations (short pauses). Its actions are env actions, in the env's action space.
+
+In twin v2 (an env with ``goal_depth``) the grasp must hold in the env's close-and-lift
+check, and the episode ends at the first step that enters the grasp window (fingertips
+``grasp_depth`` past the grasp segment). So the demonstrator, like an operator who knows the
+part, chooses a grasp that holds (:class:`HeldGraspChooser`: the env's goal when it does, else
+another allowed grasp) and ends its approach with one step from just short of the window to
+the chosen depth, never entering the window at its shallow edge.
 """
 
 from __future__ import annotations
@@ -16,9 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.grasping import CollisionProbe, GraspPlan, candidate_grasps, grasp_frame, plan_grasp
+from twin.held_grasp import SAFE_HEIGHT, STAGE_SHORT, HeldGraspChooser
 from twin.rotations import mat_to_rotvec, quat_to_mat
 
-SAFE_HEIGHT = 0.20  # m above the bin floor for moves across the bin
+STAGE_TOLERANCE = 0.0005  # m: the v2 stage reached (the final step is sized from there)
 _FLIP = np.diag([-1.0, -1.0, 1.0])  # 180° about the gripper's z: the same gripper pose
 
 
@@ -30,6 +38,7 @@ class DemonstratorConfig:
     speed: tuple[float, float] = (0.45, 0.85)  # fraction of the env's step limits, per episode
     approach_speed: float = 0.6  # further slow-down on the final approach
     tolerance: float = 0.003  # m: waypoint reached
+    choose_held: bool = True  # v2: prefer a grasp the lift check holds (HeldGraspChooser)
 
     def __post_init__(self) -> None:
         if self.noise < 0 or not 0 <= self.hesitation < 1:
@@ -46,7 +55,9 @@ class ScriptedDemonstrator:
         self.config = config or DemonstratorConfig()
         self.rng = np.random.default_rng(seed)
         self.probe = CollisionProbe(self.env.scene)
+        self.chooser = HeldGraspChooser(self.env, self.probe)
         self.plan: GraspPlan | None = None
+        self.depth = 0.0  # m past the grasp segment the chosen grasp puts the fingertips (v2)
 
     def reset(self) -> GraspPlan:
         env, cfg = self.env, self.config
@@ -60,29 +71,37 @@ class ScriptedDemonstrator:
         else:
             self.probe.load(fill.qpos)
             area = env.scene.specs[target].grasp
-            plan = plan_grasp(self.probe, area, pos, rot, part=target)
-            if plan is None:  # no clear approach: try the most natural grasp anyway
+            found = plan_grasp(self.probe, area, pos, rot, part=target)
+            if found is None:  # no clear approach: try the most natural grasp anyway
                 g_pos, g_rot = grasp_frame(area, pos, rot)
                 cands = candidate_grasps(area, g_pos, g_rot) or [(g_pos, g_rot)]
-                plan = GraspPlan(cands[0][0], cands[0][1], 0.0)
+                found = GraspPlan(cands[0][0], cands[0][1], 0.0)
+            plan = found
+        tcp_pos, tcp_rot = env.tcp_pose()
         # v2 asks for the fingertips past the grasp centre (the part between the pads)
-        depth = getattr(env, "goal_depth", 0.0)
+        depth = float(getattr(env, "goal_depth", 0.0))
+        if depth and cfg.choose_held:
+            plan, depth = self.chooser.choose(plan, depth, tcp_rot)
         if depth:
             plan = GraspPlan(
                 plan.position + plan.rotation[:, 2] * depth, plan.rotation, plan.clearance
             )
-        tcp_pos, tcp_rot = env.tcp_pose()
         goal_rot = plan.rotation
         if _angle(tcp_rot, goal_rot @ _FLIP) < _angle(tcp_rot, goal_rot):
             goal_rot = goal_rot @ _FLIP
-        self.plan = GraspPlan(plan.position, goal_rot, plan.clearance)
+        self.plan, self.depth = GraspPlan(plan.position, goal_rot, plan.clearance), depth
         pre = self.plan.pregrasp
         high = max(SAFE_HEIGHT, tcp_pos[2], pre[2])
-        self._waypoints = [
+        self._waypoints: list[tuple[np.ndarray, float]] = [
             (np.array([pre[0], pre[1], high]), 1.0),
             (pre, 1.0),
-            (self.plan.position, cfg.approach_speed),
         ]
+        if depth:  # v2: stop short of the window, then one step to the chosen depth
+            short = depth - env.grasp_depth[0] + STAGE_SHORT
+            stage = self.plan.position - goal_rot[:, 2] * short
+            self._waypoints += [(stage, cfg.approach_speed), (self.plan.position, math.inf)]
+        else:
+            self._waypoints.append((self.plan.position, cfg.approach_speed))
         self._phase = 0
         self._speed = self.rng.uniform(*cfg.speed)
         self._pause = 0
@@ -90,31 +109,43 @@ class ScriptedDemonstrator:
 
     def act(self, observation=None) -> np.ndarray:
         """The next env action (the observation is not needed: the operator sees the scene)."""
-        env, cfg = self.env, self.config
+        env, cfg, plan = self.env, self.config, self.plan
+        if plan is None:
+            raise RuntimeError("call reset() after env.reset() before act()")
         tcp_pos, tcp_rot = env.tcp_pose()
         target, phase_speed = self._waypoints[self._phase]
         offset = target - tcp_pos
-        turn = mat_to_rotvec(self.plan.rotation @ tcp_rot.T)
+        turn = mat_to_rotvec(plan.rotation @ tcp_rot.T)
+        last = len(self._waypoints) - 1
+        # the v2 stage must be reached closely: the final step is sized from there
+        tolerance = STAGE_TOLERANCE if self.depth and self._phase == last - 1 else cfg.tolerance
         if (
-            self._phase < len(self._waypoints) - 1
-            and np.linalg.norm(offset) < cfg.tolerance
+            self._phase < last
+            and np.linalg.norm(offset) < tolerance
             and np.linalg.norm(turn) < math.radians(3.0)
         ):
             self._phase += 1
             target, phase_speed = self._waypoints[self._phase]
             offset = target - tcp_pos
+        final_step = math.isinf(phase_speed)
+        if final_step:
+            self._pause = 0  # the last step is one motion, no pause inside it
         if self._pause > 0:
             self._pause -= 1
-            return self._noisy(np.zeros(6), 0.2)
-        if self.rng.random() < cfg.hesitation:
+            # v2, at the stage 1 mm short of the window: a pause holds still (no drift in)
+            still = self.depth and self._phase >= last - 1
+            return self._noisy(np.zeros(6), 0.0 if still else 0.2)
+        if not final_step and self.rng.random() < cfg.hesitation:
             self._pause = int(self.rng.integers(cfg.pause_steps[0], cfg.pause_steps[1] + 1))
-        speed = self._speed * phase_speed
+        speed = 1.0 if final_step else self._speed * phase_speed
         action = np.concatenate(
             [
                 _limit(offset, env.config.max_translation * speed) / env.config.max_translation,
                 _limit(turn, env.config.max_rotation * speed) / env.config.max_rotation,
             ]
         )
+        if final_step:  # placed as the grasp was checked (the lift check is that exact)
+            return np.clip(action, -1.0, 1.0).astype(np.float32)
         closeness = min(1.0, float(np.linalg.norm(offset)) / 0.05)
         return self._noisy(action, 0.15 + 0.85 * closeness if self._phase < 2 else 0.1)
 
