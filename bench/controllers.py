@@ -8,7 +8,11 @@ is made once per seed and restored from its snapshot for every controller, so al
 the same scenes, start poses and pose-estimate errors. Rows: the scripted demonstrator
 (``twin.demonstrator``, sees the true scene), the lunge and the line-up controllers
 (``twin.controllers``, observation only). Success with Wilson 95 % intervals; v2 also counts
-drops (the grasp pose was reached, the lift check did not hold).
+drops (the grasp pose was reached, the lift check did not hold). The demonstrator's row adds
+the outcome per grasp it chose in v2 (``choices``: ``goal`` the env's goal, ``other`` another
+allowed grasp the lift check held, ``unheld`` a free grasp but none held, ``none`` nothing
+free) and the lift checks the choice cost per episode; ``wall_s`` per row is its share of
+the run (planning included).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))  # the trainer package, not bench/trainer.py
@@ -34,21 +39,26 @@ VERSIONS = {"v1": twin.ENV_ID, "v2": twin.ENV_ID_V2}
 
 
 def run(version: str, n_episodes: int) -> dict[str, dict]:
-    env = gym.make(VERSIONS[version], fill_cache_dir=None, pool_size=1).unwrapped
+    env: Any = gym.make(VERSIONS[version], fill_cache_dir=None, pool_size=1).unwrapped
     cfg = env.config
-    controllers = {
-        "demonstrator": ScriptedDemonstrator(env, seed=0),
+    demonstrator = ScriptedDemonstrator(env, seed=0)
+    controllers: dict[str, Any] = {
+        "demonstrator": demonstrator,
         "lunge": LungeController(cfg.max_translation, cfg.max_rotation),
         "line-up": LineUpController(cfg.max_translation, cfg.max_rotation),
     }
-    tally = {name: collections.Counter() for name in controllers}
+    tally: dict[str, collections.Counter[str]] = {n: collections.Counter() for n in controllers}
     steps = {name: 0 for name in controllers}
+    wall = dict.fromkeys(controllers, 0.0)
+    choices: collections.Counter[str] = collections.Counter()
     for seed in seeds("eval", n_episodes):
         env.reset(seed=seed, options={"fresh_fill": True})
         snapshot = env.snapshot()
         for name, controller in controllers.items():
+            t0 = time.perf_counter()
             obs, _ = env.reset(options={"snapshot": snapshot})
             controller.reset()
+            choice = demonstrator.chooser.choice if controller is demonstrator else ""
             done = False
             while not done:
                 obs, _, terminated, truncated, info = env.step(controller.act(obs))
@@ -61,7 +71,10 @@ def run(version: str, n_episodes: int) -> dict[str, dict]:
             else:
                 outcome = info["collision"] or "timeout"
             tally[name][outcome] += 1
-    out = {}
+            if choice:
+                choices[f"{choice}: {outcome}"] += 1
+            wall[name] += time.perf_counter() - t0
+    out: dict[str, dict[str, Any]] = {}
     for name, counts in tally.items():
         k = counts["success"]
         low, high = wilson_interval(k, n_episodes)
@@ -71,7 +84,13 @@ def run(version: str, n_episodes: int) -> dict[str, dict]:
             "n": n_episodes,
             "mean_steps": steps[name] / n_episodes,
             "outcomes": dict(counts),
+            "wall_s": wall[name],
         }
+    if choices:
+        out["demonstrator"]["choices"] = dict(choices)
+        out["demonstrator"]["lift_checks_per_episode"] = (
+            demonstrator.chooser.lift_checks / n_episodes
+        )
     return out
 
 
@@ -82,7 +101,7 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     t0 = time.perf_counter()
-    result = {v: run(v, args.episodes) for v in args.versions.split(",")}
+    result: dict[str, Any] = {v: run(v, args.episodes) for v in args.versions.split(",")}
     result["wall_s"] = time.perf_counter() - t0
     if args.json:
         print(json.dumps(result))
@@ -96,7 +115,13 @@ def main() -> None:
             print(
                 f"{version:<5}{name:<14}{r['success']:>8.1%}  "
                 f"[{low:.1%}, {high:.1%}]{r['mean_steps']:>8.1f}  {r['outcomes']}"
+                f"  ({r['wall_s']:.1f} s)"
             )
+            if "choices" in r:
+                print(
+                    f"{'':<19}grasp chosen: outcome: {r['choices']}, "
+                    f"{r['lift_checks_per_episode']:.2f} lift checks per episode"
+                )
     print(f"({result['wall_s']:.0f} s)")
 
 
