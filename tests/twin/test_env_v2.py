@@ -196,3 +196,18 @@ def test_the_sweep_misses_no_collision_that_fine_sub_steps_find(env):
         caught += touched and info["collision"] is not None
     assert found >= 8, f"only {found} steps touched: the scene should put more into contact"
     assert caught == found, f"the sweep caught {caught} of {found} touching steps"
+
+
+def test_a_collision_ends_the_potential_too(env):
+    """phi = 0 at every terminal, not only at a success: the collision step's shaping is
+    gamma * 0 - phi(s), so a crash keeps none of the approach's shaped return."""
+    env.config = env.config.replace(max_translation=0.05)
+    env.reset(seed=HOLD_SEED)
+    pos, rot = planned(env)
+    env.place_tcp(pos - rot[:, 0] * 0.045, rot)  # the mid-step collision's start
+    phi = env._potential()
+    assert phi < 0
+    action = np.concatenate([rot[:, 0] * 0.9, np.zeros(3)]).astype(np.float32)
+    _, _, terminated, _, info = env.step(action)
+    assert terminated and info["collision"] == "target"
+    assert info["reward_terms"]["shaping"] == pytest.approx(-env.config.dense_scale * phi)
