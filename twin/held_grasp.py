@@ -14,8 +14,9 @@ another grasp then. :class:`HeldGraspChooser` does that for the scripted demonst
 2. An option is *free* when the gripper touches nothing (contact test, no margin) at poses
    sampled along its straight approach: every 0.5 mm through the window's last step, every
    2 mm over the last 3 cm, every centimetre back to the pre-grasp point and up from there to
-   the safe height; at the grasp pose also 0.4 mm off it across and along the fingers (the
-   demonstrator's noise). The pre-grasp point must lie inside the bin's footprint (the env
+   the safe height; at the stage (where the last step starts, 1 mm short of the window) also
+   0.4 mm off it across and along the fingers (the demonstrator's noise there; the last step
+   itself is exact). The pre-grasp point must lie inside the bin's footprint (the env
    clamps the TCP there).
 3. The first free option the lift check holds is chosen (at most ``MAX_LIFT_CHECKS`` checks,
    about 9 ms each); none: the first free one; none free: the env's goal.
@@ -41,7 +42,7 @@ from twin.rotations import mat_to_quat, mat_to_rotvec
 
 DEPTHS = (0.007, 0.0095, 0.0045, 0.003)  # m past the grasp segment, tried in this order
 MAX_LIFT_CHECKS = 30
-NOISE_OFFSET = 0.0004  # m the grasp pose is also tested off by, across and along the fingers
+NOISE_OFFSET = 0.0004  # m the stage is also tested off by, across and along the fingers
 STAGE_SHORT = 0.001  # m short of the window where the final step starts (the demonstrator's)
 SAFE_HEIGHT = 0.20  # m above the bin floor for moves across the bin
 _FLIP = np.diag([-1.0, -1.0, 1.0])
@@ -106,12 +107,14 @@ class HeldGraspChooser:
         pre = pos + z * (depth - PREGRASP_DISTANCE)
         if abs(pre[0]) > limits.half_x or abs(pre[1]) > limits.half_y or pre[2] > limits.z_max:
             return False
-        goal = pos + z * depth
+        if probe.collides(pos + z * depth, rot):  # the grasp pose (the last step lands on it)
+            return False
+        stage = env.grasp_depth[0] - STAGE_SHORT
+        at_stage = pos + z * stage  # where the last step starts, reached to within its noise
         for axis in (rot[:, 0], rot[:, 1]):
             for sign in (1.0, -1.0):
-                if probe.collides(goal + axis * (sign * NOISE_OFFSET), rot):
+                if probe.collides(at_stage + axis * (sign * NOISE_OFFSET), rot):
                     return False
-        stage = env.grasp_depth[0] - STAGE_SHORT
         backs = np.concatenate(
             [
                 np.arange(depth, stage - 0.0005, -0.0005),
