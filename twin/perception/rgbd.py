@@ -77,7 +77,7 @@ def segment_image(
         b = (slice(da, hh), slice(max(db, 0), ww + min(db, 0)))
         ok = ok_px[a] & ok_px[b]
         if abs(da) + abs(db) > 1:  # across a pixel with no depth (a glossy top's speckle)
-            ok &= _gap_between(ok_px, da, db)
+            ok &= _gap_between(ok_px, da, db, col, max_color)
         ia, ib = idx[a][ok], idx[b][ok]
         good = np.abs(zf[ia] - zf[ib]) < max_step + 0.002 * zf[ia]
         good &= np.abs(cf[ia] - cf[ib]).max(axis=-1) < max_color
@@ -98,18 +98,27 @@ def segment_image(
     return [full[s : s + counts[k]] for s, k in zip(starts, keep, strict=True)], normals
 
 
-def _gap_between(valid: np.ndarray, da: int, db: int) -> np.ndarray:
-    """For the links (da, db) apart: is a pixel between the two ends without depth?
+def _gap_between(valid: np.ndarray, da: int, db: int, color=None, max_color=0.0) -> np.ndarray:
+    """For the links (da, db) apart: is a pixel between the two ends without depth (and,
+    with ``color``, of the near end's colour: a glossy top, not the dark floor in a gap)?
 
     Specular tops return depth on a scatter of pixels only; their valid pixels rarely touch,
     so links skip one missing pixel (the depth, colour and normal tests still apply)."""
     h, w = valid.shape
     lo, hi = max(-db, 0), w - max(db, 0)
+    near = (slice(0, h - da), slice(lo, hi))
+
+    def missing(rows: slice, cols: slice) -> np.ndarray:
+        out = ~valid[rows, cols]
+        if color is not None:
+            out &= np.abs(color[rows, cols] - color[near]).max(axis=-1) < max_color
+        return out
+
     if da == 0 or db == 0:  # straight: the pixel in the middle
         ma, mb = da // 2, db // 2
-        return ~valid[ma : h - da + ma, lo + mb : hi + mb]
+        return missing(slice(ma, h - da + ma), slice(lo + mb, hi + mb))
     # diagonal: either of the two pixels at the corners
-    return ~valid[0 : h - 1, lo + db : hi + db] | ~valid[1:h, lo:hi]
+    return missing(slice(0, h - 1), slice(lo + db, hi + db)) | missing(slice(1, h), slice(lo, hi))
 
 
 def _image_normals(p: np.ndarray, valid: np.ndarray, step: int = 3) -> np.ndarray:
