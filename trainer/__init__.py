@@ -18,7 +18,8 @@ Modules, one concept each (docs/trainer.md; the layering: docs/architecture.md):
   `cli` (`avstudio train`, `avstudio experiment`).
 - Experiments and reports: `experiment` (RL vs RL-IL vs REF end to end), `collect` (its demos
   and faults), `runs` (the local process pool), `backends`, `ray_backend`, `ray_worker`,
-  `run_storage` (the Ray backend), `evaluate`, `scoring`, `stats`, `report`, `report_deployed`.
+  `ray_collect`, `ray_tasks`, `run_storage` (the Ray backend), `evaluate`, `scoring`, `stats`,
+  `report`, `report_deployed`.
 - Policy versions: `policies` (the registry), `policy_model` (weights as safetensors),
   `policy_bundle` (the signed wire form), `policy_info`, `policy_errors`, `policy_convert`
   (`avstudio policies convert`), `signing` (Ed25519).

@@ -18,6 +18,7 @@ operators (`trainer.recording.SIM_OPERATOR`); reviews are automatic (`AUTO_REVIE
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -29,6 +30,9 @@ from trainer.recording import demo_episode, put_snapshot
 
 AUTO_REVIEWER = "auto:demonstrator-success"  # an automatic check, not a person
 Tick = Callable[[int], None]
+# seed -> (start snapshot, rollout): who plays the episodes (default: `env` in this process;
+# with --backend ray, Ray tasks: trainer.ray_collect). The loops below stay the driver's.
+Episodes = Callable[[int], tuple[Any, Any]]
 
 
 def _noop(_: int) -> None:
@@ -60,14 +64,33 @@ def _demonstrate(env: Any, demonstrator: Any, rng_seed: Any, **reset: Any) -> tu
     return holder[0], rollout
 
 
+def _random_scene(env: Any, demonstrator: Any, seed: int) -> tuple[Any, Any]:
+    """The demonstrator in the fresh random scene of `seed` (a random-scene demo)."""
+    return _demonstrate(env, demonstrator, seed, seed=seed, options={"fresh_fill": True})
+
+
+def _policy_episode(model: Any, env: Any, seed: int) -> tuple[Any, Any]:
+    """The policy in the fresh scene of `seed`, deterministic actions (a fault-search try)."""
+    _, snapshot, rollout = next(policy_episodes(model, env, [seed]))
+    return snapshot, rollout
+
+
 def record_random_demos(
-    store: Any, env: Any, wanted: int, *, max_attempts: int | None = None, tick: Tick = _noop
+    store: Any,
+    env: Any,
+    wanted: int,
+    *,
+    max_attempts: int | None = None,
+    tick: Tick = _noop,
+    episodes: Episodes | None = None,
 ) -> dict[str, Any]:
-    """Make sure the store holds `wanted` accepted random-scene demos (`vr-<seed>`)."""
+    """Make sure the store holds `wanted` accepted random-scene demos (`vr-<seed>`);
+    `episodes` (then `env` may be None) plays them elsewhere."""
     from demos_store import NotFoundError
     from twin.demonstrator import ScriptedDemonstrator
 
-    demonstrator = ScriptedDemonstrator(env)
+    if episodes is None:
+        episodes = functools.partial(_random_scene, env, ScriptedDemonstrator(env))
     max_attempts = max_attempts if max_attempts is not None else 2 * wanted + 20
     accepted = rejected = recorded = 0
     for seed in seeds("demos", max_attempts):
@@ -77,9 +100,7 @@ def record_random_demos(
         try:
             ok = store.info(episode_id).status == "accepted"
         except NotFoundError:
-            snapshot, rollout = _demonstrate(
-                env, demonstrator, seed, seed=seed, options={"fresh_fill": True}
-            )
+            snapshot, rollout = episodes(seed)
             scene = put_snapshot(store, snapshot, scene_id=f"scene-{seed}", seed=seed)
             episode = demo_episode(
                 rollout, mode="vr", scene_id=scene, episode_id=episode_id, extra={"seed": seed}
@@ -109,8 +130,10 @@ def search_faults(
     budget: int,
     demos_per_fault: int,
     tick: Tick = _noop,
+    episodes: Episodes | None = None,
 ) -> dict[str, Any]:
-    """Run the policy on fault-search seeds until `wanted` failed grasps or `budget` episodes.
+    """Run the policy on fault-search seeds until `wanted` failed grasps or `budget` episodes
+    (`episodes`: played elsewhere, then `model` and `env` may be None).
 
     Every failure becomes a scene (its start snapshot), a `rollout` episode and a fault
     requiring `demos_per_fault` clearance demos. Seeds whose fault is stored already are not
@@ -118,6 +141,8 @@ def search_faults(
     """
     from demos_store import NotFoundError
 
+    if episodes is None:
+        episodes = functools.partial(_policy_episode, model, env)
     faults: list[Any] = []
     tried, successes = 0, 0
     for seed in seeds("fault_search", budget):
@@ -138,7 +163,7 @@ def search_faults(
             faults.append(fault_id)
             tick(1)
             continue
-        _, snapshot, rollout = next(policy_episodes(model, env, [seed]))
+        snapshot, rollout = episodes(seed)
         if rollout.success:
             successes += 1
             continue

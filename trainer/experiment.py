@@ -15,7 +15,9 @@
 
 Phases: (1) the scripted demonstrator records random-scene demos (`trainer.collect`);
 (2) K runs per method train in W spawned worker processes (`trainer.runs`), or as Ray tasks
-with `backend="ray"` (`trainer.ray_backend`: see docs/scale-out.md), RL and RL-IL first;
+with `backend="ray"` (`trainer.ray_backend`: see docs/scale-out.md; then the demo episodes,
+the fault search's episodes and the reference controllers are Ray tasks too, and only the
+driver writes the store: `trainer.ray_collect`), RL and RL-IL first;
 once RL is done, its representative run searches for faults, each cleared by demonstrator
 runs from the fault's snapshot, and the methods that select fault demos (REF) train on
 them; (3) every run's deployed (validated) and final policies are scored on the same
@@ -172,19 +174,25 @@ def _recording_env(config: TrainerConfig) -> Any:
 
 
 def _faults(
-    opts: ExperimentOptions, store: DemoStore, rl: dict[str, Any], config: TrainerConfig, bar: Any
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Fault search with RL's representative policy, then clearance demos for each fault."""
-    model = load_policy(rl)
-    env = make_eval_env(rl["run_dir"])
+    opts: ExperimentOptions, store: DemoStore, rl: dict[str, Any], config: TrainerConfig,
+    bar: Any, remote: Any = None,
+) -> tuple[dict[str, Any], dict[str, Any]]:  # fmt: skip
+    """Fault search with RL's representative policy (its episodes on Ray with `remote`),
+    then clearance demos for each fault."""
+    model = load_policy(rl) if remote is None else None
+    env = make_eval_env(rl["run_dir"]) if remote is None else None
     task = bar.add_task("fault search (failed RL grasps)", total=opts.faults)
     found = search_faults(
         store, model, env,
         policy_version=rl["policy_version"], wanted=opts.faults,
         budget=opts.fault_search_episodes, demos_per_fault=opts.demos_per_fault,
         tick=lambda n: bar.advance(task, n),
+        episodes=remote.faults(rl["run_dir"]) if remote is not None else None,
     )  # fmt: skip
-    env.close()
+    if remote is not None:
+        remote.close()  # the chunks played past the last fault: cancelled
+    elif env is not None:
+        env.close()
     if found["short"]:
         opts.notes.append(
             f"RL failed only {found['found']} times in {found['episodes']} fault-search "
@@ -218,12 +226,20 @@ def _evaluate(method: str, run: dict[str, Any], raw: Path) -> dict[str, Any]:
     return result
 
 
-def _references(opts: ExperimentOptions, config: TrainerConfig, raw: Path, bar: Any) -> dict:
-    """The reference controllers on the test scenes (twin envs only), `raw/eval/controller-*`."""
-    if not (opts.references and config.env.id.startswith("avstudio/BinPicking")):
+def _wants_references(opts: ExperimentOptions, config: TrainerConfig) -> bool:
+    return opts.references and config.env.id.startswith("avstudio/BinPicking")
+
+
+def _references(
+    opts: ExperimentOptions, config: TrainerConfig, raw: Path, bar: Any, pending: Any = None
+) -> dict:
+    """The reference controllers on the test scenes (twin envs only), `raw/eval/controller-*`;
+    `pending`: collects the Ray tasks that scored them."""
+    if not _wants_references(opts, config):
         return {}
     task = bar.add_task("reference controllers on the test scenes", total=1)
-    found = score_references(config.env.id, dict(config.env.kwargs), opts.eval_episodes)
+    found = pending() if pending is not None else score_references(
+        config.env.id, dict(config.env.kwargs), opts.eval_episodes)  # fmt: skip
     bar.advance(task, 1)
     out = {}
     for name, ev in found.items():
@@ -287,13 +303,21 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
     try:
         with bar:
             first = next(iter(configs.values()))
+            remote = getattr(training, "collect", None)  # Ray: the other work as tasks too
+            pending = None  # Ray: the reference controllers scored meanwhile, collected last
+            if remote is not None and _wants_references(opts, first):
+                pending = remote.references(first.env.id, first.env.kwargs, opts.eval_episodes)
             if any(c.uses_demos for c in configs.values()):
-                env = _recording_env(first)
+                env = _recording_env(first) if remote is None else None
                 task = bar.add_task("random-scene demos", total=opts.demos)
                 summary["demos"] = record_random_demos(
-                    store, env, opts.demos, tick=lambda n: bar.advance(task, n)
-                )
-                env.close()
+                    store, env, opts.demos, tick=lambda n: bar.advance(task, n),
+                    episodes=remote.demos(first.env.id, first.env.kwargs) if remote else None,
+                )  # fmt: skip
+                if remote is not None:
+                    remote.close()  # the chunks played past the last demo: cancelled
+                elif env is not None:
+                    env.close()
                 if summary["demos"]["accepted"] < opts.demos:
                     opts.notes.append(
                         f"The demonstrator grasped in only {summary['demos']['accepted']} of "
@@ -304,11 +328,11 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
             for budget in budgets:
                 for method in [m for m in configs if m not in late]:
                     futures[(method, budget)] = submit(method, budget)
-            summary["references"] = _references(opts, first, raw, bar)
+            summary["references"] = {} if remote else _references(opts, first, raw, bar)
             if late:  # the faults: RL's representative run at the largest budget fails them
                 top = training.wait(futures[("rl", budgets[-1])])
                 summary["fault_search"], summary["clearance"] = _faults(
-                    opts, store, _pick(top), configs[late[0]], bar
+                    opts, store, _pick(top), configs[late[0]], bar, remote
                 )
             for budget in budgets:
                 for method in late:
@@ -317,6 +341,8 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
             for budget in budgets:
                 for method in configs:
                     runs[method] += training.wait(futures[(method, budget)])
+            if remote is not None:
+                summary["references"] = _references(opts, first, raw, bar, pending)
             top_runs = {m: [r for r in rs if r["budget"] == rs[-1]["budget"]]
                         for m, rs in runs.items()}  # fmt: skip
             evals = {m: _evaluate(m, _pick(top_runs[m]), raw) for m in opts.methods}

@@ -14,7 +14,10 @@ stays the embedded default and must work without Ray being imported or even inst
 - a finished run: the task's result, its summary and data files (safetensors, JSON, YAML),
   written by the driver;
 - storage: `trainer.run_storage.RunStorage`, the run folders under `raw/runs` by default, or
-  `--storage DIR|URI`.
+  `--storage DIR|URI`;
+- demo recording, the fault search's episodes and the reference controllers: Ray tasks of
+  `collect` (`trainer.ray_collect`), results as plain data, written into the store by the
+  driver.
 
 Failures: a run whose node or worker died is submitted again by the driver (up to
 `max_retries` times), with the newest checkpoint that reached storage as an argument, and
@@ -39,11 +42,13 @@ from rich.progress import Progress
 
 from trainer.config import dump_config, load_config
 from trainer.demos import FIELDS, from_store
+from trainer.ray_collect import RayCollect
 from trainer.ray_worker import RUN_FILES, RunBoard, run_on_node
 from trainer.run_storage import RunStorage
 
 CHECKPOINT_DIR = "ray-checkpoint"
 RESULT = "result.json"  # written last: a finished run
+START_ATTEMPTS = 3  # a local instance that timed out starting is started again
 
 
 def connect(address: str | None, cpus: int) -> bool:
@@ -61,7 +66,16 @@ def connect(address: str | None, cpus: int) -> bool:
         # nice 15 by default: beside any busy process a training run then gets ~3 % of a core
         # and stalls (seen with two CPU-bound processes on 2 cores). Training is the work.
         os.environ.setdefault("RAY_worker_niceness", "0")
-        ray.init(address="local", num_cpus=cpus, **options)
+        for attempt in range(START_ATTEMPTS):
+            try:
+                ray.init(address="local", num_cpus=cpus, **options)
+                break
+            except Exception as exc:  # Ray raises a bare Exception for a slow start
+                # Ray gives a new node a fixed 30 s to register (its raylet 20 s for its
+                # agents): on a machine busy with other work that is not always enough.
+                ray.shutdown()
+                if "timed out during startup" not in str(exc) or attempt + 1 == START_ATTEMPTS:
+                    raise
     return True
 
 
@@ -96,6 +110,14 @@ class RayRunPool:
         self.results: dict[str, dict[str, Any]] = {}
         self.attempts: dict[str, int] = {}
         self.storages: dict[Path, RunStorage] = {}
+        # demo recording, fault search, reference controllers: Ray tasks too (one CPU each)
+        self.collect = RayCollect(self.get, cpus=max(cpus_per_run, 1.0))
+
+    def get(self, ref: Any) -> Any:
+        """`ray.get(ref)`, draining the board meanwhile (bars and checkpoints keep flowing)."""
+        while not ray.wait([ref], timeout=0.5)[0]:
+            self._drain()
+        return ray.get(ref)
 
     def _storage(self, out: Path) -> RunStorage:
         root = Path(out) / "runs"
@@ -281,6 +303,7 @@ class RayRunPool:
 
     def close(self) -> None:
         """Cancel what is still queued (after a failure) and leave the cluster."""
+        self.collect.close()
         for key, ref in self.current.items():
             if key not in self.results:
                 ray.cancel(ref, force=True)
