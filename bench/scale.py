@@ -70,6 +70,7 @@ def one(name: str, backend: str, workers: int, root: Path, args: argparse.Namesp
         "runs_per_hour": round(RUNS * 3600 / wall, 1),
         "run_fps": [r["fps"] for r in runs],
         "run_train_s": [r["wall_time_s"] for r in runs],
+        "run_train_cpu_s": [r.get("cpu_time_s") for r in runs],
     }
 
 
@@ -135,7 +136,8 @@ def main() -> None:
         return
     for name, r in results.items():
         print(f"{name:8s} wall {r['wall_s']:7.1f} s  {r['runs_per_hour']:7.1f} runs/h  "
-              f"run env steps/s {r['run_fps']}")  # fmt: skip
+              f"run env steps/s {r['run_fps']}  run training wall {r['run_train_s']} s, "
+              f"CPU {r['run_train_cpu_s']} s")  # fmt: skip
     print(f"ray-2 / local-2 wall: {out['ray2_over_local2_wall']}  (goal ≤ 1.1)")
     print(f"ray 2 vs 1 workers, runs/h: {out['ray_speedup_2_vs_1']}×  (goal ≥ 1.8)")
     print(f"load average before {out['load_before']}, after {out['load_after']}")

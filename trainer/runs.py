@@ -118,6 +118,7 @@ def train_job(
         "final_reward": final_value(metrics, "reward_mean"),
         "final_length": final_value(metrics, "length_mean"),
         "wall_time_s": metrics.get("wall_time_s"),
+        "cpu_time_s": metrics.get("cpu_time_s"),
         "fps": metrics.get("fps"),
         "reused": state == "done",
         "bc_steps": metrics.get("bc_steps"),

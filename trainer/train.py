@@ -333,7 +333,7 @@ def train(
     if isinstance(hp := config.hyperparameters, PPOHyperparameters):
         rollout = hp.n_steps * config.env.n_envs
         remaining = max(remaining // rollout, 1 if remaining > 0 else 0) * rollout
-    started = time.monotonic()
+    started, cpu = time.monotonic(), time.process_time()
     if remaining > 0:
         model.learn(
             total_timesteps=remaining,
@@ -346,7 +346,7 @@ def train(
         validation.init_callback(model)
         validation.on_training_start(locals(), globals())
         validation.on_training_end()
-    elapsed = time.monotonic() - started
+    elapsed, cpu = time.monotonic() - started, time.process_time() - cpu
     final = out / FINAL
     final.mkdir(exist_ok=True)
     model.save(final / "policy.zip")
@@ -356,6 +356,9 @@ def train(
     best = validation.best if validation is not None else None
     metrics.meta |= {
         "wall_time_s": round(elapsed, 3),
+        # CPU seconds of this process meanwhile: on a shared machine the wall time measures
+        # the other work too, this does not (docs/benchmarks.md "Scale-out")
+        "cpu_time_s": round(cpu, 3),
         "fps": round((model.num_timesteps - first_step) / max(elapsed, 1e-9), 1),
         "validation": validation.points if validation is not None else [],
         "deployed": deploy(out, best, model.num_timesteps, settings),
