@@ -9,7 +9,10 @@ still finishes with every run, the report notes the retry, and the report equals
 backend's for the same seeds once the lines that differ by nature (date, wall times, command,
 the retry note) are masked. No mid-run checkpoint reaches the driver here (the interval is
 beyond the run), so the retry starts over and stays deterministic; resuming from a shipped
-checkpoint is tested without a cluster in tests/trainer/test_checkpoint_data.py.
+checkpoint is tested without a cluster in tests/trainer/test_checkpoint_data.py, and through
+a dead driver here: the driver is SIGKILLed once a run's checkpoint reached `--storage`, the
+same command is run again, and the interrupted run resumes from that checkpoint (it runs
+first, while the worker node is still up).
 """
 
 from __future__ import annotations
@@ -78,10 +81,10 @@ class Node:
     def raylet(self) -> psutil.Process | None:
         return next((p for p in self.processes() if p.name() == "raylet"), None)
 
-    def training(self) -> bool:
-        """Whether a run on this node has logged its first rollout (its temporary run folder
-        is under this node's TMPDIR)."""
-        return any(self.tmp.glob("avstudio-run-*/run/metrics.json"))
+    def runs(self) -> set[Path]:
+        """The runs on this node that have logged their first rollout (their temporary run
+        folders are under this node's TMPDIR; a killed task leaves its folder behind)."""
+        return set(self.tmp.glob("avstudio-run-*/run/metrics.json"))
 
     def kill(self) -> None:
         """SIGKILL the node's whole session (its raylet, GCS, workers), then reap it."""
@@ -138,12 +141,59 @@ def _configs(root: Path) -> Path:
     return folder
 
 
-def _experiment(out: Path, configs: Path, env: dict[str, str], *extra: str) -> subprocess.Popen:
+def _experiment(
+    out: Path, configs: Path, env: dict[str, str], *extra: str, args: list[str] = ARGS
+) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "server.cli", "experiment", "--config-dir", str(configs),
-         "--out", str(out), *ARGS, *extra],
+         "--out", str(out), *args, *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=env,
+        start_new_session=True,  # its own process group: a kill ends the driver, no one else
     )  # fmt: skip
+
+
+def _interrupted(storage: Path, steps: int) -> str | None:
+    """A run whose checkpoint reached storage before its first half, with no result yet."""
+    for state in storage.glob("*/seed-*/ray-checkpoint/checkpoint.json"):
+        run = state.parents[1]
+        with contextlib.suppress(OSError, ValueError):  # being replaced as we read it
+            early = json.loads(state.read_text())["num_timesteps"] < steps // 2
+            if early and not (run / "result.json").exists():
+                return f"{run.parent.name}/{run.name}"
+    return None
+
+
+def test_a_killed_driver_resumes_from_storage_when_run_again(cluster, tmp_path):
+    """SIGKILL the driver once a run's checkpoint is in storage; the same command again
+    reuses what finished and resumes the interrupted run from that checkpoint."""
+    address, env, _ = cluster
+    steps = 4 * STEPS
+    folder = tmp_path / "configs"
+    folder.mkdir()
+    config = small_config("rl", steps, **{"env.id": REACH_ENV, "checkpoint_interval": 1024})
+    dump_config(config, folder / "rl.yaml")
+    storage = tmp_path / "storage"
+    args = [*("--methods", "rl", "--seeds", "2", "--steps", str(steps), "--workers", "2"),
+            *("--eval-episodes", "2", "--no-references", "--json", "--no-progress"),
+            *("--backend", "ray", "--ray-address", address, "--storage", str(storage))]  # fmt: skip
+    first = _experiment(tmp_path / "out", folder, env, args=args)
+    try:
+        run = wait_for(lambda: _interrupted(storage, steps), timeout=300, every=0.05,
+                       what="a run's checkpoint in storage")  # fmt: skip
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(first.pid, signal.SIGKILL)
+        first.communicate(timeout=scaled(60))
+    assert first.returncode == -signal.SIGKILL
+    again = _experiment(tmp_path / "out", folder, env, args=args)
+    stdout, stderr = again.communicate(timeout=scaled(600))
+    assert again.returncode == 0, stderr[-3000:]
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    runs = {f"rl/seed-{r['seed']}": r for r in summary["runs"]["rl"]}
+    assert sorted(runs) == ["rl/seed-0", "rl/seed-1"]
+    assert all(r["num_timesteps"] == steps for r in runs.values())
+    assert runs[run]["resumed_from"] > 0, runs[run]  # from the checkpoint, not from scratch
+    assert (storage / run / "result.json").is_file() and (storage / run / "test.json").is_file()
 
 
 def _masked(report: str) -> list[str]:
@@ -161,10 +211,12 @@ def _masked(report: str) -> list[str]:
 def test_a_killed_worker_node_costs_a_retry_not_the_experiment(cluster, tmp_path):
     address, env, worker = cluster
     configs = _configs(tmp_path)
+    earlier = worker.runs()  # an earlier test's runs
     ray_run = _experiment(tmp_path / "ray", configs, env, "--backend", "ray",
                           "--ray-address", address)  # fmt: skip
     try:
-        wait_for(worker.training, timeout=300, every=0.05, what="a run on the worker node")
+        wait_for(lambda: worker.runs() - earlier, timeout=300, every=0.05,
+                 what="a run on the worker node")  # fmt: skip
         worker.raylet().kill()
         stdout, stderr = ray_run.communicate(timeout=scaled(600))
     finally:
