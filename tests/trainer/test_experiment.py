@@ -114,6 +114,11 @@ def test_the_report_states_the_stored_evaluations(run):
         assert f"| {pair} | {p:.4f} |" in text
     assert summary["command"] in text and "--demos-per-fault 2" in text
     assert "method: ref" in text
+    # the reference controllers, on the same test scenes, in this report too (issue 14)
+    assert set(summary["references"]) == {"demonstrator", "lunge", "line-up"}
+    for name, ev in summary["references"].items():
+        assert f"| {name} (reference) | — | {100 * ev['success_rate']:.1f} %" in text
+    assert "- RL (PPO) beats the line-up" in text or "- RL (PPO) does **not** beat" in text
 
 
 def test_a_second_run_reuses_demos_faults_and_runs(run):
