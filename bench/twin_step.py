@@ -11,6 +11,10 @@ Twin v2 is measured in the same run, beside the same raw baseline (``v2`` in the
 steps include the swept collision test (``collision_queries_per_step``) and, at each grasp,
 the close-and-lift physics check (``lift_check_ms``). ``raw_mujoco_v2_work_steps_per_s`` is
 what raw MuJoCo would do doing v2's work: that many queries per step plus the lift checks.
+
+Each steps/s figure is also given on the process's CPU clock (``cpu`` in the JSON): on a
+machine that other jobs keep busy, wall-clock figures include the time this process waited
+for its core, which CPU time does not; ratios are taken within one clock.
 """
 
 from __future__ import annotations
@@ -35,8 +39,9 @@ def pin_one_core() -> None:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
 
 
-def raw_mujoco(env, steps: int) -> float:
-    """Steps/s of the bare work an env step needs, in a Python loop on the same model."""
+def raw_mujoco(env, steps: int) -> tuple[float, float]:
+    """Steps/s (wall, CPU clock) of the bare work an env step needs, in a Python loop on the
+    same model."""
     scene, m = env.unwrapped.scene, env.unwrapped.model
     d = mujoco.MjData(m)
     env.unwrapped.fill.apply(scene, d)
@@ -49,46 +54,52 @@ def raw_mujoco(env, steps: int) -> float:
             np.tile([0.0, 1.0, 0.0, 0.0], (steps, 1)),
         ]
     )
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for pose in poses:
         d.qpos[adr : adr + 7] = pose
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
         _ = d.ncon
-    return steps / (time.perf_counter() - t0)
+    return steps / (time.perf_counter() - t0), steps / (time.process_time() - c0)
 
 
-def env_random(env, steps: int) -> tuple[float, float, int]:
-    """(steps/s counting only step calls, steps/s including the resets that occurred, resets)."""
+def env_random(env, steps: int) -> tuple[float, float, int, float]:
+    """(steps/s counting only step calls, steps/s including the resets that occurred, resets,
+    steps/s of step calls on the CPU clock)."""
     actions = np.random.default_rng(1).uniform(-1, 1, (steps, 6)).astype(np.float32)
     env.reset(seed=0)
-    step_time = reset_time = 0.0
+    step_time = reset_time = cpu_time = 0.0
     resets = 0
+    clock, cpu = time.perf_counter, time.process_time
     for a in actions:
-        t0 = time.perf_counter()
+        t0, c0 = clock(), cpu()
         _, _, terminated, truncated, _ = env.step(a)
-        t1 = time.perf_counter()
+        cpu_time += cpu() - c0
+        t1 = clock()
         step_time += t1 - t0
         if terminated or truncated:
             env.reset()
-            reset_time += time.perf_counter() - t1
+            reset_time += clock() - t1
             resets += 1
-    return steps / step_time, steps / (step_time + reset_time), resets
+    return steps / step_time, steps / (step_time + reset_time), resets, steps / cpu_time
 
 
-def env_demonstrator(env, steps: int) -> tuple[float, float, float]:
-    """(env steps/s of step calls only, whole loop steps/s, demonstrator success rate)."""
+def env_demonstrator(env, steps: int) -> tuple[float, float, float, float]:
+    """(env steps/s of step calls only, whole loop steps/s, demonstrator success rate, env
+    steps/s of step calls on the CPU clock)."""
     demo = ScriptedDemonstrator(env, seed=0)
     env.reset(seed=100)
     demo.reset()
-    step_time, n, episodes, successes = 0.0, 0, 0, 0
+    step_time, cpu_time, n, episodes, successes = 0.0, 0.0, 0, 0, 0
     t_loop = time.perf_counter()
     seed = 100
+    clock, cpu = time.perf_counter, time.process_time
     while n < steps:
         a = demo.act()
-        t0 = time.perf_counter()
+        t0, c0 = clock(), cpu()
         _, _, terminated, truncated, info = env.step(a)
-        step_time += time.perf_counter() - t0
+        cpu_time += cpu() - c0
+        step_time += clock() - t0
         n += 1
         if terminated or truncated:
             episodes += 1
@@ -97,10 +108,10 @@ def env_demonstrator(env, steps: int) -> tuple[float, float, float]:
             env.reset(seed=seed)
             demo.reset()
     loop = time.perf_counter() - t_loop
-    return n / step_time, n / loop, successes / max(episodes, 1)
+    return n / step_time, n / loop, successes / max(episodes, 1), n / cpu_time
 
 
-def v2_figures(steps: int, raw: float) -> dict:
+def v2_figures(steps: int, raw: float, raw_cpu: float) -> dict:
     """Twin v2 on the same core, random and demonstrator actions, with its MuJoCo work."""
     env = gym.make(twin.ENV_ID_V2, fill_cache_dir=None, pool_size=64)
     base = env.unwrapped
@@ -123,6 +134,7 @@ def v2_figures(steps: int, raw: float) -> dict:
             "lift_check_ms": 1000 * c["lift_s"] / max(c["lift_checks"], 1),
             "raw_mujoco_v2_work_steps_per_s": raw_work,
             "ratio_env_to_raw_v2_work": figures[0] / raw_work,
+            "cpu": {"env_steps_per_s": figures[3], "ratio_env_to_raw": figures[3] / raw_cpu},
         }
         if name == "demonstrator":
             out[name]["demonstrator_success_in_bench"] = figures[2]
@@ -154,9 +166,9 @@ def main() -> None:
         settle_fill(base.scene, 60_000 + i)
     fill_ms = (time.perf_counter() - t0) / 10 * 1000
     env.reset(seed=0)
-    raw = raw_mujoco(env, args.steps)
-    rand_step, rand_loop, rand_resets = env_random(env, args.steps)
-    demo_step, demo_loop, demo_success = env_demonstrator(env, args.steps // 2)
+    raw, raw_cpu = raw_mujoco(env, args.steps)
+    rand_step, rand_loop, rand_resets, rand_cpu = env_random(env, args.steps)
+    demo_step, demo_loop, demo_success, demo_cpu = env_demonstrator(env, args.steps // 2)
     reset_ms = resets(env, 2000) * 1000
     training_resets = 30_000  # about 1e6 steps of ~33-step episodes
     amortized_ms = (pool_time * 1000 + training_resets * reset_ms) / training_resets
@@ -177,7 +189,15 @@ def main() -> None:
         "pool_64_build_s": pool_time,
         "reset_ms_amortized_30k_resets": amortized_ms,
         "random_episodes": rand_resets,
-        "v2": v2_figures(args.steps, raw),
+        "cpu": {
+            "raw_mujoco_steps_per_s": raw_cpu,
+            "env_steps_per_s_random": rand_cpu,
+            "env_steps_per_s_demonstrator": demo_cpu,
+            "ratio_env_to_raw_random": rand_cpu / raw_cpu,
+            "ratio_env_to_raw_demonstrator": demo_cpu / raw_cpu,
+        },
+        "load_average": os.getloadavg(),
+        "v2": v2_figures(args.steps, raw, raw_cpu),
     }
     if args.json:
         print(json.dumps(result))
@@ -200,7 +220,9 @@ def main() -> None:
             f"  v2, {name + ' actions:':<39} {v2['env_steps_per_s']:>10,.0f} steps/s "
             f"({v2['ratio_env_to_raw']:.2f} x raw); {v2['collision_queries_per_step']:.2f} "
             f"queries/step, {v2['lift_checks']} lift checks of {v2['lift_check_ms']:.1f} ms; "
-            f"raw doing v2's work {v2['raw_mujoco_v2_work_steps_per_s']:,.0f}/s"
+            f"raw doing v2's work {v2['raw_mujoco_v2_work_steps_per_s']:,.0f}/s; "
+            f"CPU clock {v2['cpu']['env_steps_per_s']:,.0f}/s "
+            f"({v2['cpu']['ratio_env_to_raw']:.2f} x)"
         )
 
 

@@ -4,18 +4,20 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable
 from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
 
-from twin.contacts import most_telling, place_gripper
+from twin.contacts import most_telling
 from twin.env import BinPickingEnv, _total
 from twin.grasping import CollisionProbe, GraspTarget, candidate_grasps
 from twin.kinematics import apply_action
 from twin.lift_check import LiftCheck, LiftResult
 from twin.rotations import quat_mul, quat_to_mat, rotvec_quat
 
+_kinematics, _collision = mujoco.mj_kinematics, mujoco.mj_collision
 GRASP_DEPTH = (0.002, 0.012)  # m the fingertips reach past the grasp centre (rod: its axis)
 
 
@@ -149,6 +151,8 @@ class BinPickingEnvV2(BinPickingEnv):
         g = self.scene.gripper_geoms  # a slice when contiguous (they are): faster to write
         contiguous = len(g) and g[-1] - g[0] + 1 == len(g)
         self._gripper_geoms = slice(int(g[0]), int(g[-1]) + 1) if contiguous else g
+        adr = self.scene.gripper_qpos
+        self._pose = self.data.qpos[adr : adr + 7]  # a view: the gripper's free joint
         # what the MuJoCo work of a step was (bench/twin_step.py reads these)
         self.counters = {"steps": 0, "collision_queries": 0, "lift_checks": 0, "lift_s": 0.0}
 
@@ -182,18 +186,22 @@ class BinPickingEnvV2(BinPickingEnv):
         obs = self._observe()
         terms = self._reward(collision, grasp, lift, terminated)
         truncated = not terminated and self._t >= self.config.max_steps
-        info = self._info(
-            collision,
-            held,
-            terms,
-            grasp_error=(dist, depth, lateral, angle),
-            grasp=grasp,
-            lift=lift,
-        )
+        # _info()'s keys, built here in one go (every step pays for it; reset uses _info)
+        info = {
+            "is_success": held,
+            "collision": collision,
+            "distance": dist,
+            "angle_error": angle,
+            "target": self._target,
+            "reward_terms": terms,
+            "grasp_pose": grasp,
+            "lift": None if lift is None else vars(lift).copy(),
+            "depth": depth,
+        }
         return obs, _total(terms), terminated, truncated, info
 
     # -- reward ----------------------------------------------------------------------------
-    def _reward(
+    def _reward(  # type: ignore[override]  # v2's terms need the grasp and the lift
         self, collision: str | None, grasp: bool, lift: LiftResult | None, terminated: bool
     ) -> dict[str, float]:
         """The step's reward terms (their sum is the reward); updates the shaping potential."""
@@ -234,9 +242,11 @@ class BinPickingEnvV2(BinPickingEnv):
         grasp touches nothing (the fill's plan checked the approach down to depth 0)."""
         lo, hi = self.grasp_depth
         depths = (0.5 * (lo + hi), 0.25 * (3 * lo + hi), lo + 0.1 * (hi - lo))
-        self._probe.load(fill.qpos)
+        probe = self._probe
+        assert probe is not None  # built in __init__
+        probe.load(fill.qpos)
         for depth in depths:
-            if not self._probe.collides(pos + rot[:, 2] * depth, rot):
+            if not probe.collides(pos + rot[:, 2] * depth, rot):
                 return depth
         return depths[0]
 
@@ -274,16 +284,26 @@ class BinPickingEnvV2(BinPickingEnv):
         return self._contacts(p1, self._q, 0.0)[0]
 
     def _contacts(self, p, q, margin: float) -> tuple[str | None, bool]:
-        """(most telling penetrating contact or None, any contact within ``margin``)."""
-        m, d = self.model, self.data
+        """(most telling penetrating contact or None, any contact within ``margin``).
+
+        :func:`twin.contacts.place_gripper`, written out on the env's own qpos view: it runs
+        every step, and item writes beat slice writes of small lists.
+        """
         self.counters["collision_queries"] += 1
         if margin != self._margin:
-            m.geom_margin[self._gripper_geoms] = margin
+            self.model.geom_margin[self._gripper_geoms] = margin
             self._margin = margin
-        n = place_gripper(self.scene, d, p, q)
+        pose = self._pose
+        pose[0], pose[1], pose[2] = p
+        pose[3], pose[4], pose[5], pose[6] = q
+        m, d = self.model, self.data
+        _kinematics(m, d)
+        _collision(m, d)
+        n = d.ncon
         if n == 0:
             return None, False
         contact = d.contact
+        pen: Iterable[int]
         if margin > 0.0:
             pen = np.flatnonzero(contact.dist[:n] <= 0.0)
             if len(pen) == 0:
@@ -319,6 +339,7 @@ class BinPickingEnvV2(BinPickingEnv):
 
     def _lift(self) -> LiftResult:
         fill, t0 = self._fill, time.perf_counter()
+        assert fill is not None  # inside an episode
         result = self.lift_check.check(
             fill.qpos, fill.in_bin, self._target, np.array(self._p), np.array(self._q)
         )

@@ -17,10 +17,8 @@ import numpy as np
 from twin.parts import GraspArea
 from twin.rotations import (
     mat_to_quat,
-    quat_conj,
     quat_mul,
     quat_to_mat,
-    quat_to_rotvec3,
     rot_about,
     swing3,
 )
@@ -90,17 +88,32 @@ class GraspTarget:
 
         The grasp area allows many poses (a rod may be gripped anywhere along its band, from
         any side about its axis); steering towards "any of them" gives a learner no single
-        direction, so guidance leads to one definite grasp: the planned one.
+        direction, so guidance leads to one definite grasp: the planned one. Every step calls
+        this: :func:`quat_mul` (goal x conj(tq)) and :func:`quat_to_rotvec3` are written out
+        here, the same operations in the same order, without their calls and lists.
         """
         g = self.goal
         e = [g[0] - tp[0], g[1] - tp[1], g[2] - tp[2]]
         dist = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-        inv = quat_conj(tq)
-        rot, angle = quat_to_rotvec3(quat_mul(self.preferred[0], inv))
-        rot2, angle2 = quat_to_rotvec3(quat_mul(self.preferred[1], inv))
-        if angle2 < angle:
-            rot, angle = rot2, angle2
-        return e, dist, rot, angle
+        bw, bx, by, bz = tq[0], -tq[1], -tq[2], -tq[3]
+        best_rot, best_angle = [0.0, 0.0, 0.0], math.inf
+        for aw, ax, ay, az in self.preferred:
+            w = aw * bw - ax * bx - ay * by - az * bz
+            x = aw * bx + ax * bw + ay * bz - az * by
+            y = aw * by - ax * bz + ay * bw + az * bx
+            z = aw * bz + ax * by - ay * bx + az * bw
+            if w < 0:
+                w, x, y, z = -w, -x, -y, -z
+            s = math.sqrt(x * x + y * y + z * z)
+            if s < 1e-12:
+                rot, angle = [0.0, 0.0, 0.0], 0.0
+            else:
+                angle = 2.0 * math.atan2(s, w)
+                k = angle / s
+                rot = [x * k, y * k, z * k]
+            if angle < best_angle:  # the first unless its twin is strictly nearer
+                best_rot, best_angle = rot, angle
+        return e, dist, best_rot, best_angle
 
 
 def candidate_grasps(area: GraspArea, g_pos: np.ndarray, g_rot: np.ndarray):

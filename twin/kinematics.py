@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -67,9 +67,9 @@ class ActionLimits:
         )
 
 
-@dataclass(frozen=True)
-class TcpMove:
-    """One action's effect: the new pose, and the rotation when one was applied."""
+class TcpMove(NamedTuple):
+    """One action's effect: the new pose, and the rotation when one was applied (a named
+    tuple: built every step, and a frozen dataclass's __init__ costs a few times more)."""
 
     position: Vec  # m, bin frame
     wxyz: Vec  # orientation quaternion (MuJoCo's w, x, y, z)
@@ -77,12 +77,18 @@ class TcpMove:
     rotvec: tuple[float, float, float] | None  # the applied rotation vector (rad), or None
 
 
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+
+
 def check_action(action: Any) -> list[float]:
     """The action as 6 Python floats, or :class:`ActionError`."""
-    a = np.asarray(action, dtype=np.float64)
-    if a.shape != (ACTION_SIZE,):
-        raise ActionError(f"action must have shape (6,), got {a.shape}")
-    values = a.tolist()
+    if type(action) is np.ndarray and action.dtype in _FLOATS and action.shape == (ACTION_SIZE,):
+        values = action.tolist()  # a policy's action: the same doubles, without a float64 copy
+    else:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (ACTION_SIZE,):
+            raise ActionError(f"action must have shape (6,), got {a.shape}")
+        values = a.tolist()
     total = sum(values)
     if total != total or total in (math.inf, -math.inf):  # NaN or inf, without numpy calls
         raise ActionError(f"action must be finite, got {values}")

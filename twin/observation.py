@@ -41,14 +41,19 @@ def nearest_neighbours(
 
 
 class Observation:
-    """One env's observation buffer: the per-episode blocks set once, the rest per step."""
+    """One env's observation: the per-episode blocks set once, the rest per step.
+
+    The per-step vector is built as one list of Python floats and converted once (numpy's
+    per-call cost on slices of a few numbers is most of a step's observation time); each value
+    is the same double, rounded to float32 the same way, as a slice write of it would be.
+    """
 
     def __init__(self, half_inner: tuple[float, float]) -> None:
-        self.buffer = np.zeros(OBS_SIZE, dtype=np.float32)
         self._hx, self._hy = half_inner
         self._est_block: list[float] = [0.0] * 9
-        self._n_pos = np.zeros((0, 3))
-        self._n_block = self.buffer[32:32].reshape(0, 7)
+        self._n_pos: list[tuple[float, float, float]] = []
+        self._n_rest: list[list[float]] = []  # per neighbour: main axis (3) and radius
+        self._absent: list[float] = ABSENT.tolist() * N_NEIGHBOURS
 
     def start(
         self,
@@ -60,14 +65,11 @@ class Observation:
     ) -> None:
         """Set an episode's fixed blocks: the target estimate and the neighbours' shape."""
         self._est_block = (np.concatenate([est_pos, est_rot[:, 0], est_rot[:, 2]])).tolist()
-        obs = self.buffer
-        obs[:] = 0.0
-        block = np.tile(ABSENT, N_NEIGHBOURS).reshape(N_NEIGHBOURS, 7)
-        block[: len(n_pos), 6] = n_radii
-        block[: len(n_pos), 3:6] = n_axes
-        obs[32:APPROACH_AT] = block.ravel()
-        self._n_pos = n_pos
-        self._n_block = obs[32 : 32 + 7 * len(n_pos)].reshape(len(n_pos), 7)
+        n = len(n_pos)
+        self._n_pos = [tuple(row) for row in np.asarray(n_pos, float).tolist()]
+        axes, radii = np.asarray(n_axes, float).tolist(), np.asarray(n_radii, float).tolist()
+        self._n_rest = [[*axes[k], radii[k]] for k in range(n)]
+        self._absent = ABSENT.tolist() * (N_NEIGHBOURS - n)
 
     def write(
         self,
@@ -78,39 +80,47 @@ class Observation:
         approach,
         elapsed: float,
     ) -> tuple[np.ndarray, float, float]:
-        """The observation at TCP pose ``p``, ``q`` (axes ``tcp_axes``), a copy, and the goal
-        grasp's (distance, angle) error as seen through the estimate (obs 24, 25)."""
-        obs = self.buffer
+        """The observation at TCP pose ``p``, ``q`` (axes ``tcp_axes``), a new array, and the
+        goal grasp's (distance, angle) error as seen through the estimate (obs 24, 25)."""
         tx, _, tz = tcp_axes
         e, dist, r, angle = goal.guidance(p, q)
         hx, hy = self._hx, self._hy
-        obs[:32] = [
-            *p,
+        p0, p1, p2 = p
+        e0, e1, e2 = e
+        a0, a1, a2 = approach
+        along = e0 * a0 + e1 * a1 + e2 * a2
+        values = [
+            p0,
+            p1,
+            p2,
             *tx,
             *tz,
             *self._est_block,
-            *e,
+            e0,
+            e1,
+            e2,
             *r,
             dist,
             angle,
-            p[0] + hx,
-            hx - p[0],
-            p[1] + hy,
-            hy - p[1],
-            p[2],
+            p0 + hx,
+            hx - p0,
+            p1 + hy,
+            hy - p1,
+            p2,
             elapsed,
         ]
-        if len(self._n_pos):
-            self._n_block[:, 0:3] = self._n_pos - p
-        a = approach
-        along = e[0] * a[0] + e[1] * a[1] + e[2] * a[2]
-        obs[APPROACH_AT:] = [
-            e[0] - a[0] * PREGRASP_DISTANCE,
-            e[1] - a[1] * PREGRASP_DISTANCE,
-            e[2] - a[2] * PREGRASP_DISTANCE,
-            e[0] - a[0] * along,
-            e[1] - a[1] * along,
-            e[2] - a[2] * along,
-            *a,
-        ]
-        return obs.copy(), dist, angle
+        for (nx, ny, nz), rest in zip(self._n_pos, self._n_rest, strict=True):
+            values += (nx - p0, ny - p1, nz - p2, *rest)
+        values += self._absent
+        values += (
+            e0 - a0 * PREGRASP_DISTANCE,
+            e1 - a1 * PREGRASP_DISTANCE,
+            e2 - a2 * PREGRASP_DISTANCE,
+            e0 - a0 * along,
+            e1 - a1 * along,
+            e2 - a2 * along,
+            a0,
+            a1,
+            a2,
+        )
+        return np.array(values, dtype=np.float32), dist, angle
