@@ -35,7 +35,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from trainer.config import dump_config, load_config
+from trainer.config import TrainerConfig, dump_config, load_config
 from trainer.experiment import ENV_ALIASES, ExperimentOptions, run_experiment
 
 REPO = Path(__file__).resolve().parents[1]
@@ -43,7 +43,7 @@ VARIANTS = (("local-2", "local", 2), ("ray-2", "ray", 2), ("ray-1", "ray", 1))
 RUNS = 4
 
 
-def small_rl(env: str, steps: int) -> object:
+def small_rl(env: str, steps: int) -> TrainerConfig:
     """configs/rl.yaml shrunk to seconds per rollout: 2 envs, 256-step rollouts."""
     config = load_config(REPO / "configs" / "rl.yaml", steps=steps)
     kwargs = {"pool_size": 4, "fill_cache_dir": None} if env.startswith("avstudio/") else {}
