@@ -18,7 +18,7 @@ from server.web import models
 from trainer.methods import method_names
 
 DemoSelectionName = Literal["config", "available", "accepted", "faults"]
-# The OpenAPI's enum: the methods this install shipped when the app was built. The check itself
+# The OpenAPI's enum: the methods this install shipped when the studio started. The check itself
 # (`server.core.train_check.check_method`) reads the folder on every request, with its own 422.
 SHIPPED_METHODS = method_names(CONFIGS)
 _METHOD: dict[str, Any] = {
@@ -26,7 +26,8 @@ _METHOD: dict[str, Any] = {
     "max_length": 64,
     "description": "a method config's name, one of GET /api/train/methods; any other is a 422 "
     "naming them",
-    "json_schema_extra": {"enum": SHIPPED_METHODS},
+    # an empty enum is no valid schema: without configs the OpenAPI says only "a string"
+    "json_schema_extra": {"enum": SHIPPED_METHODS} if SHIPPED_METHODS else None,
 }
 MethodQuery = Annotated[str, Query(**_METHOD)]
 
