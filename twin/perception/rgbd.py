@@ -307,7 +307,9 @@ class RgbdEstimator(PoseEstimator):
             if starts:
                 which_arr, starts_arr = np.array(which), np.array(starts)
                 if self.prefilter_top is not None:
-                    keep = self._prefilter(patch, pts, models, starts_arr, which_arr)
+                    keep = self._prefilter(
+                        patch, pts, models, starts_arr, which_arr, self.prefilter_top
+                    )
                     which_arr, starts_arr = which_arr[keep], starts_arr[keep]
                 refined, inliers = self._register(pts, nrm, sub, models, starts_arr, which_arr)
                 for i, model in enumerate(models):
@@ -338,15 +340,15 @@ class RgbdEstimator(PoseEstimator):
             estimates, timings, len(obs.points), int(mask.sum()), len(segments), self.name
         )
 
-    def _prefilter(self, patch, pts, models, poses, which) -> np.ndarray:
+    def _prefilter(self, patch, pts, models, poses, which, top: int) -> np.ndarray:
         """Indices of the hypotheses worth ICP: of the face-driven ones (models with faces),
-        the ``prefilter_top`` per model whose footprint best covers the patch; the rest all."""
+        the ``top`` per model whose footprint best covers the patch; the rest all."""
         faced = np.array([bool(models[i].faces) for i in which])
         keep = np.flatnonzero(~faced)
         if faced.any():
             idx = np.flatnonzero(faced)
             rank = footprint_rank(patch, pts, footprints(patch, models, poses[idx], which[idx]))
-            keep = np.concatenate([keep, idx[keep_best(rank, which[idx], self.prefilter_top)]])
+            keep = np.concatenate([keep, idx[keep_best(rank, which[idx], top)]])
         return np.sort(keep)
 
     def _register(self, pts, nrm, sub, models, poses, which):
