@@ -24,6 +24,7 @@ import json
 import os
 import platform
 import time
+from typing import Any
 
 import gymnasium as gym
 import mujoco
@@ -114,7 +115,7 @@ def env_demonstrator(env, steps: int) -> tuple[float, float, float, float]:
 def v2_figures(steps: int, raw: float, raw_cpu: float) -> dict:
     """Twin v2 on the same core, random and demonstrator actions, with its MuJoCo work."""
     env = gym.make(twin.ENV_ID_V2, fill_cache_dir=None, pool_size=64)
-    base = env.unwrapped
+    base: Any = env.unwrapped  # the twin's env class, past gymnasium's wrappers
     for i in range(base.pool.size):
         base.pool.get(i)
     out = {}
@@ -155,7 +156,7 @@ def main() -> None:
     args = parser.parse_args()
     pin_one_core()
     env = gym.make(twin.ENV_ID, fill_cache_dir=None, pool_size=64)
-    base = env.unwrapped
+    base: Any = env.unwrapped  # the twin's env class, past gymnasium's wrappers
     t0 = time.perf_counter()
     for i in range(base.pool.size):  # warm the pool: every later reset draws from memory
         base.pool.get(i)
