@@ -167,7 +167,7 @@ def test_a_killed_driver_resumes_from_storage_when_run_again(cluster, tmp_path):
     """SIGKILL the driver once a run's checkpoint is in storage; the same command again
     reuses what finished and resumes the interrupted run from that checkpoint."""
     address, env, _ = cluster
-    steps = 4 * STEPS
+    steps = 8 * STEPS
     folder = tmp_path / "configs"
     folder.mkdir()
     config = small_config("rl", steps, **{"env.id": REACH_ENV, "checkpoint_interval": 1024})
@@ -178,13 +178,16 @@ def test_a_killed_driver_resumes_from_storage_when_run_again(cluster, tmp_path):
             *("--backend", "ray", "--ray-address", address, "--storage", str(storage))]  # fmt: skip
     first = _experiment(tmp_path / "out", folder, env, args=args)
     try:
-        run = wait_for(lambda: _interrupted(storage, steps), timeout=300, every=0.05,
-                       what="a run's checkpoint in storage")  # fmt: skip
+        wait_for(lambda: _interrupted(storage, steps), timeout=300, every=0.05,
+                 what="a run's checkpoint in storage")  # fmt: skip
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(first.pid, signal.SIGKILL)
         first.communicate(timeout=scaled(60))
     assert first.returncode == -signal.SIGKILL
+    # read after the kill: the dead driver may have landed a run between the check and the kill
+    run = _interrupted(storage, 2 * steps + 2)  # any checkpoint, no result
+    assert run is not None, "every run finished before the driver was killed"
     again = _experiment(tmp_path / "out", folder, env, args=args)
     stdout, stderr = again.communicate(timeout=scaled(600))
     assert again.returncode == 0, stderr[-3000:]
