@@ -99,7 +99,10 @@ def state_line(state: dict[str, Any], countdown: int | None) -> str:
 class Panel:
     """The "AV Studio" folder's widgets; `update` redraws them from a session state."""
 
-    def __init__(self, gui: viser.GuiApi, session, actions: dict[str, Callable[[], None]]) -> None:
+    def __init__(
+        self, gui: viser.GuiApi, session, actions: dict[str, Callable[[Any], Any]]
+    ) -> None:
+        """``actions``: each button's viser click callback, by key (start, stop, accept, ...)."""
         state = session.state()
         self._binding = gui.add_markdown(binding_markdown(session))
         self._status = gui.add_markdown(status_markdown(state))
@@ -117,7 +120,7 @@ class Panel:
             ("new_scene", "New scene", None),
         ):
             button = gui.add_button(label, color=colour)
-            button.on_click(lambda _, act=actions[key]: act())
+            button.on_click(actions[key])
             self.buttons[key] = button
         lo, hi = KEY_SCALE_RANGE
         self.key_scale = gui.add_slider(

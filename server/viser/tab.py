@@ -10,7 +10,8 @@ recording buttons enabled only when they apply; Start (button or R) counts 3-2-1
 (`server.core.countdown`, on the frontend's ``scheduler`` when it has one: tests give a
 manual clock). The "Camera" folder holds the presets (`server.viser.camera`); the keymap of
 docs/api.md is registered as hotkeys, each press a step of the panel's "Key step" size; keys
-after the episode's end say once that they are ignored. Everything live sits under
+after the episode's end say once that they are ignored. Keys, panel clicks and gizmo drags run
+in the order the browser sent them (`server.viser.ordered_inputs`). Everything live sits under
 ``/scene``; a demo replay hides it and plays under ``/replay``. The drawing itself:
 `server.viser.scene`; the policy folder: `server.viser.takeover`; training: `.training`.
 """
@@ -36,6 +37,7 @@ from server.core.teleop import KEY_SCALE_RANGE, KEYMAP, RECORD_KEY, TeleopError,
 from server.viser.av_view import AvView
 from server.viser.camera import CameraControls
 from server.viser.edit_controls import EditControls
+from server.viser.ordered_inputs import OrderedInputs
 from server.viser.panel import Panel
 from server.viser.scene import (
     GRIPPER_COLOUR,
@@ -79,6 +81,7 @@ class ClientView:
         self._flush_pending = False
         self._session_closed = False
         self.av_view: AvView | None = None
+        self.inputs = OrderedInputs(session.id[:8])  # keys, clicks and drags in arrival order
         scheduler = getattr(frontend, "scheduler", None) or ThreadScheduler()
         self.countdown = Countdown(scheduler, self._on_countdown, self._countdown_done)
         self._build_gui()
@@ -109,7 +112,7 @@ class ClientView:
                 position=tuple(tcp["position"]),
                 wxyz=tuple(tcp["wxyz"]),
             )
-        self._gizmo.on_update(self._on_gizmo)
+        self._gizmo.on_update(self.inputs.callback(self._on_gizmo))
         if session.mode == "av":
             self.av_view = AvView(
                 self.client, points, geo["parts"], estimates, lambda: list(self._parts)
@@ -150,11 +153,14 @@ class ClientView:
                 gui,
                 session,
                 {
-                    "start": self._start,
-                    "stop": self._stop,
-                    "accept": lambda: self._recording("accept"),
-                    "discard": lambda: self._recording("discard"),
-                    "new_scene": self._reset,
+                    key: self.inputs.callback(lambda _, act=act: act())
+                    for key, act in {
+                        "start": self._start,
+                        "stop": self._stop,
+                        "accept": lambda: self._recording("accept"),
+                        "discard": lambda: self._recording("discard"),
+                        "new_scene": self._reset,
+                    }.items()
                 },
             )
         self.camera = CameraControls(self.client, session.state()["tcp"]["position"])
@@ -165,10 +171,10 @@ class ClientView:
         self._commands = []
         for key, (_, _, desc) in KEYMAP.items():
             command = gui.add_command(f"{key}: move {desc}", hotkey=key)
-            command.on_trigger(lambda _, k=key: self._key(k))
+            command.on_trigger(self.inputs.callback(lambda _, k=key: self._key(k)))
             self._commands.append(command)
         record = gui.add_command("R: start / stop recording", hotkey=RECORD_KEY)
-        record.on_trigger(lambda _: self._toggle())
+        record.on_trigger(self.inputs.callback(lambda _: self._toggle()))
         self._commands.append(record)
 
     def notify(self, title: str, body: str, color: str | None = None) -> None:
@@ -317,6 +323,7 @@ class ClientView:
                 self._replaying = False
 
     def close(self) -> None:
+        self.inputs.close()
         self.countdown.cancel()
         self._remove_listener()
         self.policy_controls.close()
