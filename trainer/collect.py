@@ -33,6 +33,8 @@ Tick = Callable[[int], None]
 # seed -> (start snapshot, rollout): who plays the episodes (default: `env` in this process;
 # with --backend ray, Ray tasks: trainer.ray_collect). The loops below stay the driver's.
 Episodes = Callable[[int], tuple[Any, Any]]
+# (fault, attempt) -> that clearance try's rollout (default: `env` here; Ray: trainer.ray_collect)
+Clearances = Callable[[Any, int], Any]
 
 
 def _noop(_: int) -> None:
@@ -194,6 +196,31 @@ def search_faults(
     }
 
 
+def clearance_attempt(env: Any, demonstrator: Any, snapshot: Any, seed: int, attempt: int) -> Any:
+    """One clearance try: the demonstrator from the fault's snapshot, reproducible from the
+    fault's seed and the attempt number (the local and the Ray backend both play it so)."""
+    _, rollout = _demonstrate(env, demonstrator, [seed, attempt], options={"snapshot": snapshot})
+    return rollout
+
+
+def _local_clearances(store: Any, env: Any) -> Clearances:
+    """Clearance tries played by `env` in this process, one fault's snapshot read at a time."""
+    from twin.demonstrator import ScriptedDemonstrator
+    from twin.snapshot import Snapshot
+
+    demonstrator = ScriptedDemonstrator(env)
+    current: dict[str, Any] = {}
+
+    def play(fault: Any, attempt: int) -> Any:
+        if fault.id not in current:
+            current.clear()
+            current[fault.id] = Snapshot.from_bytes(store.get_scene(fault.scene_id)[0])
+        seed = int(fault.meta.get("seed", 0))
+        return clearance_attempt(env, demonstrator, current[fault.id], seed, attempt)
+
+    return play
+
+
 def clear_faults(
     store: Any,
     env: Any,
@@ -201,22 +228,21 @@ def clear_faults(
     *,
     max_attempts_factor: int = 3,
     tick: Tick = _noop,
+    episodes: Clearances | None = None,
 ) -> dict[str, Any]:
-    """Record clearance demos from each fault's snapshot until it resolves (or give up).
+    """Record clearance demos from each fault's snapshot until it resolves (or give up);
+    `episodes` (then `env` may be None) plays the tries elsewhere.
 
     A fault needs `required_demos` accepted demos; the demonstrator tries at most
     `max_attempts_factor` times as many (the scenes are the hard ones the policy failed in).
     """
     from demos_store import NotFoundError
-    from twin.demonstrator import ScriptedDemonstrator
-    from twin.snapshot import Snapshot
 
-    demonstrator = ScriptedDemonstrator(env)
+    if episodes is None:
+        episodes = _local_clearances(store, env)
     per_fault: dict[str, dict[str, int | str]] = {}
     for fault_id in fault_ids:
         fault = store.faults.get(fault_id)
-        blob, _ = store.get_scene(fault.scene_id)
-        snapshot = Snapshot.from_bytes(blob)
         accepted = rejected = 0
         for attempt in range(max_attempts_factor * fault.required_demos):
             if accepted >= fault.required_demos:
@@ -225,12 +251,8 @@ def clear_faults(
             try:
                 ok = store.info(episode_id).status == "accepted"
             except NotFoundError:
-                seed = int(fault.meta.get("seed", 0))
-                _, rollout = _demonstrate(
-                    env, demonstrator, [seed, attempt], options={"snapshot": snapshot}
-                )
                 episode = demo_episode(
-                    rollout,
+                    episodes(fault, attempt),
                     mode="av",
                     scene_id=fault.scene_id,
                     fault_id=fault_id,

@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 import time
 from concurrent.futures import Future
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -44,58 +44,21 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from demos_store import DemoStore, EpisodeFilter
-from trainer.backends import check_backend, load_policy, make_pool
-from trainer.collect import clear_faults, record_random_demos, search_faults
+from trainer.backends import check_backend, make_pool
+from trainer.collect import record_random_demos
 from trainer.config import TrainerConfig, dump_config, load_config
-from trainer.errors import TrainerError
-from trainer.evaluate import (
-    SEED_RANGES,
-    fisher_p_value,
-    make_eval_env,
-    representative,
+from trainer.evaluate import SEED_RANGES, fisher_p_value, representative
+from trainer.experiment_options import ENV_ALIASES, METHODS, ExperimentError, ExperimentOptions
+from trainer.experiment_phases import (
+    evaluate_representative,
+    find_and_clear_faults,
+    recording_env,
+    score_reference_rows,
+    wants_references,
 )
-from trainer.scoring import score_references
-from trainer.train import make_env
 
-METHODS = ("rl", "rl_il", "ref")
-PAPER_N = 51  # the paper's inference runs: the paper-comparable column
-ENV_ALIASES = {"v1": "avstudio/BinPicking-v1", "v2": "avstudio/BinPicking-v2"}
+__all__ = ["ENV_ALIASES", "METHODS", "ExperimentError", "ExperimentOptions", "run_experiment"]
 _SCENES = {True: " of faults", False: " in random scenes", None: ""}
-
-
-class ExperimentError(TrainerError, ValueError):
-    """The experiment cannot run as asked (bad method list, configs that disagree, ...)."""
-
-
-@dataclass
-class ExperimentOptions:
-    """Knobs of one experiment; the counts default to the paper's."""
-
-    out: Path
-    methods: tuple[str, ...] = METHODS
-    seeds: int = 10  # K training runs per method
-    steps: int | None = None  # env steps per run (None: each config's max_steps)
-    workers: int = 1
-    config_dir: Path = Path("configs")
-    n_envs: int | None = None
-    demos: int = 350  # accepted random-scene demos (RL-IL uses all, REF its config's share)
-    faults: int = 25
-    demos_per_fault: int = 10
-    eval_episodes: int = 200  # fresh-fill test episodes per run (deployed and final policy)
-    val_episodes: int | None = None  # validation episodes per checkpoint (None: the configs')
-    checkpoint_every: int | None = None  # env steps between validations (None: the configs')
-    budgets: tuple[int, ...] = ()  # env steps per run, one set of runs each (() : `steps`)
-    env: str | None = None  # "v1", "v2" or an env id for every method (None: the configs')
-    references: bool = True  # score the reference controllers (twin envs only)
-    fault_search_episodes: int = 1000  # budget of RL episodes to find the faults in
-    progress: bool = True
-    backend: str = "local"  # "local" (spawned process pool) or "ray" (trainer.ray_backend)
-    ray_address: str | None = None  # None: a local Ray instance; "auto" or host:port: a cluster
-    storage: str | None = None  # Ray: where runs and checkpoints go (None: raw/runs)
-    ray_cpus: float = 1.0  # Ray: CPUs each run's task asks for
-    ray_gpus: float = 0.0  # Ray: GPUs each run's task asks for (> 0: it trains on cuda)
-    command: str = ""  # the command line, for the report
-    notes: list[str] = field(default_factory=list)
 
 
 def _needs_faults(config: TrainerConfig) -> bool:
@@ -164,93 +127,6 @@ def _write_config(
     return path
 
 
-def _recording_env(config: TrainerConfig) -> Any:
-    env = make_env(config.env.id, dict(config.env.kwargs))
-    base = env.unwrapped
-    if not hasattr(base, "set_dense_reward"):
-        raise ExperimentError(f"{config.env.id} has no set_dense_reward(bool) to record demos with")
-    base.set_dense_reward(False)  # stored returns are the sparse outcome
-    return env
-
-
-def _faults(
-    opts: ExperimentOptions, store: DemoStore, rl: dict[str, Any], config: TrainerConfig,
-    bar: Any, remote: Any = None,
-) -> tuple[dict[str, Any], dict[str, Any]]:  # fmt: skip
-    """Fault search with RL's representative policy (its episodes on Ray with `remote`),
-    then clearance demos for each fault."""
-    model = load_policy(rl) if remote is None else None
-    env = make_eval_env(rl["run_dir"]) if remote is None else None
-    task = bar.add_task("fault search (failed RL grasps)", total=opts.faults)
-    found = search_faults(
-        store, model, env,
-        policy_version=rl["policy_version"], wanted=opts.faults,
-        budget=opts.fault_search_episodes, demos_per_fault=opts.demos_per_fault,
-        tick=lambda n: bar.advance(task, n),
-        episodes=remote.faults(rl["run_dir"]) if remote is not None else None,
-    )  # fmt: skip
-    if remote is not None:
-        remote.close()  # the chunks played past the last fault: cancelled
-    elif env is not None:
-        env.close()
-    if found["short"]:
-        opts.notes.append(
-            f"RL failed only {found['found']} times in {found['episodes']} fault-search "
-            f"episodes (wanted {opts.faults}): REF was refined on those {found['found']} faults."
-        )
-    env = _recording_env(config)
-    task = bar.add_task("fault clearance demos", total=found["found"] * opts.demos_per_fault)
-    cleared = clear_faults(store, env, found["faults"], tick=lambda n: bar.advance(task, n))
-    env.close()
-    if cleared["resolved"] < cleared["faults"]:
-        opts.notes.append(
-            f"{cleared['faults'] - cleared['resolved']} fault(s) could not be cleared "
-            "within the demonstrator's attempts; their accepted demos were still used."
-        )
-    return found, cleared
-
-
-def _evaluate(method: str, run: dict[str, Any], raw: Path) -> dict[str, Any]:
-    """The representative run's deployed policy on the test scenes, per episode (its worker
-    scored it: `test.json`), kept as `raw/eval/<method>.json`."""
-    scored = json.loads((Path(run["run_dir"]) / "test.json").read_text())
-    first = scored["deployed"]["episodes"][:PAPER_N]  # the paper's N, the first test scenes
-    result = scored["deployed"] | {
-        "policy_version": run["policy_version"],
-        "run_seed": run["seed"],
-        "paper_n": {"n": len(first), "successes": sum(e["success"] for e in first)},
-    }
-    path = raw / "eval" / f"{method}.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=1))
-    return result
-
-
-def _wants_references(opts: ExperimentOptions, config: TrainerConfig) -> bool:
-    return opts.references and config.env.id.startswith("avstudio/BinPicking")
-
-
-def _references(
-    opts: ExperimentOptions, config: TrainerConfig, raw: Path, bar: Any, pending: Any = None
-) -> dict:
-    """The reference controllers on the test scenes (twin envs only), `raw/eval/controller-*`;
-    `pending`: collects the Ray tasks that scored them."""
-    if not _wants_references(opts, config):
-        return {}
-    task = bar.add_task("reference controllers on the test scenes", total=1)
-    found = pending() if pending is not None else score_references(
-        config.env.id, dict(config.env.kwargs), opts.eval_episodes)  # fmt: skip
-    bar.advance(task, 1)
-    out = {}
-    for name, ev in found.items():
-        data = ev.to_dict()
-        path = raw / "eval" / f"controller-{name}.json"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(data, indent=1))
-        out[name] = {k: v for k, v in data.items() if k != "episodes"}
-    return out
-
-
 def _budgets(opts: ExperimentOptions) -> list[int | None]:
     if opts.budgets and opts.steps is not None:
         raise ExperimentError("give either --steps or --budgets, not both")
@@ -305,10 +181,10 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
             first = next(iter(configs.values()))
             remote = getattr(training, "collect", None)  # Ray: the other work as tasks too
             pending = None  # Ray: the reference controllers scored meanwhile, collected last
-            if remote is not None and _wants_references(opts, first):
+            if remote is not None and wants_references(opts, first):
                 pending = remote.references(first.env.id, first.env.kwargs, opts.eval_episodes)
             if any(c.uses_demos for c in configs.values()):
-                env = _recording_env(first) if remote is None else None
+                env = recording_env(first) if remote is None else None
                 task = bar.add_task("random-scene demos", total=opts.demos)
                 summary["demos"] = record_random_demos(
                     store, env, opts.demos, tick=lambda n: bar.advance(task, n),
@@ -328,10 +204,10 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
             for budget in budgets:
                 for method in [m for m in configs if m not in late]:
                     futures[(method, budget)] = submit(method, budget)
-            summary["references"] = {} if remote else _references(opts, first, raw, bar)
+            summary["references"] = {} if remote else score_reference_rows(opts, first, raw, bar)
             if late:  # the faults: RL's representative run at the largest budget fails them
                 top = training.wait(futures[("rl", budgets[-1])])
-                summary["fault_search"], summary["clearance"] = _faults(
+                summary["fault_search"], summary["clearance"] = find_and_clear_faults(
                     opts, store, _pick(top), configs[late[0]], bar, remote
                 )
             for budget in budgets:
@@ -342,10 +218,10 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
                 for method in configs:
                     runs[method] += training.wait(futures[(method, budget)])
             if remote is not None:
-                summary["references"] = _references(opts, first, raw, bar, pending)
+                summary["references"] = score_reference_rows(opts, first, raw, bar, pending)
             top_runs = {m: [r for r in rs if r["budget"] == rs[-1]["budget"]]
                         for m, rs in runs.items()}  # fmt: skip
-            evals = {m: _evaluate(m, _pick(top_runs[m]), raw) for m in opts.methods}
+            evals = {m: evaluate_representative(m, _pick(top_runs[m]), raw) for m in opts.methods}
             opts.notes += training.notes() if hasattr(training, "notes") else []
         summary |= _summary(opts, configs, store, runs, evals, started)
         summary["budgets"] = sorted({r["budget"] for rs in runs.values() for r in rs})

@@ -1,13 +1,16 @@
 """The driver's side of the experiment's non-training work on Ray (`--backend ray`).
 
 `RayCollect` hands the work of `trainer.collect` and `trainer.scoring` to the cluster and
-keeps the bookkeeping where it is: `record_random_demos` and `search_faults` run their usual
+keeps the bookkeeping where it is: `record_random_demos`, `search_faults` and `clear_faults`
+run their usual
 loops on the driver (which seed next, accept or reject, when to stop, what to write into the
 SQLite store), and only the episodes are played by Ray tasks (`trainer.ray_tasks`), in chunks
 of consecutive seeds submitted ahead of the loop and handed back in seed order. Episodes are
 deterministic per seed, so the store ends up holding exactly what the local backend writes;
 chunks recorded past the point where the loop stops are dropped (at most `ahead` chunks of
-work). The reference controllers are one task each.
+work). A fault's clearance tries are chunks of its `required_demos` attempts, the first chunk
+of every fault submitted at once (faults clear in parallel; a fault that needs more tries asks
+for its next chunk then). The reference controllers are one task each.
 
 While it waits, the driver keeps draining the training pool's board (`wait` below), so the
 progress bars and checkpoints of runs training meanwhile keep flowing.
@@ -15,6 +18,7 @@ progress bars and checkpoints of runs training meanwhile keep flowing.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -22,7 +26,7 @@ from typing import Any
 import ray
 
 from trainer.evaluate import Evaluation
-from trainer.ray_tasks import demo_chunk, policy_chunk, reference_score
+from trainer.ray_tasks import clearance_chunk, demo_chunk, policy_chunk, reference_score
 from trainer.scoring import REFERENCES
 
 POLICY_FILES = ("policy.safetensors", "policy.json", "config.yaml")
@@ -65,7 +69,9 @@ class ChunkedEpisodes:
         self.done: dict[int, dict[str, Any]] = {}  # seed -> its entry, not asked for yet
         self.origin: int | None = None  # chunks are laid from the first seed asked for
 
-    def __call__(self, seed: int) -> tuple[Any, Any]:
+    def prefetch(self, seed: int) -> int:
+        """Submit the chunk of `seed` and the `ahead` ones after it (those not yet submitted);
+        returns the chunk's first seed."""
         if self.origin is None:
             self.origin = seed
         first = seed - (seed - self.origin) % self.chunk
@@ -74,6 +80,10 @@ class ChunkedEpisodes:
             if start not in self.submitted:
                 self.submitted.add(start)
                 self.refs[start] = self.submit(list(range(start, start + self.chunk)))
+        return first
+
+    def __call__(self, seed: int) -> tuple[Any, Any]:
+        first = self.prefetch(seed)
         if seed not in self.done:
             for entry in self.wait(self.refs.pop(first)):
                 self.done[entry["seed"]] = entry
@@ -90,6 +100,10 @@ def _demo_entry(entry: dict[str, Any]) -> tuple[Any, Any]:
     return _snapshot(entry["snapshot"]), _rollout(entry["rollout"])
 
 
+def _clearance_entry(entry: dict[str, Any]) -> tuple[Any, Any]:
+    return None, _rollout(entry["rollout"])
+
+
 def _fault_entry(entry: dict[str, Any]) -> tuple[Any, Any]:
     if entry["success"]:
         return None, Played()
@@ -97,7 +111,8 @@ def _fault_entry(entry: dict[str, Any]) -> tuple[Any, Any]:
 
 
 class RayCollect:
-    """Demo recording, fault search and reference scoring as Ray tasks (1 CPU each)."""
+    """Demo recording, fault search and clearance, reference scoring as Ray tasks (1 CPU
+    each)."""
 
     def __init__(self, wait: Callable[[Any], Any], chunk: int = 8, cpus: float = 1.0) -> None:
         self.wait = wait  # ray.get that keeps the training pool's board drained
@@ -131,6 +146,30 @@ class RayCollect:
         )  # fmt: skip
         self.sources.append(source)
         return source
+
+    def clearances(
+        self, env_id: str, kwargs: dict[str, Any], store: Any, fault_ids: list[str]
+    ) -> Callable[[Any, int], Any]:
+        """The `episodes` source of `clear_faults`: each fault's snapshot sent once
+        (`ray.put`), the first `required_demos` tries of every fault started now."""
+        task = ray.remote(clearance_chunk).options(**self.options)
+        by_fault: dict[str, ChunkedEpisodes] = {}
+        for fault_id in fault_ids:
+            fault = store.faults.get(fault_id)
+            blob = ray.put(store.get_scene(fault.scene_id)[0])
+            seed = int(fault.meta.get("seed", 0))
+            source = ChunkedEpisodes(
+                functools.partial(task.remote, env_id, dict(kwargs), blob, seed),
+                _clearance_entry, self.wait, fault.required_demos, 0,
+            )  # fmt: skip
+            source.prefetch(0)
+            by_fault[fault_id] = source
+            self.sources.append(source)
+
+        def play(fault: Any, attempt: int) -> Any:
+            return by_fault[fault.id](attempt)[1]
+
+        return play
 
     def references(
         self, env_id: str, kwargs: dict[str, Any], n: int, names: tuple[str, ...] = REFERENCES

@@ -55,6 +55,25 @@ def demo_chunk(env_id: str, kwargs: dict[str, Any], seeds: list[int]) -> list[di
     return out
 
 
+def clearance_chunk(
+    env_id: str, kwargs: dict[str, Any], snapshot: bytes, seed: int, attempts: list[int]
+) -> list[dict[str, Any]]:
+    """The scripted demonstrator's clearance tries of one fault (its snapshot's bytes and
+    seed), as `trainer.collect.clear_faults` plays them: [{seed: attempt, rollout}]."""
+    from trainer.collect import clearance_attempt
+    from twin.demonstrator import ScriptedDemonstrator
+    from twin.snapshot import Snapshot
+
+    env = _env(env_id, kwargs)
+    demonstrator = ScriptedDemonstrator(env)
+    start = Snapshot.from_bytes(snapshot)  # checked: bytes from the driver are read, not trusted
+    out = []
+    for attempt in attempts:
+        rollout = clearance_attempt(env, demonstrator, start, seed, attempt)
+        out.append({"seed": attempt, "rollout": rollout_data(rollout)})
+    return out
+
+
 def policy_chunk(files: dict[str, bytes], seeds: list[int]) -> list[dict[str, Any]]:
     """A policy (its data files) on fault-search seeds, deterministic actions, as
     `trainer.collect.search_faults` plays them: [{seed, success[, snapshot, rollout]}], the

@@ -1,5 +1,5 @@
-"""Demo recording, fault search and reference scoring as Ray tasks store what the local run
-stores (issue 19): the same seeds give the same episodes, scenes, faults and scores.
+"""Demo recording, fault search and clearance, and reference scoring as Ray tasks store what
+the local run stores (issue 19): the same seeds give the same episodes, scenes, faults, scores.
 
 One local Ray instance (2 CPUs) for the module; the twin is v1 with a 2-fill pool. Chunks of
 2 seeds, so a recording spans several tasks and the loop stops inside one (its extra episodes
@@ -13,7 +13,7 @@ import pytest
 
 from demos_store import DemoStore
 from tests.trainer.support import small_config
-from trainer.collect import record_random_demos, search_faults
+from trainer.collect import clear_faults, record_random_demos, search_faults
 from trainer.config import dump_config
 from trainer.scoring import REFERENCES, score_references
 from trainer.train import build_model, build_vec_env, make_scoring_env
@@ -77,7 +77,7 @@ def test_random_scene_demos_on_ray_store_what_the_local_recording_stores(collect
     env.close()
 
 
-def test_the_fault_search_on_ray_finds_the_local_faults(collect, tmp_path):
+def test_the_fault_search_and_clearance_on_ray_store_the_local_faults_and_demos(collect, tmp_path):
     config = small_config("rl", 512, **{"env.id": ENV, "env.kwargs": KWARGS})
     run = tmp_path / "run"
     run.mkdir()
@@ -100,6 +100,17 @@ def test_the_fault_search_on_ray_finds_the_local_faults(collect, tmp_path):
         assert here == there and here["found"] >= 1
         _same_stores(local, remote)
         assert [f.id for f in local.faults.list()] == [f.id for f in remote.faults.list()]
+        # the clearance: each fault's tries from its snapshot, every fault's first chunk at once
+        recording = make_scoring_env(ENV, dict(KWARGS))
+        cleared = clear_faults(local, recording, here["faults"])
+        clearances = collect.clearances(ENV, KWARGS, remote, there["faults"])
+        assert clear_faults(remote, None, there["faults"], episodes=clearances) == cleared
+        assert cleared["demos_accepted"] >= 1
+        _same_stores(local, remote)
+        assert [(f.id, f.status) for f in local.faults.list()] == [
+            (f.id, f.status) for f in remote.faults.list()
+        ]
+        recording.close()
     env.close()
 
 
