@@ -15,18 +15,9 @@ from pathlib import Path
 
 from demos_store import DemoStore
 from demos_store.synthetic import synthetic_episode
+from tests.clock import Clock
 
 T0 = 1.7e9  # episodes' created_at base (the claims run on the store's clock from 1000)
-
-
-class Clock:
-    """The store's clock, moved by the test (no sleeps)."""
-
-    def __init__(self, now: float) -> None:
-        self.now = now
-
-    def __call__(self) -> float:
-        return self.now
 
 
 def build_history(path: Path) -> Path:

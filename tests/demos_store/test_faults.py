@@ -9,16 +9,7 @@ import pytest
 
 from demos_store import ClaimError, DemoStore, InvalidTransitionError, NotFoundError
 from demos_store.synthetic import synthetic_episode
-
-
-class Clock:
-    """A settable clock so lease expiry needs no sleeping."""
-
-    def __init__(self) -> None:
-        self.now = 1_000_000.0
-
-    def __call__(self) -> float:
-        return self.now
+from tests.clock import Clock
 
 
 @pytest.fixture

@@ -8,22 +8,15 @@ from pathlib import Path
 import pytest
 
 from server.core.studio import Studio, StudioConfig
+from tests.clock import Clock
 from tests.server.conftest import ENV
 
 UP = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.now = 1000.0
-
-    def __call__(self) -> float:
-        return self.now
-
-
 @pytest.fixture
 def clock() -> Clock:
-    return Clock()
+    return Clock(1000.0)
 
 
 @pytest.fixture
