@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import os
 import queue as queue_mod
 import shutil
 from concurrent.futures import Future, ProcessPoolExecutor, wait
@@ -33,11 +34,17 @@ from trainer.train import train
 _QUEUE: Any = None
 
 
-def init_worker(progress_queue: Any) -> None:
-    """Runs once in each worker: where to report, and one torch thread (W workers, W cores)."""
+def init_worker(progress_queue: Any, parent: int | None = None) -> None:
+    """Runs once in each worker: where to report, one torch thread (W workers, W cores), and
+    exit when the experiment's process is gone (a SIGTERM or SIGKILL of it would otherwise
+    leave its workers training on, unseen, until their runs end)."""
     global _QUEUE
     _QUEUE = progress_queue
     th.set_num_threads(1)
+    if parent is not None:
+        from trainer.service_worker import watch_parent
+
+        watch_parent(parent)
 
 
 class _ReportProgress(BaseCallback):
@@ -145,7 +152,7 @@ class RunPool:
         ctx = mp.get_context("spawn")
         self.reports = ctx.Queue()
         self.pool = ProcessPoolExecutor(
-            workers, mp_context=ctx, initializer=init_worker, initargs=(self.reports,)
+            workers, mp_context=ctx, initializer=init_worker, initargs=(self.reports, os.getpid())
         )
         self.progress = progress
         self.tasks: dict[str, Any] = {}

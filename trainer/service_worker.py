@@ -54,10 +54,16 @@ def die_with_parent(parent: int) -> None:
         with contextlib.suppress(OSError, AttributeError):
             libc = ctypes.CDLL(None, use_errno=True)
             libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    watch_parent(parent)  # for systems without a parent death signal
+
+
+def watch_parent(parent: int) -> None:
+    """Exit (`EXIT_ORPHANED`) as soon as `parent` is no longer this process's parent: now, or
+    from a daemon thread that checks twice a second."""
     if os.getppid() != parent:
         os._exit(EXIT_ORPHANED)
 
-    def watch() -> None:  # for systems without a parent death signal
+    def watch() -> None:
         while os.getppid() == parent:
             time.sleep(0.5)
         os._exit(EXIT_ORPHANED)
