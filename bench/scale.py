@@ -9,13 +9,17 @@ times, each into a fresh folder:
   measured time: what a user pays);
 - `ray-1`: the same with 1 CPU.
 
-Goals: wall(ray-2) ≤ 1.1 × wall(local-2); runs/hour ray-2 ÷ ray-1 ≥ 1.8. Also printed: each
+Goals: wall(ray-2) ≤ 1.1 × wall(local-2); runs/hour ray-2 ÷ ray-1 ≥ 1.8. A run validates its
+checkpoints as configs/rl.yaml says (100 episodes every 50k steps): a policy that times out
+plays up to 200 steps an episode there, so from 50k steps on the runs' work differs by seed and
+4 runs split unevenly over 2 workers whatever the engine; `--val-episodes 0` gives every run
+the same work. Also printed: each
 run's training env steps/s (one torch thread, one core), the figure the cost model of
 docs/scale-out.md is built on, and the load average before and after (the machine may be
 shared: wall-clock figures move with it).
 
     OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/scale.py [--steps 2048]
-        [--env v1] [--eval-episodes 5] [--json]
+        [--env v1] [--eval-episodes 5] [--val-episodes N] [--json]
     OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/scale.py --cost-steps 16384
 
 The second form measures only the per-core rate: one run of configs/rl.yaml as configured
@@ -59,7 +63,7 @@ def one(name: str, backend: str, workers: int, root: Path, args: argparse.Namesp
         ExperimentOptions(
             out=root / name, methods=("rl",), seeds=RUNS, steps=args.steps, workers=workers,
             config_dir=root / "configs", eval_episodes=args.eval_episodes, references=False,
-            progress=False, backend=backend,
+            progress=False, backend=backend, val_episodes=args.val_episodes,
         )
     )  # fmt: skip
     wall = time.perf_counter() - started
@@ -100,6 +104,11 @@ def main() -> None:
     parser.add_argument("--env", default="v1", help="v1, v2 or a Gymnasium id")
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument(
+        "--val-episodes", type=int, default=None,
+        help="validation episodes per checkpoint (default: configs/rl.yaml's 100 every 50k "
+        "steps; 0: none, so every run does the same work)",
+    )  # fmt: skip
+    parser.add_argument(
         "--cost-steps", type=int, default=0,
         help="instead: env steps of one configs/rl.yaml run for the per-core CPU rate",
     )  # fmt: skip
@@ -121,6 +130,7 @@ def main() -> None:
         "env": env,
         "runs": RUNS,
         "steps_per_run": args.steps,
+        "val_episodes": args.val_episodes,
         "cpus": os.cpu_count(),
         "load_before": [round(x, 2) for x in load_before],
         "load_after": [round(x, 2) for x in os.getloadavg()],
