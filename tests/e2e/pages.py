@@ -29,3 +29,13 @@ def wait_for_viser(page: Page) -> None:
     expect(page.get_by_role("button", name="Start recording")).to_be_visible(
         timeout=scaled(60) * 1000
     )
+
+
+def open_vr_session(context: BrowserContext, studio: Studio) -> tuple[Page, str]:
+    """From the start page, open a VR session in viser as an operator does: its tab and id
+    (the tab is not waited for: `wait_for_viser`)."""
+    start = open_studio(context, studio)
+    expect(start.locator("#status")).to_have_text("ok")
+    with context.expect_page() as opened:
+        start.get_by_role("button", name="Open a VR session in viser").click()
+    return opened.value, session_of(opened.value.url)

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from playwright.sync_api import expect
 
-from tests.e2e.pages import open_studio, session_of, wait_for_viser
+from tests.e2e.pages import open_vr_session, wait_for_viser
 
 pytestmark = pytest.mark.e2e
 
@@ -14,12 +13,7 @@ KEYS = "UUUIIJJNN"
 
 
 def test_keyboard_demo_recorded_in_viser_is_accepted_into_the_store(studio, context):
-    start = open_studio(context, studio)
-    expect(start.locator("#status")).to_have_text("ok")
-    with context.expect_page() as opened:
-        start.get_by_role("button", name="Open a VR session in viser").click()
-    viser = opened.value
-    session_id = session_of(viser.url)
+    viser, session_id = open_vr_session(context, studio)
     wait_for_viser(viser)
     assert studio.session(session_id)["mode"] == "vr"
 

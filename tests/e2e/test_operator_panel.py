@@ -15,7 +15,7 @@ import pytest
 from playwright.sync_api import Page, expect
 
 from tests.e2e.driving import seeded_key_plan
-from tests.e2e.pages import open_studio, session_of, wait_for_viser
+from tests.e2e.pages import open_vr_session, wait_for_viser
 from tests.e2e.studio import Studio
 from twin.env import BinPickingEnv
 
@@ -40,12 +40,7 @@ def button(page: Page, name: str):
 
 
 def test_the_panel_mid_episode_and_after_success(studio, context):
-    start = open_studio(context, studio)
-    expect(start.locator("#status")).to_have_text("ok")
-    with context.expect_page() as opened:
-        start.get_by_role("button", name="Open a VR session in viser").click()
-    viser = opened.value
-    sid = session_of(viser.url)
+    viser, sid = open_vr_session(context, studio)
     wait_for_viser(viser)
     seed, keys = seeded_key_plan(BinPickingEnv)
     studio.post(f"/api/sessions/{sid}/reset", {"seed": seed})
