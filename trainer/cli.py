@@ -211,6 +211,13 @@ def experiment_command(
     fault_search_episodes: Annotated[
         int, typer.Option(help="Budget of RL episodes in which to find the faults.")
     ] = 1000,
+    demo_grasp: Annotated[
+        str,
+        typer.Option(
+            help="The scripted demonstrator's grasp: held (one the lift check holds, maybe not "
+            "the pose the observation shows) or observed (the observed grasp pose)."
+        ),
+    ] = "held",
     progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
     backend: Annotated[
         str,
@@ -282,6 +289,7 @@ def experiment_command(
         env=env,
         references=references,
         fault_search_episodes=fault_search_episodes,
+        demo_grasp=demo_grasp,
         progress=progress and not as_json,
         backend=backend,
         ray_address=ray_address,

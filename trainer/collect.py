@@ -85,14 +85,14 @@ def record_random_demos(
     max_attempts: int | None = None,
     tick: Tick = _noop,
     episodes: Episodes | None = None,
+    choose_held: bool = True,
 ) -> dict[str, Any]:
     """Make sure the store holds `wanted` accepted random-scene demos (`vr-<seed>`);
     `episodes` (then `env` may be None) plays them elsewhere."""
     from demos_store import NotFoundError
-    from twin.demonstrator import ScriptedDemonstrator
 
     if episodes is None:
-        episodes = functools.partial(_random_scene, env, ScriptedDemonstrator(env))
+        episodes = functools.partial(_random_scene, env, demonstrator_for(env, choose_held))
     max_attempts = max_attempts if max_attempts is not None else 2 * wanted + 20
     accepted = rejected = recorded = 0
     for seed in seeds("demos", max_attempts):
@@ -203,12 +203,19 @@ def clearance_attempt(env: Any, demonstrator: Any, snapshot: Any, seed: int, att
     return rollout
 
 
-def _local_clearances(store: Any, env: Any) -> Clearances:
+def demonstrator_for(env: Any, choose_held: bool = True) -> Any:
+    """The scripted demonstrator the recordings use; `choose_held=False` grasps the pose the
+    observation shows instead of one the lift check prefers (`twin.demonstrator`)."""
+    from twin.demonstrator import DemonstratorConfig, ScriptedDemonstrator
+
+    return ScriptedDemonstrator(env, DemonstratorConfig(choose_held=choose_held))
+
+
+def _local_clearances(store: Any, env: Any, choose_held: bool) -> Clearances:
     """Clearance tries played by `env` in this process, one fault's snapshot read at a time."""
-    from twin.demonstrator import ScriptedDemonstrator
     from twin.snapshot import Snapshot
 
-    demonstrator = ScriptedDemonstrator(env)
+    demonstrator = demonstrator_for(env, choose_held)
     current: dict[str, Any] = {}
 
     def play(fault: Any, attempt: int) -> Any:
@@ -229,6 +236,7 @@ def clear_faults(
     max_attempts_factor: int = 3,
     tick: Tick = _noop,
     episodes: Clearances | None = None,
+    choose_held: bool = True,
 ) -> dict[str, Any]:
     """Record clearance demos from each fault's snapshot until it resolves (or give up);
     `episodes` (then `env` may be None) plays the tries elsewhere.
@@ -239,7 +247,7 @@ def clear_faults(
     from demos_store import NotFoundError
 
     if episodes is None:
-        episodes = _local_clearances(store, env)
+        episodes = _local_clearances(store, env, choose_held)
     per_fault: dict[str, dict[str, int | str]] = {}
     for fault_id in fault_ids:
         fault = store.faults.get(fault_id)

@@ -48,7 +48,13 @@ from trainer.backends import check_backend, make_pool
 from trainer.collect import record_random_demos
 from trainer.config import TrainerConfig, dump_config, load_config
 from trainer.evaluate import SEED_RANGES, fisher_p_value, representative
-from trainer.experiment_options import ENV_ALIASES, METHODS, ExperimentError, ExperimentOptions
+from trainer.experiment_options import (
+    DEMO_GRASPS,
+    ENV_ALIASES,
+    METHODS,
+    ExperimentError,
+    ExperimentOptions,
+)
 from trainer.experiment_phases import (
     evaluate_representative,
     find_and_clear_faults,
@@ -127,6 +133,32 @@ def _write_config(
     return path
 
 
+def _check_demo_grasp(opts: ExperimentOptions) -> None:
+    """A known grasp, and the one the output folder's demos were recorded with (the store keeps
+    its demos across calls, so a second call may not ask for the other one)."""
+    if opts.demo_grasp not in DEMO_GRASPS:
+        raise ExperimentError(
+            f"--demo-grasp must be one of {', '.join(DEMO_GRASPS)}, got {opts.demo_grasp!r}"
+        )
+    mark = opts.out / "raw" / "demonstrator.json"
+    if mark.exists():
+        known = json.loads(mark.read_text()).get("demo_grasp")
+    else:  # a folder from before the option recorded the default
+        known = "held" if (opts.out / "raw" / "data").exists() else None
+    if known is not None and known != opts.demo_grasp:
+        raise ExperimentError(
+            f"{opts.out} holds demos recorded with --demo-grasp {known}: use a new --out for "
+            f"--demo-grasp {opts.demo_grasp}"
+        )
+
+
+def _mark_demo_grasp(opts: ExperimentOptions) -> None:
+    """Note the grasp beside the store, before its first demo (`_check_demo_grasp`)."""
+    mark = opts.out / "raw" / "demonstrator.json"
+    mark.parent.mkdir(parents=True, exist_ok=True)
+    mark.write_text(json.dumps({"demo_grasp": opts.demo_grasp}))
+
+
 def _budgets(opts: ExperimentOptions) -> list[int | None]:
     if opts.budgets and opts.steps is not None:
         raise ExperimentError("give either --steps or --budgets, not both")
@@ -147,6 +179,7 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
     if any(getattr(opts, name) < 1 for name in counts):
         raise ExperimentError(f"{', '.join(counts)} must each be at least 1")
     budgets = _budgets(opts)
+    _check_demo_grasp(opts)
     try:
         check_backend(opts.backend, opts.ray_address, opts.storage)
     except ValueError as exc:
@@ -185,10 +218,14 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
                 pending = remote.references(first.env.id, first.env.kwargs, opts.eval_episodes)
             if any(c.uses_demos for c in configs.values()):
                 env = recording_env(first) if remote is None else None
+                _mark_demo_grasp(opts)
                 task = bar.add_task("random-scene demos", total=opts.demos)
                 summary["demos"] = record_random_demos(
                     store, env, opts.demos, tick=lambda n: bar.advance(task, n),
-                    episodes=remote.demos(first.env.id, first.env.kwargs) if remote else None,
+                    choose_held=DEMO_GRASPS[opts.demo_grasp],
+                    episodes=remote.demos(
+                        first.env.id, first.env.kwargs, DEMO_GRASPS[opts.demo_grasp]
+                    ) if remote else None,
                 )  # fmt: skip
                 if remote is not None:
                     remote.close()  # the chunks played past the last demo: cancelled

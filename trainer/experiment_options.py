@@ -9,6 +9,8 @@ from trainer.errors import TrainerError
 
 METHODS = ("rl", "rl_il", "ref")
 ENV_ALIASES = {"v1": "avstudio/BinPicking-v1", "v2": "avstudio/BinPicking-v2"}
+# --demo-grasp: which grasp the scripted demonstrator records (twin.demonstrator.choose_held)
+DEMO_GRASPS = {"held": True, "observed": False}
 
 
 class ExperimentError(TrainerError, ValueError):
@@ -27,6 +29,7 @@ class ExperimentOptions:
     config_dir: Path = Path("configs")
     n_envs: int | None = None
     demos: int = 350  # accepted random-scene demos (RL-IL uses all, REF its config's share)
+    demo_grasp: str = "held"  # the demonstrator's grasp: "held" (lift-checked) or "observed"
     faults: int = 25
     demos_per_fault: int = 10
     eval_episodes: int = 200  # fresh-fill test episodes per run (deployed and final policy)

@@ -125,11 +125,13 @@ class RayCollect:
         chunks past the loop's end are wasted, and training runs queue for the same CPUs)."""
         return min(int(ray.cluster_resources().get("CPU", 1)), 8)
 
-    def demos(self, env_id: str, kwargs: dict[str, Any]) -> ChunkedEpisodes:
+    def demos(
+        self, env_id: str, kwargs: dict[str, Any], choose_held: bool = True
+    ) -> ChunkedEpisodes:
         """The `episodes` source of `record_random_demos` (the demonstrator, fresh fills)."""
         task = ray.remote(demo_chunk).options(**self.options)
         source = ChunkedEpisodes(
-            lambda seeds: task.remote(env_id, dict(kwargs), seeds),
+            lambda seeds: task.remote(env_id, dict(kwargs), seeds, choose_held),
             _demo_entry, self.wait, self.chunk, self._ahead(),
         )  # fmt: skip
         self.sources.append(source)
@@ -148,8 +150,9 @@ class RayCollect:
         return source
 
     def clearances(
-        self, env_id: str, kwargs: dict[str, Any], store: Any, fault_ids: list[str]
-    ) -> Callable[[Any, int], Any]:
+        self, env_id: str, kwargs: dict[str, Any], store: Any, fault_ids: list[str],
+        choose_held: bool = True,
+    ) -> Callable[[Any, int], Any]:  # fmt: skip
         """The `episodes` source of `clear_faults`: each fault's snapshot sent once
         (`ray.put`), the first `required_demos` tries of every fault started now."""
         task = ray.remote(clearance_chunk).options(**self.options)
@@ -159,7 +162,7 @@ class RayCollect:
             blob = ray.put(store.get_scene(fault.scene_id)[0])
             seed = int(fault.meta.get("seed", 0))
             source = ChunkedEpisodes(
-                functools.partial(task.remote, env_id, dict(kwargs), blob, seed),
+                functools.partial(task.remote, env_id, dict(kwargs), choose_held, blob, seed),
                 _clearance_entry, self.wait, fault.required_demos, 0,
             )  # fmt: skip
             source.prefetch(0)

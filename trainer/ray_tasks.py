@@ -38,14 +38,15 @@ def rollout_data(rollout: Any) -> dict[str, Any]:
     return dataclasses.asdict(rollout)
 
 
-def demo_chunk(env_id: str, kwargs: dict[str, Any], seeds: list[int]) -> list[dict[str, Any]]:
+def demo_chunk(
+    env_id: str, kwargs: dict[str, Any], seeds: list[int], choose_held: bool = True
+) -> list[dict[str, Any]]:
     """The scripted demonstrator in the fresh random scene of each seed (as
     `trainer.collect.record_random_demos` plays it): [{seed, snapshot bytes, rollout}]."""
-    from trainer.collect import _random_scene
-    from twin.demonstrator import ScriptedDemonstrator
+    from trainer.collect import _random_scene, demonstrator_for
 
     env = _env(env_id, kwargs)
-    demonstrator = ScriptedDemonstrator(env)
+    demonstrator = demonstrator_for(env, choose_held)
     out = []
     for seed in seeds:
         snapshot, rollout = _random_scene(env, demonstrator, seed)
@@ -56,16 +57,16 @@ def demo_chunk(env_id: str, kwargs: dict[str, Any], seeds: list[int]) -> list[di
 
 
 def clearance_chunk(
-    env_id: str, kwargs: dict[str, Any], snapshot: bytes, seed: int, attempts: list[int]
-) -> list[dict[str, Any]]:
+    env_id: str, kwargs: dict[str, Any], choose_held: bool, snapshot: bytes, seed: int,
+    attempts: list[int],
+) -> list[dict[str, Any]]:  # fmt: skip
     """The scripted demonstrator's clearance tries of one fault (its snapshot's bytes and
     seed), as `trainer.collect.clear_faults` plays them: [{seed: attempt, rollout}]."""
-    from trainer.collect import clearance_attempt
-    from twin.demonstrator import ScriptedDemonstrator
+    from trainer.collect import clearance_attempt, demonstrator_for
     from twin.snapshot import Snapshot
 
     env = _env(env_id, kwargs)
-    demonstrator = ScriptedDemonstrator(env)
+    demonstrator = demonstrator_for(env, choose_held)
     start = Snapshot.from_bytes(snapshot)  # checked: bytes from the driver are read, not trusted
     out = []
     for attempt in attempts:

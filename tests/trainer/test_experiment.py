@@ -152,3 +152,17 @@ def test_budgets_are_whole_env_step_counts_or_an_error_line(tmp_path):
     assert refused.returncode == 2 and "Traceback" not in refused.stderr  # was an OverflowError
     assert "error: --budgets '2e5,inf': 'inf' is no env step count" in refused.stderr
     assert not out.exists()  # refused before anything was recorded
+
+
+def test_the_demonstrators_grasp_stays_with_its_demos_and_another_is_refused(run, tmp_path):
+    out, first, _ = run
+    assert json.loads((out / "raw" / "demonstrator.json").read_text()) == {"demo_grasp": "held"}
+    assert first["options"]["demo_grasp"] == "held"
+    other = avstudio("experiment", "--out", str(out), "--demo-grasp", "observed", cwd=tmp_path)
+    assert other.returncode == 2 and "Traceback" not in other.stderr
+    assert f"{out} holds demos recorded with --demo-grasp held: use a new --out" in other.stderr
+    new = tmp_path / "o"
+    bad = avstudio("experiment", "--out", str(new), "--demo-grasp", "sideways", cwd=tmp_path)
+    assert bad.returncode == 2
+    assert "--demo-grasp must be one of held, observed, got 'sideways'" in bad.stderr
+    assert not new.exists()  # refused before anything was recorded
