@@ -16,7 +16,8 @@ Modules, one concept each (docs/trainer.md; the layering: docs/architecture.md):
 - A run: `train` (one training run), `callbacks` (dense schedule, checkpoints, metrics),
   `validation` (the deployed, validated checkpoint), `checkpoint_data` (a checkpoint as data),
   `cli` (`avstudio train`, `avstudio experiment`).
-- Experiments and reports: `experiment` (RL vs RL-IL vs REF end to end), `collect` (its demos
+- Experiments and reports: `experiment` (RL vs RL-IL vs REF end to end), `experiment_options`
+  and `experiment_phases` (its flags; its faults, scores and references), `collect` (its demos
   and faults), `runs` (the local process pool), `backends`, `ray_backend`, `ray_worker`,
   `ray_collect`, `ray_tasks`, `run_storage` (the Ray backend), `evaluate`, `scoring`, `stats`,
   `report`, `report_deployed`.
