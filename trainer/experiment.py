@@ -215,7 +215,10 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
             remote = getattr(training, "collect", None)  # Ray: the other work as tasks too
             pending = None  # Ray: the reference controllers scored meanwhile, collected last
             if remote is not None and wants_references(opts, first):
-                pending = remote.references(first.env.id, first.env.kwargs, opts.eval_episodes)
+                pending = remote.references(
+                    first.env.id, first.env.kwargs, opts.eval_episodes,
+                    choose_held=DEMO_GRASPS[opts.demo_grasp],
+                )  # fmt: skip
             if any(c.uses_demos for c in configs.values()):
                 env = recording_env(first) if remote is None else None
                 _mark_demo_grasp(opts)

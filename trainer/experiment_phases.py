@@ -103,7 +103,8 @@ def score_reference_rows(
         return {}
     task = bar.add_task("reference controllers on the test scenes", total=1)
     found = pending() if pending is not None else score_references(
-        config.env.id, dict(config.env.kwargs), opts.eval_episodes)  # fmt: skip
+        config.env.id, dict(config.env.kwargs), opts.eval_episodes,
+        DEMO_GRASPS[opts.demo_grasp])  # fmt: skip
     bar.advance(task, 1)
     out = {}
     for name, ev in found.items():

@@ -175,11 +175,12 @@ class RayCollect:
         return play
 
     def references(
-        self, env_id: str, kwargs: dict[str, Any], n: int, names: tuple[str, ...] = REFERENCES
-    ) -> Callable[[], dict[str, Evaluation]]:
+        self, env_id: str, kwargs: dict[str, Any], n: int, names: tuple[str, ...] = REFERENCES,
+        choose_held: bool = True,
+    ) -> Callable[[], dict[str, Evaluation]]:  # fmt: skip
         """Start one task per controller now; the returned call collects them (in order)."""
         task = ray.remote(reference_score).options(**self.options)
-        refs = {name: task.remote(env_id, dict(kwargs), n, name) for name in names}
+        refs = {name: task.remote(env_id, dict(kwargs), n, name, choose_held) for name in names}
         return lambda: {name: Evaluation.from_dict(self.wait(ref)) for name, ref in refs.items()}
 
     def close(self) -> None:

@@ -97,12 +97,14 @@ def policy_chunk(files: dict[str, bytes], seeds: list[int]) -> list[dict[str, An
     return out
 
 
-def reference_score(env_id: str, kwargs: dict[str, Any], n: int, name: str) -> dict[str, Any]:
+def reference_score(
+    env_id: str, kwargs: dict[str, Any], n: int, name: str, choose_held: bool = True
+) -> dict[str, Any]:
     """One reference controller on the first `n` test scenes (`Evaluation.to_dict()`), as
     `trainer.scoring.score_references` scores it."""
     from trainer.evaluate import summarize
     from trainer.scoring import reference_controllers, scenes_for
 
     scenes = scenes_for(env_id, kwargs, n)
-    controller = reference_controllers(scenes.env)[name]
+    controller = reference_controllers(scenes.env, choose_held)[name]
     return summarize(name, scenes.play(controller.act, reset=controller.reset)).to_dict()

@@ -43,24 +43,29 @@ def score_policy(path: str | Path, scenes: Scenes) -> Evaluation:
     return summarize(str(path), episodes)
 
 
-def reference_controllers(env: Any) -> dict[str, Any]:
-    """The three reference controllers, built for `env` (a twin)."""
+def reference_controllers(env: Any, choose_held: bool = True) -> dict[str, Any]:
+    """The three reference controllers, built for `env` (a twin); the demonstrator grasps as
+    the one that recorded the demos (`choose_held`: the experiment's `--demo-grasp`)."""
     from twin.controllers import LineUpController, LungeController
-    from twin.demonstrator import ScriptedDemonstrator
+    from twin.demonstrator import DemonstratorConfig, ScriptedDemonstrator
 
     base = env.unwrapped
     cfg = base.config
     return {
-        "demonstrator": ScriptedDemonstrator(base, seed=0),
+        "demonstrator": ScriptedDemonstrator(
+            base, DemonstratorConfig(choose_held=choose_held), seed=0
+        ),
         "lunge": LungeController(cfg.max_translation, cfg.max_rotation),
         "line-up": LineUpController(cfg.max_translation, cfg.max_rotation),
     }
 
 
-def score_references(env_id: str, kwargs: dict[str, Any], n: int) -> dict[str, Evaluation]:
+def score_references(
+    env_id: str, kwargs: dict[str, Any], n: int, choose_held: bool = True
+) -> dict[str, Evaluation]:
     """Each reference controller on the first `n` test scenes of the env."""
     scenes = scenes_for(env_id, kwargs, n)
-    controllers = reference_controllers(scenes.env)
+    controllers = reference_controllers(scenes.env, choose_held)
     return {
         name: summarize(name, scenes.play(c.act, reset=c.reset)) for name, c in controllers.items()
     }

@@ -119,6 +119,9 @@ def test_reference_controllers_on_ray_score_as_locally(collect):
     there = collect.references(ENV, KWARGS, 2, REFERENCES)()
     assert list(there) == list(here) == list(REFERENCES)
     assert {k: v.to_dict() for k, v in there.items()} == {k: v.to_dict() for k, v in here.items()}
+    observed = collect.references(ENV, KWARGS, 2, ("demonstrator",), choose_held=False)()
+    local = score_references(ENV, dict(KWARGS), 2, choose_held=False)["demonstrator"]
+    assert observed["demonstrator"].to_dict() == local.to_dict()
 
 
 def _without_versions(value):
