@@ -72,26 +72,26 @@ def _needs_faults(config: TrainerConfig) -> bool:
     return any(sel.fault for sel in config.demos)
 
 
+def _method_config(opts: ExperimentOptions, method: str) -> TrainerConfig:
+    """One method's config from `config_dir`, `steps`, `n_envs`, env and validation applied."""
+    path = opts.config_dir / f"{method}.yaml"
+    if not path.is_file():
+        raise ExperimentError(f"method {method!r}: no config {path}")
+    config = load_config(path, steps=opts.steps)
+    env_id = ENV_ALIASES.get(opts.env or "", opts.env)
+    return config.with_overrides(**{
+        "env.n_envs": opts.n_envs, "env.id": env_id,
+        "validation.episodes": opts.val_episodes,
+        "validation.checkpoint_every": opts.checkpoint_every,
+    })  # fmt: skip
+
+
 def _configs(opts: ExperimentOptions) -> dict[str, TrainerConfig]:
-    """Each method's config (`steps`, `n_envs` applied); RL joins when faults need it."""
-    configs = {}
-    for method in ["rl", *opts.methods] if "rl" not in opts.methods else opts.methods:
-        path = opts.config_dir / f"{method}.yaml"
-        if not path.is_file():
-            raise ExperimentError(f"method {method!r}: no config {path}")
-        config = load_config(path, steps=opts.steps)
-        env_id = ENV_ALIASES.get(opts.env or "", opts.env)
-        config = config.with_overrides(**{
-            "env.n_envs": opts.n_envs, "env.id": env_id,
-            "validation.episodes": opts.val_episodes,
-            "validation.checkpoint_every": opts.checkpoint_every,
-        })  # fmt: skip
-        configs[method] = config
-    if "rl" not in opts.methods:
-        if any(_needs_faults(c) for c in configs.values()):
-            opts.notes.append("The faults come from RL's failures: RL was trained as well.")
-        else:
-            del configs["rl"]
+    """Each method's config; RL joins (first) only when a method's faults need it."""
+    configs = {method: _method_config(opts, method) for method in opts.methods}
+    if "rl" not in configs and any(_needs_faults(c) for c in configs.values()):
+        opts.notes.append("The faults come from RL's failures: RL was trained as well.")
+        configs = {"rl": _method_config(opts, "rl"), **configs}
     envs = {(c.env.id, json.dumps(c.env.kwargs, sort_keys=True)) for c in configs.values()}
     if len(envs) > 1:
         raise ExperimentError(f"the methods' configs use different envs {sorted(envs)}")

@@ -166,3 +166,17 @@ def test_the_demonstrators_grasp_stays_with_its_demos_and_another_is_refused(run
     assert bad.returncode == 2
     assert "--demo-grasp must be one of held, observed, got 'sideways'" in bad.stderr
     assert not new.exists()  # refused before anything was recorded
+
+
+def test_rl_is_loaded_only_when_a_method_needs_its_faults(tmp_path):
+    from trainer.experiment import ExperimentError, ExperimentOptions, _configs
+
+    for method in ("rl_il", "ref"):
+        dump_config(small_config(method), tmp_path / f"{method}.yaml")
+    options = {"out": tmp_path / "o", "config_dir": tmp_path}
+    assert list(_configs(ExperimentOptions(methods=("rl_il",), **options))) == ["rl_il"]
+    with pytest.raises(ExperimentError, match="method 'rl': no config"):
+        _configs(ExperimentOptions(methods=("ref",), **options))  # REF's faults need RL
+    dump_config(small_config("rl"), tmp_path / "rl.yaml")
+    refined = ExperimentOptions(methods=("ref",), **options)
+    assert list(_configs(refined)) == ["rl", "ref"] and "RL was trained as well" in refined.notes[0]
