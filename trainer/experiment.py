@@ -217,7 +217,7 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
             if remote is not None and wants_references(opts, first):
                 pending = remote.references(
                     first.env.id, first.env.kwargs, opts.eval_episodes,
-                    choose_held=DEMO_GRASPS[opts.demo_grasp],
+                    choose_held=opts.choose_held,
                 )  # fmt: skip
             if any(c.uses_demos for c in configs.values()):
                 env = recording_env(first) if remote is None else None
@@ -225,9 +225,9 @@ def run_experiment(opts: ExperimentOptions, console: Console | None = None) -> d
                 task = bar.add_task("random-scene demos", total=opts.demos)
                 summary["demos"] = record_random_demos(
                     store, env, opts.demos, tick=lambda n: bar.advance(task, n),
-                    choose_held=DEMO_GRASPS[opts.demo_grasp],
+                    choose_held=opts.choose_held,
                     episodes=remote.demos(
-                        first.env.id, first.env.kwargs, DEMO_GRASPS[opts.demo_grasp]
+                        first.env.id, first.env.kwargs, opts.choose_held
                     ) if remote else None,
                 )  # fmt: skip
                 if remote is not None:

@@ -47,3 +47,8 @@ class ExperimentOptions:
     ray_gpus: float = 0.0  # Ray: GPUs each run's task asks for (> 0: it trains on cuda)
     command: str = ""  # the command line, for the report
     notes: list[str] = field(default_factory=list)
+
+    @property
+    def choose_held(self) -> bool:
+        """`demo_grasp` as the demonstrator's `choose_held` (checked by the experiment first)."""
+        return DEMO_GRASPS[self.demo_grasp]

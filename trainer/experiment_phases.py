@@ -12,7 +12,7 @@ from trainer.backends import load_policy
 from trainer.collect import clear_faults, search_faults
 from trainer.config import TrainerConfig
 from trainer.evaluate import make_eval_env
-from trainer.experiment_options import DEMO_GRASPS, ExperimentError, ExperimentOptions
+from trainer.experiment_options import ExperimentError, ExperimentOptions
 from trainer.scoring import score_references
 from trainer.train import make_env
 
@@ -55,11 +55,11 @@ def find_and_clear_faults(
         )
     env = recording_env(config) if remote is None else None
     task = bar.add_task("fault clearance demos", total=found["found"] * opts.demos_per_fault)
-    held = DEMO_GRASPS[opts.demo_grasp]
     cleared = clear_faults(
-        store, env, found["faults"], tick=lambda n: bar.advance(task, n), choose_held=held,
+        store, env, found["faults"], tick=lambda n: bar.advance(task, n),
+        choose_held=opts.choose_held,
         episodes=remote.clearances(
-            config.env.id, config.env.kwargs, store, found["faults"], held
+            config.env.id, config.env.kwargs, store, found["faults"], opts.choose_held
         ) if remote is not None else None,
     )  # fmt: skip
     if remote is not None:
@@ -104,7 +104,7 @@ def score_reference_rows(
     task = bar.add_task("reference controllers on the test scenes", total=1)
     found = pending() if pending is not None else score_references(
         config.env.id, dict(config.env.kwargs), opts.eval_episodes,
-        DEMO_GRASPS[opts.demo_grasp])  # fmt: skip
+        opts.choose_held)  # fmt: skip
     bar.advance(task, 1)
     out = {}
     for name, ev in found.items():

@@ -16,17 +16,17 @@ from tests.polling import scaled, wait_for
 pytestmark = pytest.mark.process  # real spawned processes
 
 REPO = Path(__file__).resolve().parents[2]
+# Two workers, each busy until a signal ends it (as a run would be); the pool spawns a worker
+# per task inside `submit`, so both pids are known when the second returns.
 DRIVER = """
-import sys, time
+import signal
 from rich.progress import Progress
 from trainer.runs import RunPool
 
 pool = RunPool(2, Progress(disable=True))
-busy = [pool.pool.submit(time.sleep, 600) for _ in range(2)]  # two workers, each in a "run"
-while len(pool.pool._processes) < 2:
-    time.sleep(0.05)
+busy = [pool.pool.submit(signal.pause) for _ in range(2)]
 print(*pool.pool._processes, flush=True)
-time.sleep(600)
+signal.pause()
 """
 
 

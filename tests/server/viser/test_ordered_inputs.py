@@ -6,6 +6,7 @@ import asyncio
 import threading
 
 from server.viser.ordered_inputs import OrderedInputs
+from tests.polling import scaled
 
 
 def test_inputs_run_in_arrival_order_one_at_a_time():
@@ -23,7 +24,7 @@ def test_inputs_run_in_arrival_order_one_at_a_time():
             await inputs.callback(handler)(i)
 
     asyncio.run(arrive())
-    assert inputs.drain(30)
+    assert inputs.drain(scaled(30))
     assert seen == list(range(500))
     inputs.close()
 
@@ -40,7 +41,7 @@ def test_a_failing_input_does_not_stop_the_ones_behind_it():
         await inputs.callback(seen.append)("after")
 
     asyncio.run(arrive())
-    assert inputs.drain(30)
+    assert inputs.drain(scaled(30))
     assert seen == ["after"]
     inputs.close()
 
@@ -50,5 +51,5 @@ def test_inputs_after_close_are_dropped():
     seen: list[str] = []
     inputs.close()
     asyncio.run(inputs.callback(seen.append)("late"))
-    inputs._thread.join(30)
+    inputs._thread.join(scaled(30))
     assert not inputs._thread.is_alive() and seen == []
