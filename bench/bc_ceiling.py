@@ -1,4 +1,4 @@
-"""How much of the demonstrator plain behavioural cloning keeps on twin v2 (issue 14).
+"""How much of the demonstrator plain behavioural cloning keeps on twin v2 or v3 (issue 14).
 
 The RL-IL learners deploy 59–68 % on v2 while the scripted demonstrator that taught them
 grasps 85–92 % of the same test scenes. This bench asks how much of that gap is imitation
@@ -12,10 +12,11 @@ demonstrator itself. Each `--grasp` variant is one demonstrator:
 - `observed`: the same demonstrator grasping the observed pose (`choose_held=False`).
 
 If the clone of `held` falls short of the clone of `observed`, the demonstrator's choice is
-something the policy cannot see, and the demos teach it less.
+something the policy cannot see, and the demos teach it less. On twin v3 (`--env v3`) the
+env's goal is a grasp that holds, so both variants grasp the observed pose.
 
     OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/bc_ceiling.py [--demos 350,1000]
-        [--epochs 60] [--test 200] [--grasp held,observed] [--seed 0] [--json]
+        [--epochs 60] [--test 200] [--grasp held,observed] [--seed 0] [--env v2] [--json]
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from trainer.scoring import scenes_for
 from trainer.train import make_scoring_env
 from twin.demonstrator import DemonstratorConfig, ScriptedDemonstrator
 
-ENV = "avstudio/BinPicking-v2"
+ENVS = {"v2": "avstudio/BinPicking-v2", "v3": "avstudio/BinPicking-v3"}
 GRASPS = {"held": True, "observed": False}
 
 
@@ -109,6 +110,7 @@ def main() -> None:
     parser.add_argument("--test", type=int, default=200)
     parser.add_argument("--grasp", default="held,observed", help="held, observed or both")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--env", default="v2", choices=sorted(ENVS), help="twin version")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     grasps = [g.strip() for g in args.grasp.split(",") if g.strip()]
@@ -121,10 +123,11 @@ def main() -> None:
     if not counts_wanted or min(*counts_wanted, args.epochs, args.test) < 1:
         parser.error("--demos, --epochs and --test must each be at least 1")
     th.set_num_threads(1)
-    env = make_scoring_env(ENV, {})
-    scenes = scenes_for(ENV, {}, args.test)
+    env_id = ENVS[args.env]
+    env = make_scoring_env(env_id, {})
+    scenes = scenes_for(env_id, {}, args.test)
     low, high = env.action_space.low, env.action_space.high
-    out: dict = {"env": ENV, "demos": counts_wanted, "epochs": args.epochs, "test": args.test,
+    out: dict = {"env": env_id, "demos": counts_wanted, "epochs": args.epochs, "test": args.test,
                  "load_before": [round(x, 2) for x in os.getloadavg()], "variants": {}}  # fmt: skip
     for grasp in grasps:
         obs, acts, counts = record(env, GRASPS[grasp], counts_wanted[-1])

@@ -35,7 +35,7 @@ from trainer.evaluate import seeds, wilson_interval  # noqa: E402
 from twin.controllers import LineUpController, LungeController  # noqa: E402
 from twin.demonstrator import ScriptedDemonstrator  # noqa: E402
 
-VERSIONS = {"v1": twin.ENV_ID, "v2": twin.ENV_ID_V2}
+VERSIONS = {"v1": twin.ENV_ID, "v2": twin.ENV_ID_V2, "v3": twin.ENV_ID_V3}
 
 
 def run(version: str, n_episodes: int) -> dict[str, dict]:

@@ -203,7 +203,7 @@ def experiment_command(
     ] = None,
     env: Annotated[
         str | None,
-        typer.Option(help="v1, v2 or a Gymnasium id for every method. Default: the configs'."),
+        typer.Option(help="v1, v2, v3 or a Gymnasium id for every method. Default: the configs'."),
     ] = None,
     references: Annotated[
         bool, typer.Option(help="Score the reference controllers on the test scenes.")

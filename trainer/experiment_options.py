@@ -8,7 +8,11 @@ from pathlib import Path
 from trainer.errors import TrainerError
 
 METHODS = ("rl", "rl_il", "ref")
-ENV_ALIASES = {"v1": "avstudio/BinPicking-v1", "v2": "avstudio/BinPicking-v2"}
+ENV_ALIASES = {
+    "v1": "avstudio/BinPicking-v1",
+    "v2": "avstudio/BinPicking-v2",
+    "v3": "avstudio/BinPicking-v3",
+}
 # --demo-grasp: which grasp the scripted demonstrator records (twin.demonstrator.choose_held)
 DEMO_GRASPS = {"held": True, "observed": False}
 
@@ -36,7 +40,7 @@ class ExperimentOptions:
     val_episodes: int | None = None  # validation episodes per checkpoint (None: the configs')
     checkpoint_every: int | None = None  # env steps between validations (None: the configs')
     budgets: tuple[int, ...] = ()  # env steps per run, one set of runs each (() : `steps`)
-    env: str | None = None  # "v1", "v2" or an env id for every method (None: the configs')
+    env: str | None = None  # "v1", "v2", "v3" or an env id for every method (None: the configs')
     references: bool = True  # score the reference controllers (twin envs only)
     fault_search_episodes: int = 1000  # budget of RL episodes to find the faults in
     progress: bool = True

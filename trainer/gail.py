@@ -44,10 +44,11 @@ EPSILON = 1e-7  # ML-Agents' bound on D inside the log
 _Weights = TypeVar("_Weights", th.Tensor, None)  # expert samples carry weights, policy ones none
 
 # Observation columns that tell the discriminator how far into the episode a step is: the
-# elapsed fraction t / max_steps (obs[31] of the twin, v1 and v2; see their class docstrings).
+# elapsed fraction t / max_steps (obs[31] of the twin, v1 to v3; see their class docstrings).
 TIME_FEATURES: dict[str, tuple[int, ...]] = {
     "avstudio/BinPicking-v1": (31,),
     "avstudio/BinPicking-v2": (31,),
+    "avstudio/BinPicking-v3": (31,),
 }
 
 

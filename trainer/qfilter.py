@@ -35,7 +35,10 @@ OffsetFn = Callable[[th.Tensor], th.Tensor | float]
 
 # env id -> observation columns (distance, angle) of the shaping potential
 # phi = -(distance + dense_angle_weight × angle) (twin.env_v2.BinPickingEnvV2, "Rewards")
-SHAPING_POTENTIALS: dict[str, tuple[int, int]] = {"avstudio/BinPicking-v2": (24, 25)}
+SHAPING_POTENTIALS: dict[str, tuple[int, int]] = {
+    "avstudio/BinPicking-v2": (24, 25),
+    "avstudio/BinPicking-v3": (24, 25),  # v2's potential, v2's layout
+}
 
 
 @dataclass(frozen=True)

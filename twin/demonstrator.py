@@ -12,7 +12,8 @@ check, and the episode ends at the first step that enters the grasp window (fing
 ``grasp_depth`` past the grasp segment). So the demonstrator, like an operator who knows the
 part, chooses a grasp that holds (:class:`HeldGraspChooser`: the env's goal when it does, else
 another allowed grasp) and ends its approach with one step from just short of the window to
-the chosen depth, never entering the window at its shallow edge.
+the chosen depth, never entering the window at its shallow edge. In twin v3 the env's goal
+is such a grasp already (``env.held_goal``), and the demonstrator takes it.
 """
 
 from __future__ import annotations
@@ -80,7 +81,11 @@ class ScriptedDemonstrator:
         tcp_pos, tcp_rot = env.tcp_pose()
         # v2 asks for the fingertips past the grasp centre (the part between the pads)
         depth = float(getattr(env, "goal_depth", 0.0))
-        if depth and cfg.choose_held:
+        held_goal = getattr(env, "held_goal", None)  # v3: the planner's goal holds already
+        if held_goal is not None:
+            plan, depth = held_goal
+            self.chooser.choice = "goal"
+        elif depth and cfg.choose_held:
             plan, depth = self.chooser.choose(plan, depth, tcp_rot)
         if depth:
             plan = GraspPlan(

@@ -255,9 +255,7 @@ class BinPickingEnv(gym.Env):
             return self._observe(), self._info(None, False)
         rng, cfg = self.np_random, self.config
         fill = draw_fill(rng, self.pool, bool(options.get("fresh_fill")), options.get("fill_index"))
-        target = draw_target(
-            rng, fill, cfg.target_selection, self.scene.n_parts, options.get("target")
-        )
+        target = self._draw_target(rng, fill, options.get("target"))
         est_pos, est_rot = draw_estimate_noise(rng, cfg.pose_noise_position, cfg.pose_noise_angle)
         start, start_quat = draw_tcp_start(rng)
         self._start_episode(fill, target, est_pos, est_rot, start, start_quat, 0)
@@ -293,6 +291,10 @@ class BinPickingEnv(gym.Env):
             )
 
     # -- internals -------------------------------------------------------------------------
+    def _draw_target(self, rng: np.random.Generator, fill: Fill, requested: Any) -> int:
+        """The episode's target slot (a version may draw among other candidates)."""
+        return draw_target(rng, fill, self.config.target_selection, self.scene.n_parts, requested)
+
     def _start_episode(self, fill, target, est_pos, est_rot, tcp_pos, tcp_quat, t) -> None:
         """Set up an episode; also the path a snapshot restores through."""
         self._fill, self._target, self._t = fill, target, t

@@ -12,7 +12,7 @@ import numpy as np
 
 from twin.contacts import most_telling
 from twin.env import BinPickingEnv, _total
-from twin.grasping import CollisionProbe, GraspTarget, candidate_grasps
+from twin.grasping import CollisionProbe, GraspTarget, candidate_grasps, grasp_frame
 from twin.kinematics import apply_action
 from twin.lift_check import LiftCheck, LiftResult
 from twin.rotations import quat_mul, quat_to_mat, rotvec_quat
@@ -219,23 +219,30 @@ class BinPickingEnvV2(BinPickingEnv):
     # -- internals -------------------------------------------------------------------------
     def _start_episode(self, fill, target, est_pos, est_rot, tcp_pos, tcp_quat, t) -> None:
         super()._start_episode(fill, target, est_pos, est_rot, tcp_pos, tcp_quat, t)
-        # The goal: the planned grasp (or the most natural one) with the fingertips past the
-        # grasp centre, as deep as the grasp window allows without touching anything there.
-        if fill.clearance[target] > 0:
-            local_p, local_r = fill.grasp[target, :3], quat_to_mat(fill.grasp[target, 3:])
-        else:
-            cands = candidate_grasps(self._area, self._true_g_pos, self._true_g_rot)
-            pos, rot = cands[0] if cands else (self._true_g_pos, self._true_g_rot)
-            local_p = self._true_rot.T @ (pos - self._true_pos)
-            local_r = self._true_rot.T @ rot
-        true_p, true_r = self._true_pos + self._true_rot @ local_p, self._true_rot @ local_r
-        self._goal_depth = self._free_depth(fill, true_p, true_r)
+        local_p, local_r, self._goal_depth = self._goal(fill, target)
         est_r = self._est_rot @ local_r
         goal = (self._est_pos + self._est_rot @ local_p + est_r[:, 2] * self._goal_depth, est_r)
         self._est_target = GraspTarget(self._area, self._est_g_pos, self._est_g_rot, goal)
         self._approach = self._est_target.approach
         self._observe()
         self._last_potential = self._potential()
+
+    def _goal(self, fill, target: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """The goal grasp in the part's frame (position on the grasp segment, rotation) and
+        its depth: the planned grasp (or the most natural one) with the fingertips past the
+        grasp centre, as deep as the grasp window allows without touching anything there."""
+        true_pos, true_rot = fill.qpos[target, :3], quat_to_mat(fill.qpos[target, 3:])
+        if fill.clearance[target] > 0:
+            local_p, local_r = fill.grasp[target, :3], quat_to_mat(fill.grasp[target, 3:])
+        else:
+            area = self.scene.specs[target].grasp
+            g_pos, g_rot = grasp_frame(area, true_pos, true_rot)
+            cands = candidate_grasps(area, g_pos, g_rot)
+            pos, rot = cands[0] if cands else (g_pos, g_rot)
+            local_p = true_rot.T @ (pos - true_pos)
+            local_r = true_rot.T @ rot
+        true_p, true_r = true_pos + true_rot @ local_p, true_rot @ local_r
+        return local_p, local_r, self._free_depth(fill, true_p, true_r)
 
     def _free_depth(self, fill, pos: np.ndarray, rot: np.ndarray) -> float:
         """The deepest of a few depths in the grasp window where the open gripper at the

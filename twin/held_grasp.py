@@ -31,6 +31,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from twin.fill import Fill
 from twin.grasping import (
     PREGRASP_DISTANCE,
     CollisionProbe,
@@ -38,7 +39,7 @@ from twin.grasping import (
     candidate_grasps,
     grasp_frame,
 )
-from twin.rotations import mat_to_quat, mat_to_rotvec
+from twin.rotations import mat_to_quat, mat_to_rotvec, quat_to_mat
 
 DEPTHS = (0.007, 0.0095, 0.0045, 0.003)  # m past the grasp segment, tried in this order
 MAX_LIFT_CHECKS = 30
@@ -58,15 +59,27 @@ class HeldGraspChooser:
         self.lift_checks = 0  # how many lift checks the choices cost (the bench reports it)
         self.choice = ""  # the last choice: goal, other, unheld (free, none held), none (free)
 
-    def choose(self, plan: GraspPlan, depth: float, tcp_rot: np.ndarray) -> tuple[GraspPlan, float]:
+    def choose(
+        self,
+        plan: GraspPlan,
+        depth: float,
+        tcp_rot: np.ndarray,
+        fill: Fill | None = None,
+        target: int | None = None,
+    ) -> tuple[GraspPlan, float]:
         """(grasp on the segment, depth) for the env's goal ``plan`` at ``depth``; the TCP's
-        rotation ``tcp_rot`` decides which of the two equal gripper turns is checked."""
+        rotation ``tcp_rot`` decides which of the two equal gripper turns is checked.
+
+        ``fill`` and ``target`` default to the env's episode; twin v3 passes others while it
+        draws a target (before its episode starts)."""
         env = self.env
+        fill = env.fill if fill is None else fill
+        target = env.target if target is None else target
         lift = getattr(env, "lift_check", None)
-        self.probe.load(env.fill.qpos)
+        self.probe.load(fill.qpos)
         first_free = None
         checks = 0
-        for pos, rot, d in self._options(plan, depth):
+        for pos, rot, d in self._options(plan, depth, fill, target):
             if not self.free(pos, rot, d):
                 continue
             if first_free is None:
@@ -74,7 +87,7 @@ class HeldGraspChooser:
             if lift is None or checks == MAX_LIFT_CHECKS:
                 break
             checks += 1
-            if self.holds(pos, _nearer_turn(rot, tcp_rot), d):
+            if self.holds(pos, _nearer_turn(rot, tcp_rot), d, fill, target):
                 self.lift_checks += checks
                 self.choice = "goal" if pos is plan.position and d == depth else "other"
                 return GraspPlan(pos, rot, plan.clearance), d
@@ -86,12 +99,12 @@ class HeldGraspChooser:
         return GraspPlan(first_free[0], first_free[1], plan.clearance), first_free[2]
 
     def _options(
-        self, plan: GraspPlan, depth: float
+        self, plan: GraspPlan, depth: float, fill: Fill, target: int
     ) -> Iterator[tuple[np.ndarray, np.ndarray, float]]:
         env = self.env
         yield plan.position, plan.rotation, depth
-        pos, rot = env.target_pose()
-        area = env.scene.specs[env.target].grasp
+        pos, rot = fill.qpos[target, :3], quat_to_mat(fill.qpos[target, 3:])
+        area = env.scene.specs[target].grasp
         g_pos, g_rot = grasp_frame(area, pos, rot)
         lo, hi = env.grasp_depth
         for c_pos, c_rot in candidate_grasps(area, g_pos, g_rot):
@@ -131,12 +144,20 @@ class HeldGraspChooser:
                 return False
         return True
 
-    def holds(self, pos: np.ndarray, rot: np.ndarray, depth: float) -> bool:
+    def holds(
+        self,
+        pos: np.ndarray,
+        rot: np.ndarray,
+        depth: float,
+        fill: Fill | None = None,
+        target: int | None = None,
+    ) -> bool:
         """The env's lift check holds the part with the TCP at the grasp pose."""
         env = self.env
-        fill = env.fill
+        fill = env.fill if fill is None else fill
+        target = env.target if target is None else target
         result = env.lift_check.check(
-            fill.qpos, fill.in_bin, env.target, pos + rot[:, 2] * depth, mat_to_quat(rot)
+            fill.qpos, fill.in_bin, target, pos + rot[:, 2] * depth, mat_to_quat(rot)
         )
         return bool(result.held)
 

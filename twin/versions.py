@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from twin import env as env_v1
-from twin import env_v2, grasping, kinematics, observation, start_state
+from twin import env_v2, grasping, held_grasp, kinematics, observation, start_state
 from twin.env_config import EnvConfig
 from twin.lift_check import CONTACT_SEEN, FINGER_MASS, LIFT_HEIGHT, MAX_SLIP, LiftSettings
 from twin.parts import PartSpec
@@ -79,6 +79,16 @@ def env_defaults(env_class: type[env_v1.BinPickingEnv]) -> dict[str, Any]:
             "contact_seen": CONTACT_SEEN,
             "max_slip": MAX_SLIP,
             "finger_mass": FINGER_MASS,
+        }
+    goal_rule = getattr(env_class, "GOAL_RULE", None)
+    if goal_rule is not None:  # v3 on: where the goal grasp comes from
+        out["goal"] = {
+            "rule": goal_rule,
+            "depths": list(held_grasp.DEPTHS),
+            "max_lift_checks": held_grasp.MAX_LIFT_CHECKS,
+            "noise_offset": held_grasp.NOISE_OFFSET,
+            "stage_short": held_grasp.STAGE_SHORT,
+            "safe_height": held_grasp.SAFE_HEIGHT,
         }
     return out
 
