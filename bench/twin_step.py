@@ -11,6 +11,8 @@ Twin v2 is measured in the same run, beside the same raw baseline (``v2`` in the
 steps include the swept collision test (``collision_queries_per_step``) and, at each grasp,
 the close-and-lift physics check (``lift_check_ms``). ``raw_mujoco_v2_work_steps_per_s`` is
 what raw MuJoCo would do doing v2's work: that many queries per step plus the lift checks.
+Twin v3 steps are v2's code; ``v3`` in the JSON gives what v3 adds, its goal planning: the
+one-off first pass over the 64 pool fills and the warm reset, beside v2's on the same pool.
 
 Each steps/s figure is also given on the process's CPU clock (``cpu`` in the JSON): on a
 machine that other jobs keep busy, wall-clock figures include the time this process waited
@@ -142,6 +144,26 @@ def v2_figures(steps: int, raw: float, raw_cpu: float) -> dict:
     return out
 
 
+def v3_figures(count: int) -> dict:
+    """Twin v3's goal planning: its one-off cost over a warm 64-fill pool, and warm resets
+    (every goal planned) beside v2's on the same pool. Steps are v2's (the same code)."""
+    out: dict[str, float] = {}
+    for version, env_id in (("v2", twin.ENV_ID_V2), ("v3", twin.ENV_ID_V3)):
+        base: Any = gym.make(env_id, fill_cache_dir=None, pool_size=64).unwrapped
+        for i in range(base.pool.size):
+            base.pool.get(i)
+        t0 = time.perf_counter()
+        for i in range(base.pool.size):  # v3 plans every candidate's goal of each fill here
+            base.reset(seed=i, options={"fill_index": i})
+        out[f"{version}_first_pass_s"] = time.perf_counter() - t0
+        resets(base, count)  # any part still unplanned is planned now, outside the timing
+        out[f"{version}_reset_ms_warm"] = resets(base, count) * 1000
+        if version == "v3":
+            out["v3_goal_lift_checks"] = base.goal_lift_checks
+    out["ratio_reset_v3_to_v2"] = out["v3_reset_ms_warm"] / out["v2_reset_ms_warm"]
+    return out
+
+
 def resets(env, count: int) -> float:
     t0 = time.perf_counter()
     for i in range(count):
@@ -199,6 +221,7 @@ def main() -> None:
         },
         "load_average": os.getloadavg(),
         "v2": v2_figures(args.steps, raw, raw_cpu),
+        "v3": v3_figures(2000),
     }
     if args.json:
         print(json.dumps(result))
@@ -225,6 +248,13 @@ def main() -> None:
             f"CPU clock {v2['cpu']['env_steps_per_s']:,.0f}/s "
             f"({v2['cpu']['ratio_env_to_raw']:.2f} x)"
         )
+    v3 = result["v3"]
+    print(
+        f"  v3 goal planning, 64 pool fills: {v3['v3_first_pass_s']:.1f} s once "
+        f"({v3['v3_goal_lift_checks']} lift checks; v2's first pass {v3['v2_first_pass_s']:.1f} s);"
+        f" warm reset {v3['v3_reset_ms_warm']:.3f} ms vs v2 {v3['v2_reset_ms_warm']:.3f} ms "
+        f"({v3['ratio_reset_v3_to_v2']:.2f} x)"
+    )
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ close-and-lift physics check (:class:`twin.lift_check.LiftCheck`) decide. The en
 is the fill's plan, whose approach was checked down to depth 0 only (not into the window), and
 whose depth falls back to 7 mm where every tried depth touches something; some such goals
 collide on the last millimetres or slip out of the jaws. An operator who sees the scene picks
-another grasp then. :class:`HeldGraspChooser` does that for the scripted demonstrator:
+another grasp then. :class:`HeldGraspChooser` does that for the scripted demonstrator in v2,
+and for twin v3's grasp planner (:mod:`twin.env_v3`, whose goal is therefore its choice):
 
 1. Options, in order: the env's goal (so that demos follow the observation's goal whenever it
    works), then every allowed grasp of the part (:func:`twin.grasping.candidate_grasps`: most
