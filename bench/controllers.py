@@ -1,6 +1,6 @@
-"""Success of the reference controllers on twin v1 and v2, on the evaluation scenes.
+"""Success of the reference controllers on twin v1, v2 and v3, on the evaluation scenes.
 
-    python bench/controllers.py [--episodes 200] [--versions v1,v2] [--json]
+    python bench/controllers.py [--episodes 200] [--versions v1,v2,v3] [--env-kwargs JSON] [--json]
 
 Each episode is a fresh fill from the evaluation seed range (``trainer.evaluate.seeds("eval")``,
 disjoint from the training pool and the demo seeds: the scenes a report tests on). The scene
@@ -38,8 +38,9 @@ from twin.demonstrator import ScriptedDemonstrator  # noqa: E402
 VERSIONS = {"v1": twin.ENV_ID, "v2": twin.ENV_ID_V2, "v3": twin.ENV_ID_V3}
 
 
-def run(version: str, n_episodes: int) -> dict[str, dict]:
-    env: Any = gym.make(VERSIONS[version], fill_cache_dir=None, pool_size=1).unwrapped
+def run(version: str, n_episodes: int, kwargs: dict[str, Any] | None = None) -> dict[str, dict]:
+    env: Any = gym.make(VERSIONS[version], fill_cache_dir=None, pool_size=1, **(kwargs or {}))
+    env = env.unwrapped
     cfg = env.config
     demonstrator = ScriptedDemonstrator(env, seed=0)
     controllers: dict[str, Any] = {
@@ -98,17 +99,35 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--versions", default="v1,v2")
+    parser.add_argument(
+        "--env-kwargs", default="{}", help='env options as JSON, e.g. {"pose_noise_position": 0}'
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
+    versions = args.versions.split(",")
+    if any(v not in VERSIONS for v in versions):
+        parser.error(
+            f"--versions takes {', '.join(VERSIONS)} (comma-separated), got {args.versions!r}"
+        )
+    try:
+        kwargs = json.loads(args.env_kwargs)
+    except json.JSONDecodeError as exc:
+        parser.error(f"--env-kwargs is not JSON: {exc}")
+    if not isinstance(kwargs, dict):
+        parser.error("--env-kwargs must be a JSON object of env options")
     t0 = time.perf_counter()
-    result: dict[str, Any] = {v: run(v, args.episodes) for v in args.versions.split(",")}
+    try:
+        result: dict[str, Any] = {v: run(v, args.episodes, kwargs) for v in versions}
+    except (TypeError, ValueError) as exc:  # an env option the twin refuses
+        parser.error(f"--env-kwargs: {exc}")
+    result["env_kwargs"] = kwargs
     result["wall_s"] = time.perf_counter() - t0
     if args.json:
         print(json.dumps(result))
         return
     print(f"{'twin':<5}{'controller':<14}{'success':>9}  {'Wilson 95 %':<15}{'steps':>7}  outcomes")
     for version, rows in result.items():
-        if version == "wall_s":
+        if version in ("wall_s", "env_kwargs"):
             continue
         for name, r in rows.items():
             low, high = r["wilson95"]
