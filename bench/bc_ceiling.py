@@ -16,7 +16,8 @@ something the policy cannot see, and the demos teach it less. On twin v3 (`--env
 env's goal is a grasp that holds, so both variants grasp the observed pose.
 
     OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/bc_ceiling.py [--demos 350,1000]
-        [--epochs 60] [--test 200] [--grasp held,observed] [--seed 0] [--env v2] [--json]
+        [--epochs 60] [--test 200] [--grasp held,observed] [--seed 0] [--env v2]
+        [--env-kwargs JSON] [--json]
 """
 
 from __future__ import annotations
@@ -111,6 +112,9 @@ def main() -> None:
     parser.add_argument("--grasp", default="held,observed", help="held, observed or both")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--env", default="v2", choices=sorted(ENVS), help="twin version")
+    parser.add_argument(
+        "--env-kwargs", default="{}", help='env options as JSON, e.g. {"pose_noise_angle": 0}'
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     grasps = [g.strip() for g in args.grasp.split(",") if g.strip()]
@@ -122,12 +126,22 @@ def main() -> None:
         parser.error(f"--demos takes whole counts, comma-separated, got {args.demos!r}")
     if not counts_wanted or min(*counts_wanted, args.epochs, args.test) < 1:
         parser.error("--demos, --epochs and --test must each be at least 1")
+    try:
+        kwargs = json.loads(args.env_kwargs)
+    except json.JSONDecodeError as exc:
+        parser.error(f"--env-kwargs is not JSON: {exc}")
+    if not isinstance(kwargs, dict):
+        parser.error("--env-kwargs must be a JSON object of env options")
     th.set_num_threads(1)
     env_id = ENVS[args.env]
-    env = make_scoring_env(env_id, {})
-    scenes = scenes_for(env_id, {}, args.test)
+    try:
+        env = make_scoring_env(env_id, kwargs)
+    except (TypeError, ValueError) as exc:  # an env option the twin refuses
+        parser.error(f"--env-kwargs: {exc}")
+    scenes = scenes_for(env_id, kwargs, args.test)
     low, high = env.action_space.low, env.action_space.high
-    out: dict = {"env": env_id, "demos": counts_wanted, "epochs": args.epochs, "test": args.test,
+    out: dict = {"env": env_id, "env_kwargs": kwargs, "demos": counts_wanted,
+                 "epochs": args.epochs, "test": args.test,
                  "load_before": [round(x, 2) for x in os.getloadavg()], "variants": {}}  # fmt: skip
     for grasp in grasps:
         obs, acts, counts = record(env, GRASPS[grasp], counts_wanted[-1])
