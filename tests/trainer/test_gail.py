@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
 
+import twin
 from tests.trainer.reach_env import ReachEnv
 from trainer.gail import GAIL, TIME_FEATURES, GAILSettings
 
@@ -169,3 +171,13 @@ def test_the_twins_time_feature_never_reaches_the_discriminator(version):
                       **kw)  # fmt: skip
     assert paper.gail.dropped == () and paper.gail.discriminator.encoder[0].in_features == 69
     venv.close()
+
+
+@pytest.mark.parametrize("env_id", sorted(twin.ENV_FINGERPRINTS))
+def test_every_twin_version_names_its_time_feature(env_id):
+    """A twin version missing from TIME_FEATURES would hand the discriminator the pace."""
+    env = gym.make(env_id, fill_cache_dir=None, pool_size=1).unwrapped
+    env.reset(seed=0)
+    obs, *_ = env.step(np.zeros(6, np.float32))
+    (column,) = TIME_FEATURES[env_id]
+    assert obs[column] == pytest.approx(1 / env.config.max_steps)

@@ -4,16 +4,19 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 
+import twin  # noqa: F401  # registers the twin's env ids
 from tests.trainer.reach_env import ReachEnv
 from trainer.bc import BCSettings
 from trainer.demos import DemosError
 from trainer.ppo import HybridPPO
 from trainer.qfilter import (
+    SHAPING_POTENTIALS,
     QFilter,
     QFilterSettings,
     demo_returns,
@@ -115,3 +118,13 @@ def test_with_gail_the_demo_return_counts_the_discriminator_reward_as_the_critic
     plain = model.bc.q_filter.returns.clone()
     with_gail = model._demo_returns_with_gail()
     assert bool((with_gail > plain).all())  # GAIL's reward is positive on every step
+
+
+@pytest.mark.parametrize("env_id", ["avstudio/BinPicking-v2", "avstudio/BinPicking-v3"])
+def test_the_shaping_columns_are_the_envs_potential(env_id):
+    """Q-filtering rebuilds phi from these columns: they must be the env's own potential."""
+    env = gym.make(env_id, fill_cache_dir=None, pool_size=1).unwrapped
+    obs, _ = env.reset(seed=0)
+    dist, angle = SHAPING_POTENTIALS[env_id]
+    weight = env.config.dense_angle_weight
+    assert -(obs[dist] + weight * obs[angle]) == pytest.approx(env._potential(), abs=1e-6)
