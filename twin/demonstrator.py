@@ -23,7 +23,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.grasping import CollisionProbe, GraspPlan, candidate_grasps, grasp_frame, plan_grasp
+from twin.grasping import (
+    PREGRASP_DISTANCE,
+    CollisionProbe,
+    GraspPlan,
+    candidate_grasps,
+    grasp_frame,
+    plan_grasp,
+)
 from twin.held_grasp import SAFE_HEIGHT, STAGE_SHORT, HeldGraspChooser
 from twin.rotations import mat_to_rotvec, quat_to_mat
 
@@ -153,6 +160,51 @@ class ScriptedDemonstrator:
             return np.clip(action, -1.0, 1.0).astype(np.float32)
         closeness = min(1.0, float(np.linalg.norm(offset)) / 0.05)
         return self._noisy(action, 0.15 + 0.85 * closeness if self._phase < 2 else 0.1)
+
+    def correction(self) -> np.ndarray:
+        """The noiseless action the demonstrator would take from the TCP's pose now, with no
+        memory of how it got there: labels for states a learner visits (DAgger).
+
+        Its plan (from :meth:`reset`) is the route; the leg is read off the pose: on the
+        approach line, turned to the grasp and between the pre-grasp point and the stage: on
+        along the line (the last step from the stage); over the pre-grasp point, above it:
+        down to it; anywhere else: up to the transit height, then across over the pre-grasp
+        point. Speeds are the episode's, as in :meth:`act`.
+        """
+        env, cfg, plan = self.env, self.config, self.plan
+        if plan is None:
+            raise RuntimeError("call reset() after env.reset() before correction()")
+        tcp_pos, tcp_rot = env.tcp_pose()
+        turn = mat_to_rotvec(plan.rotation @ tcp_rot.T)
+        z, pre = plan.rotation[:, 2], plan.pregrasp
+        rel = tcp_pos - plan.position
+        along = float(rel @ z)
+        lateral = float(np.linalg.norm(rel - along * z))
+        turned = np.linalg.norm(turn) < math.radians(3.0)
+        stage, stage_speed = self._waypoints[-2] if self.depth else self._waypoints[-1]
+        high = max(SAFE_HEIGHT, float(pre[2]), float(tcp_pos[2]))
+        speed = self._speed
+        if turned and lateral < cfg.tolerance and along >= -PREGRASP_DISTANCE - cfg.tolerance:
+            at_stage = np.linalg.norm(stage - tcp_pos) < STAGE_TOLERANCE
+            if self.depth and at_stage:
+                target, speed = self.plan.position, math.inf
+            else:
+                target, speed = stage, speed * stage_speed
+        elif np.linalg.norm((tcp_pos - pre)[:2]) < cfg.tolerance and tcp_pos[2] >= pre[2]:
+            target = pre
+        elif tcp_pos[2] < high - cfg.tolerance:
+            target = np.array([tcp_pos[0], tcp_pos[1], high])  # straight up, out of the pile
+        else:
+            target = np.array([pre[0], pre[1], high])
+        speed = 1.0 if math.isinf(speed) else speed
+        offset = target - tcp_pos
+        action = np.concatenate(
+            [
+                _limit(offset, env.config.max_translation * speed) / env.config.max_translation,
+                _limit(turn, env.config.max_rotation * speed) / env.config.max_rotation,
+            ]
+        )
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     def _noisy(self, action: np.ndarray, scale: float) -> np.ndarray:
         noise = self.rng.normal(0.0, self.config.noise * scale, 6)

@@ -56,3 +56,28 @@ def test_noise_and_hesitation_are_configurable():
     assert hesitant_len > calm_len * 1.2
     with pytest.raises(ValueError, match="hesitation"):
         DemonstratorConfig(hesitation=1.5)
+
+
+def test_the_correction_alone_grasps_like_the_demonstrator():
+    """correction() reads its leg off the pose, so played on its own it still grasps."""
+    env = twin.BinPickingEnvV3(fill_cache_dir=None, pool_size=1)
+    demo = ScriptedDemonstrator(env, seed=0)
+    for seed in (3_000_000, 3_000_041):
+        rollout = record(env, lambda _: demo.correction(), seed=seed,
+                         options={"fresh_fill": True}, on_reset=demo.reset)  # fmt: skip
+        assert rollout.success, f"scene {seed}: the correction policy did not grasp"
+
+
+def test_a_correction_off_the_route_lifts_out_before_crossing():
+    """A learner low in the bin and off the approach line is sent straight up (DAgger labels)."""
+    env = twin.BinPickingEnvV3(fill_cache_dir=None, pool_size=1)
+    env.reset(seed=3_000_000, options={"fresh_fill": True})
+    demo = ScriptedDemonstrator(env, seed=0)
+    plan = demo.reset()
+    _, rot = env.tcp_pose()
+    off = plan.pregrasp + np.array([0.04, 0.0, -0.05])  # beside the approach, below the transit
+    env.place_tcp(off, rot)
+    action = demo.correction()
+    assert action[2] > 0.3 and np.abs(action[:2]).max() < 1e-6
+    with pytest.raises(RuntimeError):
+        ScriptedDemonstrator(env, seed=0).correction()  # no plan before reset()
