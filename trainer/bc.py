@@ -53,6 +53,8 @@ class BCSettings:
     :param samples_per_update: demo steps drawn per epoch; 0 = every demo step
     :param q_filter: weigh each demo step by whether it beats the policy's value
         (`trainer.qfilter`); None = every demo step pulls
+    :param pretrain_steps: PPO: mean-MSE Adam steps on the demos before the first rollout
+        (a warm start at the clone; log σ and the critic untouched); 0 = none
     """
 
     strength: float = 1.0
@@ -62,6 +64,7 @@ class BCSettings:
     batch_size: int = 512
     samples_per_update: int = 0
     q_filter: QFilterSettings | None = None
+    pretrain_steps: int = 0
 
 
 def policy_space_actions(policy: BasePolicy, env_actions: np.ndarray, loss: str) -> np.ndarray:

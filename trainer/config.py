@@ -111,6 +111,7 @@ class BehavioralCloningConfig(_Model):
     batch_size: PositiveInt = 512
     samples_per_update: Annotated[int, Field(ge=0)] = 0
     q_filter: QFilterConfig | None = None  # PPO: pull only where the demo beats V(s)
+    pretrain_steps: Annotated[int, Field(ge=0)] = 0  # PPO: start at the clone (mean-MSE steps)
 
     @model_validator(mode="after")
     def _one_schedule(self) -> BehavioralCloningConfig:
@@ -283,6 +284,11 @@ def schedule_problems(config: TrainerConfig) -> list[tuple[str, str]]:
             isinstance(hp, PPOHyperparameters) and hp.batch_size > rollout,
             "hyperparameters.batch_size",
             f"{hp.batch_size} exceeds a rollout (n_steps × n_envs = {rollout})",
+        ),
+        (
+            bc is not None and bc.pretrain_steps > 0 and not isinstance(hp, PPOHyperparameters),
+            "behavioral_cloning.pretrain_steps",
+            "applies to PPO only (SAC's BC pulls from its first update)",
         ),
         (
             gail is not None

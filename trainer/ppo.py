@@ -22,6 +22,8 @@ from trainer.hybrid import HybridMixin, count_minibatches
 from trainer.jsrl import JSRLSettings
 from trainer.qfilter import SHAPING_POTENTIALS, QFilter, demo_returns, shaping_offset
 
+PRETRAIN_LR = 1e-3  # behavioral_cloning.pretrain_steps: the BC ceiling bench's Adam rate
+
 
 class HybridRolloutBuffer(RolloutBuffer):
     """A RolloutBuffer that lets its algorithm add reward terms before returns are computed,
@@ -182,6 +184,15 @@ class HybridPPO(HybridMixin, PPO):
             "batch_size": 256,
             "seed": seed + 3,
         }
+        if bc_settings is not None and bc_settings.pretrain_steps > 0:
+            # warm start: the learner's actor begins as the clone (its own copy is fitted,
+            # then loaded back, so log σ, the critic and the optimizer's parameters stay);
+            # bench/bc_ceiling.py's fit: Adam 1e-3, BC's minibatch size
+            clone = pretrain_bc_policy(
+                self.policy, obs, actions, weights, steps=bc_settings.pretrain_steps,
+                lr=PRETRAIN_LR, batch_size=bc_settings.batch_size, seed=seed + 5,
+            )  # fmt: skip
+            self.policy.load_state_dict(clone.state_dict())
         if settings is not None and settings.kind == "kl":
             self.teacher = pretrain_bc_policy(
                 self.policy, obs, actions, weights, steps=settings.pretrain_steps, **pretrain

@@ -163,3 +163,37 @@ def test_sac_bc_takes_one_minibatch_per_gradient_step(demos):
     assert model._n_updates > 10
     assert int(model.bc.optimizer.state[first]["step"]) == model._n_updates
     assert model.bc.n_updates == model._n_updates  # one update call per train call (1 step)
+
+
+def _ppo(demos, pretrain_steps: int) -> HybridPPO:
+    venv = make_vec_env(ReachEnv, n_envs=1, seed=0)
+    return HybridPPO(
+        "MlpPolicy", venv, seed=0, n_steps=64, batch_size=64,
+        policy_kwargs={"net_arch": [64, 64]}, demos=demos,
+        behavioral_cloning=BCSettings(batch_size=64, pretrain_steps=pretrain_steps),
+    )  # fmt: skip
+
+
+def test_pretrain_starts_ppo_at_the_clone_and_leaves_log_std_and_the_critic(demos):
+    """behavioral_cloning.pretrain_steps: the learner's first rollout is the clone's."""
+    cold, warm = _ppo(demos, 0), _ppo(demos, 400)
+    assert _mean_action_mse(warm, demos) < 0.3 * _mean_action_mse(cold, demos)
+    assert th.equal(warm.policy.log_std, cold.policy.log_std)
+    values = warm.policy.value_net.parameters(), cold.policy.value_net.parameters()
+    assert all(th.equal(a, b) for a, b in zip(*values, strict=True))
+    assert all(p.requires_grad for p in warm.policy.parameters())  # PPO still trains it all
+    assert _clone(warm, updates=0) > _clone(cold, updates=0) + 0.3
+
+
+def test_pretrain_is_refused_for_sac():
+    from trainer.config import ConfigError, validate_config
+
+    data = {
+        "method": "x",
+        "trainer_type": "sac",
+        "env": {"id": "avstudio/BinPicking-v3"},
+        "behavioral_cloning": {"pretrain_steps": 10},
+        "demos": [{"mode": "vr", "status": "accepted", "fault": False, "limit": 5}],
+    }
+    with pytest.raises(ConfigError, match="pretrain_steps"):
+        validate_config(data, source="test")
