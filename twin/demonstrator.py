@@ -36,6 +36,10 @@ from twin.rotations import mat_to_rotvec, quat_to_mat
 
 STAGE_TOLERANCE = 0.0005  # m: the v2 stage reached (the final step is sized from there)
 _FLIP = np.diag([-1.0, -1.0, 1.0])  # 180° about the gripper's z: the same gripper pose
+# correction(): how far off its route a pose still counts as on a leg (see its docstring)
+APPROACH_CORRIDOR = 0.008  # m from the approach line
+DESCENT_CORRIDOR = 0.02  # m from the pre-grasp point's vertical
+CORRIDOR_ANGLE = math.radians(10.0)
 
 
 @dataclass(frozen=True)
@@ -165,11 +169,14 @@ class ScriptedDemonstrator:
         """The noiseless action the demonstrator would take from the TCP's pose now, with no
         memory of how it got there: labels for states a learner visits (DAgger).
 
-        Its plan (from :meth:`reset`) is the route; the leg is read off the pose: on the
-        approach line, turned to the grasp and between the pre-grasp point and the stage: on
-        along the line (the last step from the stage); over the pre-grasp point, above it:
-        down to it; anywhere else: up to the transit height, then across over the pre-grasp
-        point. Speeds are the episode's, as in :meth:`act`.
+        Its plan (from :meth:`reset`) is the route; the leg is read off the pose, with
+        corridors wide enough that a learner a few millimetres off the route is steered back
+        onto it rather than sent round again (labels that flip between legs on nearly equal
+        observations teach hovering): within ``APPROACH_CORRIDOR`` of the approach line,
+        turned to within ``CORRIDOR_ANGLE``, between the pre-grasp point and the stage: on to
+        the stage (the last step from there); within ``DESCENT_CORRIDOR`` of the pre-grasp
+        point's vertical, above it: down to it; anywhere else: up to the transit height, then
+        across over the pre-grasp point. Speeds are the episode's, as in :meth:`act`.
         """
         env, cfg, plan = self.env, self.config, self.plan
         if plan is None:
@@ -180,17 +187,17 @@ class ScriptedDemonstrator:
         rel = tcp_pos - plan.position
         along = float(rel @ z)
         lateral = float(np.linalg.norm(rel - along * z))
-        turned = np.linalg.norm(turn) < math.radians(3.0)
+        turned = np.linalg.norm(turn) < CORRIDOR_ANGLE
         stage, stage_speed = self._waypoints[-2] if self.depth else self._waypoints[-1]
         high = max(SAFE_HEIGHT, float(pre[2]), float(tcp_pos[2]))
         speed = self._speed
-        if turned and lateral < cfg.tolerance and along >= -PREGRASP_DISTANCE - cfg.tolerance:
+        if turned and lateral < APPROACH_CORRIDOR and along >= -PREGRASP_DISTANCE - cfg.tolerance:
             at_stage = np.linalg.norm(stage - tcp_pos) < STAGE_TOLERANCE
             if self.depth and at_stage:
                 target, speed = self.plan.position, math.inf
             else:
                 target, speed = stage, speed * stage_speed
-        elif np.linalg.norm((tcp_pos - pre)[:2]) < cfg.tolerance and tcp_pos[2] >= pre[2]:
+        elif np.linalg.norm((tcp_pos - pre)[:2]) < DESCENT_CORRIDOR and tcp_pos[2] >= pre[2]:
             target = pre
         elif tcp_pos[2] < high - cfg.tolerance:
             target = np.array([tcp_pos[0], tcp_pos[1], high])  # straight up, out of the pile
