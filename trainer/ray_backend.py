@@ -201,11 +201,8 @@ class RayRunPool:
         from trainer.checkpoint_data import STATE, WEIGHTS
 
         store = next(iter(self.storages.values()))
-        names = (WEIGHTS, STATE, "metrics.json", "best/validated.json",
-                 "best/policy.safetensors", "best/policy.json")  # fmt: skip
-        read = {n: store.read(f"{rel}/{CHECKPOINT_DIR}/{n}") for n in names}
-        files = {n: data for n, data in read.items() if data is not None}
-        if WEIGHTS not in files or STATE not in files or "metrics.json" not in files:
+        files = store.read_set(f"{rel}/{CHECKPOINT_DIR}")  # one whole checkpoint, or None
+        if files is None or not {WEIGHTS, STATE, "metrics.json"} <= files.keys():
             return None
         meta = json.loads(files["metrics.json"])
         same = (meta.get("method"), meta.get("seed"), meta.get("max_steps")) == (
@@ -243,8 +240,7 @@ class RayRunPool:
             if key in self.results:
                 continue
             store = next(iter(self.storages.values()))
-            for name, data in files.items():
-                store.write(f"{key}/{CHECKPOINT_DIR}/{name}", data)
+            store.write_set(f"{key}/{CHECKPOINT_DIR}", files)  # manifest last: whole or refused
 
     def _land(self, key: str) -> dict[str, Any] | None:
         """Store a finished run's files (result.json last) and return its summary; None when

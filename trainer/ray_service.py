@@ -28,9 +28,8 @@ from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from trainer.demos import FIELDS, from_store
 from trainer.ray_backend import CHECKPOINT_DIR, connect
-from trainer.ray_worker import BEST_FILES, RUN_FILES, BoardCallback, RunBoard, _unpack
-
-CHECKPOINT_FILES = ("checkpoint.safetensors", "checkpoint.json", "metrics.json", *BEST_FILES)
+from trainer.ray_worker import RUN_FILES, BoardCallback, RunBoard, _unpack
+from trainer.run_storage import RunStorage
 
 
 class _BoardReports:
@@ -176,10 +175,9 @@ class RayJobs:
     @staticmethod
     def checkpoint(run_dir: Path) -> dict[str, bytes] | None:
         """The newest checkpoint that reached the run folder (a retry or a restart resumes)."""
-        stored = {n: run_dir / CHECKPOINT_DIR / n for n in CHECKPOINT_FILES}
-        files = {n: p.read_bytes() for n, p in stored.items() if p.is_file()}
+        files = RunStorage(run_dir).read_set(CHECKPOINT_DIR)  # one whole checkpoint, or None
         needed = {"checkpoint.safetensors", "checkpoint.json", "metrics.json"}
-        return files if needed <= set(files) else None
+        return files if files is not None and needed <= set(files) else None
 
     def pull(self) -> None:
         """Drain the board: progress events per job, checkpoints into each run folder."""
@@ -187,11 +185,8 @@ class RayJobs:
         for key, items in events.items():
             self.events.setdefault(key, []).extend(items)
         for key, files in fresh.items():
-            if key in self.run_dirs:
-                for name, data in files.items():
-                    target = self.run_dirs[key] / CHECKPOINT_DIR / name
-                    target.parent.mkdir(parents=True, exist_ok=True)
-                    target.write_bytes(data)
+            if key in self.run_dirs:  # manifest last: a restart sees a whole checkpoint
+                RunStorage(self.run_dirs[key]).write_set(CHECKPOINT_DIR, files)
 
     def take(self, job_id: str) -> list[dict[str, Any]]:
         return self.events.pop(job_id, [])

@@ -10,9 +10,13 @@ studio: install it on the driver to use such a URI).
 
 from __future__ import annotations
 
+import hashlib
+import json
 from pathlib import Path
 
 from demos_store.atomic import SHARED, write_atomic
+
+MANIFEST = "manifest.json"  # a file set's slot, names and SHA-256s, written after the files
 
 
 class StorageError(ValueError):
@@ -73,3 +77,44 @@ class RunStorage:
             Path(self._path(rel)).unlink(missing_ok=True)
         elif self.read(rel) is not None:
             self._fs.delete_file(self._path(rel))
+
+    def write_set(self, folder: str, files: dict[str, bytes]) -> None:
+        """Write files that only make sense together (a checkpoint's weights, state and
+        metrics) so that a reader sees the previous set or this one, never a mix: the files
+        go into the slot the manifest does not name (``a``/``b``), then ``MANIFEST`` (the
+        slot and every file's SHA-256) is replaced. A writer killed before that leaves the
+        previous set in force."""
+        current = self._manifest(folder)
+        slot = "b" if current is not None and current["slot"] == "a" else "a"
+        for name, data in files.items():
+            self.write(f"{folder}/{slot}/{name}", data)
+        digests = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
+        manifest = {"slot": slot, "files": digests}
+        self.write(f"{folder}/{MANIFEST}", json.dumps(manifest, sort_keys=True).encode())
+
+    def read_set(self, folder: str) -> dict[str, bytes] | None:
+        """The set :meth:`write_set` last completed in ``folder``; None when there is none or
+        a file no longer matches its hash (something else wrote there)."""
+        manifest = self._manifest(folder)
+        if manifest is None:
+            return None
+        files: dict[str, bytes] = {}
+        for name, digest in manifest["files"].items():
+            data = self.read(f"{folder}/{manifest['slot']}/{name}")
+            if data is None or hashlib.sha256(data).hexdigest() != digest:
+                return None
+            files[name] = data
+        return files
+
+    def _manifest(self, folder: str) -> dict | None:
+        raw = self.read(f"{folder}/{MANIFEST}")
+        try:
+            manifest = json.loads(raw) if raw is not None else None
+        except ValueError:
+            return None
+        ok = (
+            isinstance(manifest, dict)
+            and manifest.get("slot") in ("a", "b")
+            and isinstance(manifest.get("files"), dict)
+        )
+        return manifest if ok else None

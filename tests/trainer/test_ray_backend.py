@@ -34,6 +34,7 @@ import pytest
 from tests.polling import scaled, wait_for
 from tests.trainer.support import REACH_ENV, small_config
 from trainer.config import dump_config
+from trainer.run_storage import RunStorage
 
 # real processes and training, not the unit tier (tests/conftest.py: make test, not test-fast)
 pytestmark = [pytest.mark.process, pytest.mark.slow]
@@ -153,13 +154,17 @@ def _experiment(
 
 
 def _interrupted(storage: Path, steps: int) -> str | None:
-    """A run whose checkpoint reached storage before its first half, with no result yet."""
-    for state in storage.glob("*/seed-*/ray-checkpoint/checkpoint.json"):
-        run = state.parents[1]
-        with contextlib.suppress(OSError, ValueError):  # being replaced as we read it
-            early = json.loads(state.read_text())["num_timesteps"] < steps // 2
-            if early and not (run / "result.json").exists():
-                return f"{run.parent.name}/{run.name}"
+    """A run whose whole checkpoint (its manifest landed) reached storage before its first
+    half, with no result yet."""
+    for manifest in storage.glob("*/seed-*/ray-checkpoint/manifest.json"):
+        run = manifest.parents[1]
+        rel = f"{run.parent.name}/{run.name}"
+        files = RunStorage(storage).read_set(f"{rel}/ray-checkpoint")
+        if files is None:  # being replaced as we read it
+            continue
+        early = json.loads(files["checkpoint.json"])["num_timesteps"] < steps // 2
+        if early and not (run / "result.json").exists():
+            return rel
     return None
 
 
