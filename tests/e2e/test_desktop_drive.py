@@ -42,9 +42,10 @@ SYNTHETIC_PADS = """
 
 
 def _new_session(studio) -> str:
-    return studio.post(
-        "/api/sessions", {"mode": "vr", "operator": "pad-e2e", "input_device": "keyboard"}
-    )["id"]
+    # a fixed scene: its TCP starts at y = 1.9 cm, so 8 cm in +y stays inside the bin (half
+    # width 13.25 cm); a random start beyond 5.25 cm could never get there (the CI flake)
+    body = {"mode": "vr", "operator": "pad-e2e", "input_device": "keyboard", "seed": 2}
+    return studio.post("/api/sessions", body)["id"]
 
 
 def _open(context, studio, sid: str) -> Page:
@@ -78,6 +79,7 @@ def test_a_gamepad_records_moves_and_the_take_is_undone_and_trimmed(studio, cont
     studio.wait_for("recording", lambda: studio.session(sid)["state"]["recording"] == "recording")
     expect(page.locator("#drive-record")).to_have_text("Stop")
     y0 = _tcp(studio, sid)[1]
+    assert y0 < 0.05, f"seed 2 should start the TCP near the middle, not at y = {y0:.3f} m"
     page.evaluate("window.__pads.axes('gamepad', [0, -1, 0, 0])")  # left stick forward: +y
     studio.wait_for("the TCP to move 8 cm in +y", lambda: _tcp(studio, sid)[1] > y0 + 0.08)
     page.evaluate("window.__pads.axes('gamepad', [0, 0, 0, 0])")
