@@ -34,6 +34,8 @@ import torch as th
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from env_options import env_kwargs  # bench/, the script's own folder
+
 from trainer.collect import _random_scene
 from trainer.evaluate import seeds, summarize
 from trainer.scoring import scenes_for
@@ -126,12 +128,7 @@ def main() -> None:
         parser.error(f"--demos takes whole counts, comma-separated, got {args.demos!r}")
     if not counts_wanted or min(*counts_wanted, args.epochs, args.test) < 1:
         parser.error("--demos, --epochs and --test must each be at least 1")
-    try:
-        kwargs = json.loads(args.env_kwargs)
-    except json.JSONDecodeError as exc:
-        parser.error(f"--env-kwargs is not JSON: {exc}")
-    if not isinstance(kwargs, dict):
-        parser.error("--env-kwargs must be a JSON object of env options")
+    kwargs = env_kwargs(parser, args.env_kwargs)
     th.set_num_threads(1)
     env_id = ENVS[args.env]
     try:

@@ -29,6 +29,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))  # the trainer package, not bench/trainer.py
 
 import gymnasium as gym  # noqa: E402
+from env_options import env_kwargs  # bench/, the script's own folder  # noqa: E402
 
 import twin  # noqa: E402
 from trainer.evaluate import seeds, wilson_interval  # noqa: E402
@@ -109,12 +110,7 @@ def main() -> None:
         parser.error(
             f"--versions takes {', '.join(VERSIONS)} (comma-separated), got {args.versions!r}"
         )
-    try:
-        kwargs = json.loads(args.env_kwargs)
-    except json.JSONDecodeError as exc:
-        parser.error(f"--env-kwargs is not JSON: {exc}")
-    if not isinstance(kwargs, dict):
-        parser.error("--env-kwargs must be a JSON object of env options")
+    kwargs = env_kwargs(parser, args.env_kwargs)
     t0 = time.perf_counter()
     try:
         result: dict[str, Any] = {v: run(v, args.episodes, kwargs) for v in versions}

@@ -29,6 +29,7 @@ import torch as th
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bc_ceiling import ENVS, fit, record, score  # bench/, the script's own folder
+from env_options import env_kwargs  # bench/, the script's own folder
 
 from trainer.evaluate import seeds
 from trainer.scoring import scenes_for
@@ -76,12 +77,7 @@ def main() -> None:
     args = parser.parse_args()
     if min(args.demos, args.per_round, args.epochs, args.test) < 1 or args.rounds < 0:
         parser.error("--demos, --per-round, --epochs and --test must be >= 1, --rounds >= 0")
-    try:
-        kwargs = json.loads(args.env_kwargs)
-    except json.JSONDecodeError as exc:
-        parser.error(f"--env-kwargs is not JSON: {exc}")
-    if not isinstance(kwargs, dict):
-        parser.error("--env-kwargs must be a JSON object of env options")
+    kwargs = env_kwargs(parser, args.env_kwargs)
     th.set_num_threads(1)
     env_id = ENVS[args.env]
     try:

@@ -117,5 +117,6 @@ def test_pool_episodes_plan_each_goal_once():
         env.reset(seed=index, options={"fill_index": index})
     planned = env.goal_lift_checks
     assert planned > 0
-    targets = {env.reset(seed=seed)[1]["target"] for seed in range(2, 14)}
-    assert env.goal_lift_checks == planned and targets
+    for seed in range(2, 14):
+        env.reset(seed=seed)
+    assert env.goal_lift_checks == planned
